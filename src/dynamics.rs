@@ -1,0 +1,311 @@
+//! Body dynamics: actuated curvatures, unactuated body (paper Eq. 18-21 in the
+//! Newton-Euler form of MODEL.md section 3).
+//!
+//! Given the curvatures and their first two rates, the body's CoM `p` and heading
+//! `psi` follow from the ground friction alone:
+//! - translation (paper Eq. 6 summed over the links, the `N m p_ddot = E^T f_R` of
+//!   Eq. 8/17): `N m p_ddot = sum_i f_i`;
+//! - rotation about the CoM (the internal actuator moments and joint forces of
+//!   Eq. 6-7 cancel): `I psi_ddot = sum_i rho_i x f_i - m sum_i rho_i x rho0_ddot_i`
+//!   with `I = N J + m sum_i |rho_i|^2` (the `J sum theta0_ddot` term of MODEL.md
+//!   vanishes identically, since `sum_i theta0_ddot_i = 0` by construction).
+//!
+//! The paper's printed simplified model (Eq. 17, `M_theta = J I_N`) never lets the
+//! friction moments reach the heading and so cannot turn; this form keeps them.
+//! One code path serves the complete (`l1 > 0`) and simplified (`l1 = 0`) model.
+
+use crate::contact;
+use crate::friction::{log_cosh, tanh_force};
+use crate::geometry::{Shape, Vec2};
+use crate::params::{FrictionLaw, Model};
+
+/// Layout of the body part of the ODE state vector.
+pub mod idx {
+    /// CoM x, m.
+    pub const PX: usize = 0;
+    /// CoM y, m.
+    pub const PY: usize = 1;
+    /// Heading psi (mean link angle, unwrapped), rad.
+    pub const PSI: usize = 2;
+    /// CoM velocity x, m/s.
+    pub const VX: usize = 3;
+    /// CoM velocity y, m/s.
+    pub const VY: usize = 4;
+    /// Heading rate, rad/s.
+    pub const PSI_DOT: usize = 5;
+    /// Number of body states; actuator states follow.
+    pub const BODY: usize = 6;
+}
+
+/// Time derivative of the body state (`dy[0..6]`) for the `tanh` law, given the
+/// curvature jets. `shape` is filled as a side effect.
+#[allow(clippy::too_many_arguments)]
+#[inline]
+pub fn body_rhs(model: &Model, shape: &mut Shape, k: &[f64], kd: &[f64], kdd: &[f64], y: &[f64], dy: &mut [f64]) {
+    let sp = model.spec();
+    let n = model.n_links();
+    shape.compute(sp.l1, sp.l2, y[idx::PSI], y[idx::PSI_DOT], k, kd, kdd, true);
+    let (vx, vy) = (y[idx::VX], y[idx::VY]);
+    let inv_eps = 1.0 / sp.friction_eps;
+    let (mut fx, mut fy, mut torque, mut shape_term, mut i_rho) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for i in 0..n {
+        let r = shape.rho[i];
+        let rd = shape.rho_dot[i];
+        let f = tanh_force(
+            model.mg,
+            sp.mu_t,
+            sp.mu_n,
+            inv_eps,
+            shape.tangent[i],
+            [vx + rd[0], vy + rd[1]],
+        );
+        fx += f[0];
+        fy += f[1];
+        torque += cross(r, f);
+        shape_term += cross(r, shape.rho0_ddot[i]);
+        i_rho += r[0] * r[0] + r[1] * r[1];
+    }
+    let nm = n as f64 * sp.mass;
+    let inertia = n as f64 * sp.inertia + sp.mass * i_rho;
+    dy[idx::PX] = vx;
+    dy[idx::PY] = vy;
+    dy[idx::PSI] = y[idx::PSI_DOT];
+    dy[idx::VX] = fx / nm;
+    dy[idx::VY] = fy / nm;
+    dy[idx::PSI_DOT] = (torque - sp.mass * shape_term) / inertia;
+}
+
+/// 2-D cross product `a x b` (the z component), m^2/s^2 etc.
+#[inline(always)]
+pub fn cross(a: Vec2, b: Vec2) -> f64 {
+    a[0] * b[1] - a[1] * b[0]
+}
+
+/// Angular momentum about the CoM, `L = I psi_dot + m sum rho_i x rho0_dot_i`
+/// (kg m^2/s), and the rotational inertia `I = N J + m sum |rho_i|^2`, from a
+/// shape computed with `psi_dot = 0`.
+pub fn angular_momentum_parts(model: &Model, shape: &Shape) -> (f64, f64) {
+    let sp = model.spec();
+    let (mut ls, mut i_rho) = (0.0, 0.0);
+    for i in 0..model.n_links() {
+        let r = shape.rho[i];
+        ls += cross(r, shape.rho_dot[i]);
+        i_rho += r[0] * r[0] + r[1] * r[1];
+    }
+    (sp.mass * ls, model.n_links() as f64 * sp.inertia + sp.mass * i_rho)
+}
+
+/// Angular momentum about the CoM of a shape computed with the full heading
+/// rate: `sum_i J theta_dot_i + m rho_i x rho_dot_i`, kg m^2/s.
+pub fn angular_momentum(model: &Model, shape: &Shape) -> f64 {
+    let sp = model.spec();
+    let mut l = 0.0;
+    for i in 0..model.n_links() {
+        l += sp.inertia * shape.theta_dot[i] + sp.mass * cross(shape.rho[i], shape.rho_dot[i]);
+    }
+    l
+}
+
+/// Kinetic energy of the whole body (translation and rotation of every link), J.
+pub fn kinetic_energy(model: &Model, shape: &Shape, v: Vec2) -> f64 {
+    let sp = model.spec();
+    let mut e = 0.0;
+    for i in 0..model.n_links() {
+        let rd = shape.rho_dot[i];
+        let (ux, uy) = (v[0] + rd[0], v[1] + rd[1]);
+        e += 0.5 * sp.mass * (ux * ux + uy * uy) + 0.5 * sp.inertia * shape.theta_dot[i].powi(2);
+    }
+    e
+}
+
+/// Buffers of the implicit velocity step.
+#[derive(Debug, Clone)]
+pub struct ImplicitWorkspace {
+    g: Vec<[f64; 3]>,
+    c: Vec<f64>,
+    beta: Vec<f64>,
+    qp: contact::Workspace,
+    /// Result of the last exact Coulomb solve: true when certified.
+    pub last_exact: bool,
+    /// Number of steps whose Coulomb solve could not be certified exact.
+    pub uncertified: u64,
+}
+
+impl ImplicitWorkspace {
+    /// Buffers for `n` links.
+    pub fn new(n: usize) -> Self {
+        ImplicitWorkspace {
+            g: vec![[0.0; 3]; 2 * n],
+            c: vec![0.0; 2 * n],
+            beta: vec![0.0; 2 * n],
+            qp: contact::Workspace::new(2 * n),
+            last_exact: true,
+            uncertified: 0,
+        }
+    }
+}
+
+/// The per-step implicit (Moreau-type) body velocity update of MODEL.md section 5.
+///
+/// On entry `y` holds the body state at `t_n`, `l_n` the angular momentum at
+/// `t_n`; `shape` must hold the shape at `t_{n+1}` computed with the predicted
+/// heading `psi_n + h psi_dot_n` and `psi_dot = 0` (so `rho_dot` is the shape-only
+/// velocity). Solves for the new body velocity `w = (v, psi_dot)`:
+/// `min 1/2 (w - w*)^T M (w - w*) + h sum_i m g (mu_t phi(t_i . v_i) + mu_n phi(n_i . v_i))`
+/// with `phi = |.|` (exact Coulomb, solved exactly by [`contact`]) or
+/// `phi = eps log cosh(. / eps)` (the `tanh` law, by Newton), then moves the
+/// positions with the new velocity. Exactly conserves linear and angular momentum
+/// without friction, and is stable for every step `h`.
+pub fn implicit_body_step(model: &Model, shape: &Shape, ws: &mut ImplicitWorkspace, y: &mut [f64], l_n: f64, h: f64) {
+    let sp = model.spec();
+    let n = model.n_links();
+    let (ls, inertia) = angular_momentum_parts(model, shape);
+    let nm = n as f64 * sp.mass;
+    let m = [nm, nm, inertia];
+    let w_star = [y[idx::VX], y[idx::VY], (l_n - ls) / inertia];
+    let w_warm = [y[idx::VX], y[idx::VY], y[idx::PSI_DOT]];
+    for i in 0..n {
+        let u = shape.tangent[i];
+        let nv = [-u[1], u[0]];
+        let r = shape.rho[i];
+        let b = shape.rho_dot[i];
+        for (slot, d, mu) in [(2 * i, u, sp.mu_t), (2 * i + 1, nv, sp.mu_n)] {
+            ws.g[slot] = [d[0], d[1], cross(r, d)];
+            ws.c[slot] = d[0] * b[0] + d[1] * b[1];
+            ws.beta[slot] = h * model.mg * mu;
+        }
+    }
+    let w = match sp.friction {
+        FrictionLaw::Coulomb => {
+            let sol = ws.qp.solve(m, w_star, &ws.g, &ws.c, &ws.beta, w_warm);
+            ws.last_exact = sol.exact;
+            if !sol.exact {
+                ws.uncertified += 1;
+            }
+            sol.w
+        }
+        FrictionLaw::Tanh => smooth_velocity_solve(m, w_star, &ws.g, &ws.c, &ws.beta, sp.friction_eps, w_warm),
+    };
+    y[idx::VX] = w[0];
+    y[idx::VY] = w[1];
+    y[idx::PSI_DOT] = w[2];
+    y[idx::PX] += h * w[0];
+    y[idx::PY] += h * w[1];
+    y[idx::PSI] += h * w[2];
+}
+
+/// Newton's method with backtracking on the smooth, strictly convex velocity
+/// problem of the `tanh` law,
+/// `min 1/2 (w - w*)^T M (w - w*) + sum_k beta_k eps log cosh((g_k . w + c_k) / eps)`,
+/// whose optimality condition is the momentum balance with `tanh` friction at the
+/// new velocity.
+pub fn smooth_velocity_solve(
+    m: [f64; 3],
+    w_star: [f64; 3],
+    g: &[[f64; 3]],
+    c: &[f64],
+    beta: &[f64],
+    eps: f64,
+    w0: [f64; 3],
+) -> [f64; 3] {
+    let inv_eps = 1.0 / eps;
+    let phi = |w: &[f64; 3]| -> f64 {
+        let mut v = 0.0;
+        for a in 0..3 {
+            v += 0.5 * m[a] * (w[a] - w_star[a]).powi(2);
+        }
+        for k in 0..g.len() {
+            let z = g[k][0] * w[0] + g[k][1] * w[1] + g[k][2] * w[2] + c[k];
+            v += beta[k] * eps * log_cosh(z * inv_eps);
+        }
+        v
+    };
+    let mut w = if w0.iter().all(|x| x.is_finite()) { w0 } else { w_star };
+    let mut f = phi(&w);
+    for _ in 0..100 {
+        let mut grad = [0.0; 3];
+        let mut hess = [[0.0; 3]; 3];
+        for a in 0..3 {
+            grad[a] = m[a] * (w[a] - w_star[a]);
+            hess[a][a] = m[a];
+        }
+        for k in 0..g.len() {
+            let gk = g[k];
+            let z = gk[0] * w[0] + gk[1] * w[1] + gk[2] * w[2] + c[k];
+            let th = (z * inv_eps).tanh();
+            let curv = beta[k] * inv_eps * (1.0 - th * th);
+            for a in 0..3 {
+                grad[a] += beta[k] * th * gk[a];
+                for b in 0..3 {
+                    hess[a][b] += curv * gk[a] * gk[b];
+                }
+            }
+        }
+        let Some(dw) = solve_spd3(&hess, &grad) else { break };
+        // Converged when the Newton step is at round-off of w: take it, stop.
+        if (0..3).all(|a| dw[a].abs() <= 1e-13 * w[a].abs() + 1e-16) {
+            for a in 0..3 {
+                w[a] -= dw[a];
+            }
+            break;
+        }
+        let decrement = grad[0] * dw[0] + grad[1] * dw[1] + grad[2] * dw[2];
+        if decrement <= 1e-10 * f.abs() {
+            // Inside the quadratic-convergence region the decrease is below the
+            // round-off of phi and a line search cannot see it: full Newton step.
+            for a in 0..3 {
+                w[a] -= dw[a];
+            }
+            f = phi(&w);
+            continue;
+        }
+        let mut step = 1.0;
+        let mut accepted = false;
+        for _ in 0..40 {
+            let trial = [w[0] - step * dw[0], w[1] - step * dw[1], w[2] - step * dw[2]];
+            let ft = phi(&trial);
+            if ft <= f - 0.25 * step * decrement {
+                w = trial;
+                f = ft;
+                accepted = true;
+                break;
+            }
+            step *= 0.5;
+        }
+        if !accepted {
+            // no decrease is measurable any more: w is at round-off of the minimiser
+            break;
+        }
+    }
+    w
+}
+
+/// Solves `A x = b` for a symmetric positive definite 3x3 `A` by Cholesky.
+pub(crate) fn solve_spd3(a: &[[f64; 3]; 3], b: &[f64; 3]) -> Option<[f64; 3]> {
+    // `partial_cmp` so that a NaN pivot also fails
+    let positive = |x: f64| x.partial_cmp(&0.0) == Some(std::cmp::Ordering::Greater);
+    let l00 = a[0][0].sqrt();
+    if !positive(l00) {
+        return None;
+    }
+    let l10 = a[1][0] / l00;
+    let l20 = a[2][0] / l00;
+    let d1 = a[1][1] - l10 * l10;
+    if !positive(d1) {
+        return None;
+    }
+    let l11 = d1.sqrt();
+    let l21 = (a[2][1] - l20 * l10) / l11;
+    let d2 = a[2][2] - l20 * l20 - l21 * l21;
+    if !positive(d2) {
+        return None;
+    }
+    let l22 = d2.sqrt();
+    let y0 = b[0] / l00;
+    let y1 = (b[1] - l10 * y0) / l11;
+    let y2 = (b[2] - l20 * y0 - l21 * y1) / l22;
+    let x2 = y2 / l22;
+    let x1 = (y1 - l21 * x2) / l11;
+    let x0 = (y0 - l10 * x1 - l20 * x2) / l00;
+    Some([x0, x1, x2])
+}

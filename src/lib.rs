@@ -1,0 +1,43 @@
+//! # softsnake
+//!
+//! A fast, accurate simulator of the pressure-operated soft robotic snake of
+//! Luo, Agheli & Onal, "Theoretical Modeling and Experimental Analysis of a
+//! Pressure-Operated Soft Robotic Snake", Soft Robotics 1(2), 2014.
+//!
+//! The physics core is pure Rust (no Python needed to build or test it); the
+//! optional `python` feature adds the pyo3 bindings of the `softsnake` package.
+//!
+//! Stages, one module each: [`params`] (the immutable model), [`geometry`]
+//! (kinematics, Algorithms 1-2), [`friction`], [`actuator`] (valves, pressures,
+//! gaits), [`dynamics`] (Newton-Euler body dynamics, the implicit velocity step),
+//! [`contact`] (the exact Coulomb velocity problem), [`integrators`], and
+//! [`sim`] (stepping one snake, rollouts).
+//!
+//! ```
+//! use softsnake::{rollout, Drive, Model, RolloutOptions, Serpentine, SnakeModel, Solver};
+//!
+//! let model = Model::new(SnakeModel::paper_simulation()).unwrap();
+//! let opts = RolloutOptions { duration: 6.0, dt: 1e-3, solver: Solver::Implicit, record_dt: 0.1 };
+//! let traj = rollout(&model, Drive::Curvature(Serpentine::paper()), &opts).unwrap();
+//! assert_eq!(traj.t.len(), 61);
+//! assert!(traj.com[60][0] > 0.1); // head first, along +x
+//! ```
+
+pub mod actuator;
+pub mod contact;
+pub mod dynamics;
+pub mod error;
+pub mod friction;
+pub mod geometry;
+pub mod integrators;
+pub mod params;
+pub mod sim;
+
+#[cfg(feature = "python")]
+mod python;
+
+pub use actuator::{Serpentine, SquareWaveValves};
+pub use error::{Result, SnakeError};
+pub use integrators::Solver;
+pub use params::{ActuatorParams, FrictionLaw, Model, SegmentVariation, SnakeModel};
+pub use sim::{rollout, Drive, RolloutOptions, Simulator, Trajectory};

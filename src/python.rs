@@ -1,0 +1,658 @@
+//! The thin pyo3 shell: check arguments once, release the GIL, call the core,
+//! convert back. No physics here.
+
+use numpy::{PyArray1, PyArrayMethods};
+use pyo3::create_exception;
+use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyTuple};
+
+use crate::error::SnakeError;
+use crate::params::{FrictionLaw, Model, SnakeModel as Spec};
+use crate::sim::{rollout as core_rollout, Drive, RolloutOptions, Trajectory as CoreTrajectory};
+use crate::{Serpentine as CoreSerpentine, Solver, SquareWaveValves as CoreSquareWave};
+
+create_exception!(
+    _core,
+    SimulationError,
+    PyRuntimeError,
+    "The simulation failed numerically (a non-finite state or a step-size underflow)."
+);
+
+fn to_py(e: SnakeError) -> PyErr {
+    match e {
+        SnakeError::NonFinite { .. } | SnakeError::StepUnderflow { .. } => SimulationError::new_err(e.to_string()),
+        _ => PyValueError::new_err(e.to_string()),
+    }
+}
+
+fn type_name(v: &Bound<'_, PyAny>) -> String {
+    v.get_type()
+        .name()
+        .map(|n| n.to_string())
+        .unwrap_or_else(|_| "?".into())
+}
+
+fn get_f64(key: &str, v: &Bound<'_, PyAny>) -> PyResult<f64> {
+    if v.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(PyTypeError::new_err(format!("{key} must be a number, got bool")));
+    }
+    v.extract::<f64>()
+        .map_err(|_| PyTypeError::new_err(format!("{key} must be a number, got {}", type_name(v))))
+}
+
+fn get_list(key: &str, v: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+    if v.is_none() {
+        return Ok(Vec::new());
+    }
+    if v.is_instance_of::<pyo3::types::PyString>() {
+        return Err(PyTypeError::new_err(format!(
+            "{key} must be a sequence of numbers, got str"
+        )));
+    }
+    // numpy arrays and any sequence of numbers
+    let seq: Vec<Bound<'_, PyAny>> = v
+        .try_iter()
+        .map_err(|_| PyTypeError::new_err(format!("{key} must be a sequence of numbers, got {}", type_name(v))))?
+        .collect::<PyResult<_>>()?;
+    seq.iter()
+        .enumerate()
+        .map(|(i, x)| get_f64(&format!("{key}[{i}]"), x))
+        .collect()
+}
+
+/// Sets one field of a specification from a Python keyword argument.
+fn set_field(spec: &mut Spec, key: &str, v: &Bound<'_, PyAny>) -> PyResult<()> {
+    match key {
+        "n_links" => {
+            if v.is_instance_of::<pyo3::types::PyBool>() {
+                return Err(PyTypeError::new_err("n_links must be an int, got bool"));
+            }
+            let n: i64 = v
+                .extract()
+                .map_err(|_| PyTypeError::new_err(format!("n_links must be an int, got {}", type_name(v))))?;
+            if !(2..=64).contains(&n) {
+                return Err(PyValueError::new_err(format!(
+                    "invalid value for `n_links`: {n} (allowed: an integer in [2, 64])"
+                )));
+            }
+            spec.n_links = n as usize;
+        }
+        "l1" => spec.l1 = get_f64(key, v)?,
+        "l2" => spec.l2 = get_f64(key, v)?,
+        "mass" => spec.mass = get_f64(key, v)?,
+        "inertia" => spec.inertia = get_f64(key, v)?,
+        "gravity" => spec.gravity = get_f64(key, v)?,
+        "mu_t" => spec.mu_t = get_f64(key, v)?,
+        "mu_n" => spec.mu_n = get_f64(key, v)?,
+        "friction" => {
+            let s: String = v
+                .extract()
+                .map_err(|_| PyTypeError::new_err(format!("friction must be a str, got {}", type_name(v))))?;
+            spec.friction = FrictionLaw::parse(&s).map_err(to_py)?;
+        }
+        "friction_eps" => spec.friction_eps = get_f64(key, v)?,
+        "tau1" => spec.actuator.tau1 = get_f64(key, v)?,
+        "tau2" => spec.actuator.tau2 = get_f64(key, v)?,
+        "kappa_max" => spec.actuator.kappa_max = get_f64(key, v)?,
+        "p_sat" => spec.actuator.p_sat = get_f64(key, v)?,
+        "p_max" => spec.actuator.p_max = get_f64(key, v)?,
+        "segment_gain" => spec.segments.gain = get_list(key, v)?,
+        "segment_offset" => spec.segments.offset = get_list(key, v)?,
+        "segment_tau1_scale" => spec.segments.tau1_scale = get_list(key, v)?,
+        "segment_tau2_scale" => spec.segments.tau2_scale = get_list(key, v)?,
+        "segment_asymmetry" => spec.segments.asymmetry = get_list(key, v)?,
+        other => {
+            return Err(PyTypeError::new_err(format!(
+                "SnakeModel got an unexpected keyword argument '{other}' (fields: {})",
+                FIELDS.join(", ")
+            )))
+        }
+    }
+    Ok(())
+}
+
+const FIELDS: [&str; 20] = [
+    "n_links",
+    "l1",
+    "l2",
+    "mass",
+    "inertia",
+    "gravity",
+    "mu_t",
+    "mu_n",
+    "friction",
+    "friction_eps",
+    "tau1",
+    "tau2",
+    "kappa_max",
+    "p_sat",
+    "p_max",
+    "segment_gain",
+    "segment_offset",
+    "segment_tau1_scale",
+    "segment_tau2_scale",
+    "segment_asymmetry",
+];
+
+/// The parameters of one snake (immutable; `replace` returns a changed copy).
+///
+/// Keyword arguments (SI units, pressures in psi): n_links (2-64), l1 (half link
+/// length, m; 0 = simplified model), l2 (segment arc length, m), mass (per link,
+/// kg), inertia (per link, kg m^2; default m (2 l1 + l2)^2 / 12), gravity (m/s^2),
+/// mu_t, mu_n (friction factors), friction ("tanh" or "coulomb"), friction_eps
+/// (m/s), tau1, tau2 (actuator time constants, s), kappa_max (1/m), p_sat, p_max
+/// (psi), segment_gain, segment_offset (1/m), segment_tau1_scale,
+/// segment_tau2_scale, segment_asymmetry (per-segment lists of N-1 values).
+/// Unset fields take the `paper_simulation()` values.
+#[pyclass(module = "softsnake._core", frozen, eq)]
+#[derive(Clone, PartialEq)]
+pub struct SnakeModel {
+    spec: Spec,
+    model: Model,
+}
+
+impl PartialEq for Model {
+    fn eq(&self, other: &Self) -> bool {
+        self.spec() == other.spec()
+    }
+}
+
+impl SnakeModel {
+    fn from_spec(spec: Spec) -> PyResult<Self> {
+        let model = Model::new(spec.clone()).map_err(to_py)?;
+        Ok(SnakeModel { spec, model })
+    }
+
+    fn with_kwargs(mut spec: Spec, kwargs: Option<&Bound<'_, PyDict>>, default_inertia: bool) -> PyResult<Self> {
+        let mut inertia_given = false;
+        if let Some(kw) = kwargs {
+            for (k, v) in kw.iter() {
+                let key: String = k.extract()?;
+                inertia_given |= key == "inertia";
+                set_field(&mut spec, &key, &v)?;
+            }
+        }
+        if default_inertia && !inertia_given {
+            let pitch = 2.0 * spec.l1 + spec.l2;
+            spec.inertia = spec.mass * pitch * pitch / 12.0;
+        }
+        Self::from_spec(spec)
+    }
+}
+
+#[pymethods]
+impl SnakeModel {
+    #[new]
+    #[pyo3(signature = (**kwargs))]
+    fn new(kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        Self::with_kwargs(Spec::paper_simulation(), kwargs, true)
+    }
+
+    /// The paper's simulation parameters (Figs. 6-7).
+    #[staticmethod]
+    fn paper_simulation() -> PyResult<Self> {
+        Self::from_spec(Spec::paper_simulation())
+    }
+
+    /// The prototype of Table 2 (a 0.24 m body).
+    #[staticmethod]
+    fn paper_robot() -> PyResult<Self> {
+        Self::from_spec(Spec::paper_robot())
+    }
+
+    /// A copy with the given fields changed.
+    #[pyo3(signature = (**kwargs))]
+    fn replace(&self, kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {
+        Self::with_kwargs(self.spec.clone(), kwargs, false)
+    }
+
+    /// Parses a TOML document.
+    #[staticmethod]
+    fn from_toml(s: &str) -> PyResult<Self> {
+        Self::from_spec(Spec::from_toml(s).map_err(to_py)?)
+    }
+
+    /// The model as TOML.
+    fn to_toml(&self) -> String {
+        self.spec.to_toml()
+    }
+
+    /// Parses a JSON document.
+    #[staticmethod]
+    fn from_json(s: &str) -> PyResult<Self> {
+        Self::from_spec(Spec::from_json(s).map_err(to_py)?)
+    }
+
+    /// The model as JSON.
+    fn to_json(&self) -> String {
+        self.spec.to_json()
+    }
+
+    /// The fields as a dict of keyword arguments (`SnakeModel(**m.to_dict())`
+    /// rebuilds the model).
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let d = PyDict::new(py);
+        let s = &self.spec;
+        d.set_item("n_links", s.n_links)?;
+        d.set_item("l1", s.l1)?;
+        d.set_item("l2", s.l2)?;
+        d.set_item("mass", s.mass)?;
+        d.set_item("inertia", s.inertia)?;
+        d.set_item("gravity", s.gravity)?;
+        d.set_item("mu_t", s.mu_t)?;
+        d.set_item("mu_n", s.mu_n)?;
+        d.set_item("friction", s.friction.name())?;
+        d.set_item("friction_eps", s.friction_eps)?;
+        d.set_item("tau1", s.actuator.tau1)?;
+        d.set_item("tau2", s.actuator.tau2)?;
+        d.set_item("kappa_max", s.actuator.kappa_max)?;
+        d.set_item("p_sat", s.actuator.p_sat)?;
+        d.set_item("p_max", s.actuator.p_max)?;
+        d.set_item("segment_gain", s.segments.gain.clone())?;
+        d.set_item("segment_offset", s.segments.offset.clone())?;
+        d.set_item("segment_tau1_scale", s.segments.tau1_scale.clone())?;
+        d.set_item("segment_tau2_scale", s.segments.tau2_scale.clone())?;
+        d.set_item("segment_asymmetry", s.segments.asymmetry.clone())?;
+        Ok(d)
+    }
+
+    #[getter]
+    fn n_links(&self) -> usize {
+        self.spec.n_links
+    }
+    #[getter]
+    fn l1(&self) -> f64 {
+        self.spec.l1
+    }
+    #[getter]
+    fn l2(&self) -> f64 {
+        self.spec.l2
+    }
+    #[getter]
+    fn mass(&self) -> f64 {
+        self.spec.mass
+    }
+    #[getter]
+    fn inertia(&self) -> f64 {
+        self.spec.inertia
+    }
+    #[getter]
+    fn gravity(&self) -> f64 {
+        self.spec.gravity
+    }
+    #[getter]
+    fn mu_t(&self) -> f64 {
+        self.spec.mu_t
+    }
+    #[getter]
+    fn mu_n(&self) -> f64 {
+        self.spec.mu_n
+    }
+    #[getter]
+    fn friction(&self) -> &'static str {
+        self.spec.friction.name()
+    }
+    #[getter]
+    fn friction_eps(&self) -> f64 {
+        self.spec.friction_eps
+    }
+    /// Body length 2 l1 N + l2 (N - 1), m.
+    #[getter]
+    fn body_length(&self) -> f64 {
+        self.spec.body_length()
+    }
+
+    fn __repr__(&self) -> String {
+        let s = &self.spec;
+        format!(
+            "SnakeModel(n_links={}, l1={}, l2={}, mass={}, inertia={:e}, mu_t={}, mu_n={}, friction='{}', friction_eps={})",
+            s.n_links,
+            s.l1,
+            s.l2,
+            s.mass,
+            s.inertia,
+            s.mu_t,
+            s.mu_n,
+            s.friction.name(),
+            s.friction_eps
+        )
+    }
+
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let py = slf.py();
+        let ctor = py.get_type::<SnakeModel>().getattr("from_json")?;
+        let args = PyTuple::new(py, [slf.get().spec.to_json()])?;
+        Ok((ctor, args))
+    }
+}
+
+/// A bias/phase/scale argument: None, one number for every segment, or a list.
+#[derive(Clone, Debug, PartialEq)]
+enum PerSegment {
+    None,
+    Scalar(f64),
+    List(Vec<f64>),
+}
+
+impl PerSegment {
+    fn parse(key: &str, v: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        match v {
+            None => Ok(PerSegment::None),
+            Some(v) if v.is_none() => Ok(PerSegment::None),
+            Some(v) if v.is_instance_of::<pyo3::types::PyFloat>() || v.is_instance_of::<pyo3::types::PyInt>() => {
+                Ok(PerSegment::Scalar(get_f64(key, v)?))
+            }
+            Some(v) => Ok(PerSegment::List(get_list(key, v)?)),
+        }
+    }
+    fn expand(&self, n_seg: usize) -> Vec<f64> {
+        match self {
+            PerSegment::None => Vec::new(),
+            PerSegment::Scalar(x) => vec![*x; n_seg],
+            PerSegment::List(v) => v.clone(),
+        }
+    }
+    fn to_object<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        Ok(match self {
+            PerSegment::None => py.None().into_bound(py),
+            PerSegment::Scalar(x) => x.into_pyobject(py)?.into_any(),
+            PerSegment::List(v) => v.clone().into_pyobject(py)?.into_any(),
+        })
+    }
+}
+
+/// The prescribed-curvature serpentine gait (paper Eq. 21):
+/// kappa_j(t) = bias_j + amplitude * amplitude_scale_j * sin(omega t - j delta + phase_j),
+/// j = 0 .. N-2 from the head; amplitude in 1/m, omega in rad/s, delta (default
+/// 2 pi / N) and phase in rad. bias, amplitude_scale and phase take one number or
+/// a list of N-1.
+#[pyclass(module = "softsnake._core", frozen)]
+#[derive(Clone)]
+pub struct Serpentine {
+    amplitude: f64,
+    omega: f64,
+    delta: Option<f64>,
+    bias: PerSegment,
+    amplitude_scale: PerSegment,
+    phase: PerSegment,
+}
+
+#[pymethods]
+impl Serpentine {
+    #[new]
+    #[pyo3(signature = (amplitude=21.0, omega=2.0*std::f64::consts::PI/3.0, *, delta=None, bias=None, amplitude_scale=None, phase=None))]
+    fn new(
+        amplitude: f64,
+        omega: f64,
+        delta: Option<f64>,
+        bias: Option<&Bound<'_, PyAny>>,
+        amplitude_scale: Option<&Bound<'_, PyAny>>,
+        phase: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        for (k, v) in [
+            ("amplitude", amplitude),
+            ("omega", omega),
+            ("delta", delta.unwrap_or(0.0)),
+        ] {
+            if !v.is_finite() {
+                return Err(PyValueError::new_err(format!(
+                    "invalid value for `{k}`: {v} (allowed: a finite number)"
+                )));
+            }
+        }
+        Ok(Serpentine {
+            amplitude,
+            omega,
+            delta,
+            bias: PerSegment::parse("bias", bias)?,
+            amplitude_scale: PerSegment::parse("amplitude_scale", amplitude_scale)?,
+            phase: PerSegment::parse("phase", phase)?,
+        })
+    }
+    #[getter]
+    fn amplitude(&self) -> f64 {
+        self.amplitude
+    }
+    #[getter]
+    fn omega(&self) -> f64 {
+        self.omega
+    }
+    #[getter]
+    fn delta(&self) -> Option<f64> {
+        self.delta
+    }
+    #[getter]
+    fn bias<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        self.bias.to_object(py)
+    }
+    #[getter]
+    fn amplitude_scale<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        self.amplitude_scale.to_object(py)
+    }
+    #[getter]
+    fn phase<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        self.phase.to_object(py)
+    }
+    fn __repr__(&self) -> String {
+        format!(
+            "Serpentine(amplitude={}, omega={}, delta={:?})",
+            self.amplitude, self.omega, self.delta
+        )
+    }
+}
+
+impl Serpentine {
+    fn to_core(&self, n_seg: usize) -> CoreSerpentine {
+        CoreSerpentine {
+            amplitude: self.amplitude,
+            omega: self.omega,
+            delta: self.delta,
+            bias: self.bias.expand(n_seg),
+            amplitude_scale: self.amplitude_scale.expand(n_seg),
+            phase: self.phase.expand(n_seg),
+        }
+    }
+}
+
+/// The open-loop square-wave valve gait (the gait of the paper's Fig. 17 sweep):
+/// segment j's right valve is open while sin(2 pi frequency t - j delta + phase_j)
+/// > 0 and its left valve while it is < 0; frequency in Hz, supply pressure in psi.
+#[pyclass(module = "softsnake._core", frozen)]
+#[derive(Clone)]
+pub struct SquareWaveValves {
+    frequency: f64,
+    pressure: f64,
+    delta: Option<f64>,
+    phase: PerSegment,
+}
+
+#[pymethods]
+impl SquareWaveValves {
+    #[new]
+    #[pyo3(signature = (frequency=1.0/3.0, pressure=3.75, *, delta=None, phase=None))]
+    fn new(frequency: f64, pressure: f64, delta: Option<f64>, phase: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        if !(frequency.is_finite() && frequency > 0.0) {
+            return Err(PyValueError::new_err(format!(
+                "invalid value for `frequency`: {frequency} (allowed: a finite number > 0, Hz)"
+            )));
+        }
+        if !(pressure.is_finite() && pressure >= 0.0) {
+            return Err(PyValueError::new_err(format!(
+                "invalid value for `pressure`: {pressure} (allowed: a finite number >= 0, psi)"
+            )));
+        }
+        Ok(SquareWaveValves {
+            frequency,
+            pressure,
+            delta,
+            phase: PerSegment::parse("phase", phase)?,
+        })
+    }
+    #[getter]
+    fn frequency(&self) -> f64 {
+        self.frequency
+    }
+    #[getter]
+    fn pressure(&self) -> f64 {
+        self.pressure
+    }
+    #[getter]
+    fn delta(&self) -> Option<f64> {
+        self.delta
+    }
+    fn __repr__(&self) -> String {
+        format!(
+            "SquareWaveValves(frequency={}, pressure={})",
+            self.frequency, self.pressure
+        )
+    }
+}
+
+/// A recorded rollout: numpy arrays of T records.
+#[pyclass(module = "softsnake._core", frozen)]
+pub struct Trajectory {
+    /// Record times, s, shape (T,).
+    #[pyo3(get)]
+    t: Py<PyAny>,
+    /// CoM, m, shape (T, 2).
+    #[pyo3(get)]
+    com: Py<PyAny>,
+    /// CoM velocity, m/s, shape (T, 2).
+    #[pyo3(get)]
+    com_vel: Py<PyAny>,
+    /// Heading (mean link angle, unwrapped), rad, shape (T,).
+    #[pyo3(get)]
+    heading: Py<PyAny>,
+    /// Heading rate, rad/s, shape (T,).
+    #[pyo3(get)]
+    heading_rate: Py<PyAny>,
+    /// Link angles, rad, shape (T, N).
+    #[pyo3(get)]
+    theta: Py<PyAny>,
+    /// Segment curvatures, 1/m, shape (T, N-1).
+    #[pyo3(get)]
+    kappa: Py<PyAny>,
+    /// Link centres, m, shape (T, N, 2).
+    #[pyo3(get)]
+    links: Py<PyAny>,
+    /// Kinetic energy of the body, J, shape (T,).
+    #[pyo3(get)]
+    kinetic_energy: Py<PyAny>,
+    /// Steps taken by the solver.
+    #[pyo3(get)]
+    steps: u64,
+    /// Right-hand-side evaluations (explicit solvers).
+    #[pyo3(get)]
+    rhs_evals: u64,
+}
+
+#[pymethods]
+impl Trajectory {
+    fn __len__(&self, py: Python<'_>) -> PyResult<usize> {
+        self.t.bind(py).len()
+    }
+    fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
+        Ok(format!(
+            "Trajectory(T={}, steps={})",
+            self.t.bind(py).len()?,
+            self.steps
+        ))
+    }
+}
+
+fn arr<'py>(py: Python<'py>, v: Vec<f64>, shape: &[usize]) -> PyResult<Py<PyAny>> {
+    let a = PyArray1::from_vec(py, v);
+    Ok(match shape.len() {
+        1 => a.into_any().unbind(),
+        2 => a.reshape([shape[0], shape[1]])?.into_any().unbind(),
+        _ => a.reshape([shape[0], shape[1], shape[2]])?.into_any().unbind(),
+    })
+}
+
+fn traj_to_py(py: Python<'_>, tr: CoreTrajectory) -> PyResult<Trajectory> {
+    let n = tr.n_links;
+    let t_len = tr.t.len();
+    let flat2 = |v: Vec<[f64; 2]>| v.into_iter().flatten().collect::<Vec<f64>>();
+    Ok(Trajectory {
+        t: arr(py, tr.t, &[t_len])?,
+        com: arr(py, flat2(tr.com), &[t_len, 2])?,
+        com_vel: arr(py, flat2(tr.com_vel), &[t_len, 2])?,
+        heading: arr(py, tr.heading, &[t_len])?,
+        heading_rate: arr(py, tr.heading_rate, &[t_len])?,
+        theta: arr(py, tr.theta, &[t_len, n])?,
+        kappa: arr(py, tr.kappa, &[t_len, n - 1])?,
+        links: arr(py, flat2(tr.links), &[t_len, n, 2])?,
+        kinetic_energy: arr(py, tr.kinetic_energy, &[t_len])?,
+        steps: tr.steps,
+        rhs_evals: tr.rhs_evals,
+    })
+}
+
+/// Simulates one snake from rest (the gait's shape at t = 0, CoM at the origin,
+/// heading 0, zero CoM velocity and heading rate) and records it every
+/// `record_dt` seconds.
+///
+/// gait: a `Serpentine` (prescribed curvatures) or `SquareWaveValves` (valves
+/// through the actuator dynamics). solver: "euler", "rk4", "dopri5" (adaptive;
+/// `dt` is its largest step, with `rtol`, `atol`) or "implicit" (stable at any
+/// step; required by friction="coulomb"). The GIL is released while it runs.
+#[pyfunction]
+#[pyo3(signature = (model, gait, duration, dt=1e-3, solver="rk4", record_dt=None, rtol=1e-6, atol=1e-9))]
+#[allow(clippy::too_many_arguments)]
+fn rollout(
+    py: Python<'_>,
+    model: &Bound<'_, PyAny>,
+    gait: &Bound<'_, PyAny>,
+    duration: f64,
+    dt: f64,
+    solver: &str,
+    record_dt: Option<f64>,
+    rtol: f64,
+    atol: f64,
+) -> PyResult<Trajectory> {
+    let model: PyRef<'_, SnakeModel> = model
+        .extract()
+        .map_err(|_| PyTypeError::new_err(format!("model must be a SnakeModel, got {}", type_name(model))))?;
+    let n_seg = model.spec.n_links - 1;
+    let drive = if let Ok(g) = gait.extract::<PyRef<'_, Serpentine>>() {
+        Drive::Curvature(g.to_core(n_seg))
+    } else if let Ok(g) = gait.extract::<PyRef<'_, SquareWaveValves>>() {
+        Drive::SquareWave(CoreSquareWave {
+            frequency: g.frequency,
+            pressure: g.pressure,
+            delta: g.delta,
+            phase: g.phase.expand(n_seg),
+        })
+    } else {
+        return Err(PyTypeError::new_err(format!(
+            "gait must be a Serpentine or a SquareWaveValves, got {}",
+            type_name(gait)
+        )));
+    };
+    let solver = Solver::parse(solver, rtol, atol).map_err(to_py)?;
+    let opts = RolloutOptions {
+        duration,
+        dt,
+        solver,
+        record_dt: record_dt.unwrap_or(dt.max(1e-2)),
+    };
+    crate::sim::validate_options(&opts).map_err(to_py)?;
+    let core_model = model.model.clone();
+    let tr = py
+        .detach(move || core_rollout(&core_model, drive, &opts))
+        .map_err(to_py)?;
+    traj_to_py(py, tr)
+}
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<SnakeModel>()?;
+    m.add_class::<Serpentine>()?;
+    m.add_class::<SquareWaveValves>()?;
+    m.add_class::<Trajectory>()?;
+    m.add_function(wrap_pyfunction!(rollout, m)?)?;
+    m.add("SimulationError", m.py().get_type::<SimulationError>())?;
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    Ok(())
+}

@@ -1,0 +1,462 @@
+//! One snake in time: the mutable state, its preallocated workspace, the drive
+//! (a prescribed gait or valves), and the stepping loop for every solver.
+//! [`rollout`] records a trajectory.
+
+use crate::actuator::{actuator_rates, actuator_step_exponential, Serpentine, SquareWaveValves, ACT_STATE_PER_SEGMENT};
+use crate::dynamics::{
+    angular_momentum, angular_momentum_parts, body_rhs, idx, implicit_body_step, kinetic_energy, ImplicitWorkspace,
+};
+use crate::error::{check_positive, check_range, Result, SnakeError};
+use crate::geometry::{Shape, Vec2};
+use crate::integrators::{dopri5_integrate, euler_step, rk4_step, OdeBuffers, Solver};
+use crate::params::{FrictionLaw, Model};
+
+/// What moves the segments.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Drive {
+    /// Prescribed curvatures (Eq. 21): no actuator state.
+    Curvature(Serpentine),
+    /// Open-loop square-wave valve gait through the actuator dynamics (Eq. 22).
+    SquareWave(SquareWaveValves),
+    /// Valves held at the states set with [`Simulator::set_valves`], supply
+    /// pressure in psi (a controller changes them between calls to `advance`).
+    HeldValves {
+        /// Supply pressure, psi.
+        pressure: f64,
+    },
+}
+
+impl Drive {
+    fn has_actuators(&self) -> bool {
+        !matches!(self, Drive::Curvature(_))
+    }
+    fn validate(&self, model: &Model) -> Result<()> {
+        match self {
+            Drive::Curvature(g) => g.validate(model),
+            Drive::SquareWave(g) => g.validate(model),
+            Drive::HeldValves { pressure } => check_range("pressure", *pressure, 0.0, model.spec().actuator.p_max),
+        }
+    }
+}
+
+/// Evaluates the right-hand side; kept apart from the ODE buffers so the
+/// integrators can borrow both.
+#[derive(Debug, Clone)]
+struct Rhs {
+    shape: Shape,
+    k: Vec<f64>,
+    kd: Vec<f64>,
+    kdd: Vec<f64>,
+    valves: Vec<f64>,
+    pressure: f64,
+}
+
+impl Rhs {
+    #[inline]
+    fn jets(&mut self, model: &Model, drive: &Drive, t: f64, y: &[f64], dy: &mut [f64]) {
+        match drive {
+            Drive::Curvature(g) => g.eval(model.n_links(), t, &mut self.k, &mut self.kd, &mut self.kdd),
+            _ => actuator_rates(
+                model,
+                &y[idx::BODY..],
+                &self.valves,
+                self.pressure,
+                &mut dy[idx::BODY..],
+                &mut self.k,
+                &mut self.kd,
+                &mut self.kdd,
+            ),
+        }
+    }
+
+    #[inline]
+    fn eval(&mut self, model: &Model, drive: &Drive, t: f64, y: &[f64], dy: &mut [f64]) {
+        self.jets(model, drive, t, y, dy);
+        body_rhs(model, &mut self.shape, &self.k, &self.kd, &self.kdd, y, dy);
+    }
+}
+
+/// One simulated snake.
+#[derive(Debug, Clone)]
+pub struct Simulator<'m> {
+    model: &'m Model,
+    drive: Drive,
+    solver: Solver,
+    /// Time, s.
+    t: f64,
+    /// State: `[px, py, psi, vx, vy, psi_dot]` then `[p_left, p_right, kappa]` per
+    /// segment when the drive has actuators (see [`idx`]).
+    y: Vec<f64>,
+    rhs: Rhs,
+    ode: OdeBuffers,
+    implicit: ImplicitWorkspace,
+    dscratch: Vec<f64>,
+    steps: u64,
+}
+
+impl<'m> Simulator<'m> {
+    /// A snake at rest in the gait's shape at t = 0: CoM at the origin, heading 0,
+    /// CoM velocity 0, heading rate 0. Valve drives start vented, each segment at
+    /// its zero-pressure curvature (its offset).
+    pub fn new(model: &'m Model, drive: Drive, solver: Solver) -> Result<Self> {
+        drive.validate(model)?;
+        if solver.is_explicit() && model.spec().friction == FrictionLaw::Coulomb {
+            return Err(SnakeError::Unsupported(format!(
+                "friction = \"coulomb\" is the set-valued law: the explicit solver \"{}\" would chatter at every \
+                 stick-slip transition; use solver = \"implicit\", or friction = \"tanh\" with friction_eps",
+                solver.name()
+            )));
+        }
+        let n = model.n_links();
+        let n_seg = n - 1;
+        let dim = idx::BODY
+            + if drive.has_actuators() {
+                ACT_STATE_PER_SEGMENT * n_seg
+            } else {
+                0
+            };
+        let mut y = vec![0.0; dim];
+        if drive.has_actuators() {
+            for j in 0..n_seg {
+                y[idx::BODY + 3 * j + 2] = model.seg_offset[j];
+            }
+        }
+        let pressure = match &drive {
+            Drive::SquareWave(g) => g.pressure,
+            Drive::HeldValves { pressure } => *pressure,
+            Drive::Curvature(_) => 0.0,
+        };
+        Ok(Simulator {
+            model,
+            drive,
+            solver,
+            t: 0.0,
+            y,
+            rhs: Rhs {
+                shape: Shape::new(n),
+                k: vec![0.0; n_seg],
+                kd: vec![0.0; n_seg],
+                kdd: vec![0.0; n_seg],
+                valves: vec![0.0; 2 * n_seg],
+                pressure,
+            },
+            ode: OdeBuffers::new(dim),
+            implicit: ImplicitWorkspace::new(n),
+            dscratch: vec![0.0; dim],
+            steps: 0,
+        })
+    }
+
+    /// Time, s.
+    pub fn t(&self) -> f64 {
+        self.t
+    }
+    /// The state vector (see [`Simulator::new`] for its layout).
+    pub fn state(&self) -> &[f64] {
+        &self.y
+    }
+    /// The model.
+    pub fn model(&self) -> &Model {
+        self.model
+    }
+    /// Steps taken so far (accepted steps for dopri5).
+    pub fn steps(&self) -> u64 {
+        self.steps + self.ode.accepted
+    }
+    /// Right-hand-side evaluations so far (explicit solvers).
+    pub fn rhs_evals(&self) -> u64 {
+        self.ode.evals
+    }
+    /// Steps whose exact Coulomb solve could not be certified (should be 0).
+    pub fn uncertified_contact_steps(&self) -> u64 {
+        self.implicit.uncertified
+    }
+
+    /// Sets the 2(N-1) valve states for a [`Drive::HeldValves`] snake (0 closed,
+    /// 1 open; chamber `2 j` is segment j's left chamber, `2 j + 1` its right).
+    pub fn set_valves(&mut self, valves: &[f64]) -> Result<()> {
+        if valves.len() != self.rhs.valves.len() {
+            return Err(SnakeError::invalid(
+                "valves",
+                format!("{} values", valves.len()),
+                format!("2 (n_links - 1) = {} values", self.rhs.valves.len()),
+            ));
+        }
+        for (i, &v) in valves.iter().enumerate() {
+            check_range(&format!("valves[{i}]"), v, 0.0, 1.0)?;
+        }
+        self.rhs.valves.copy_from_slice(valves);
+        self.ode.invalidate();
+        Ok(())
+    }
+
+    /// Integrates to `t_end` with steps of at most `h_max` (s), never stepping
+    /// across a valve switch of the square-wave gait. Fixed-step solvers split each
+    /// smooth stretch into equal steps.
+    pub fn advance(&mut self, t_end: f64, h_max: f64) -> Result<()> {
+        check_positive("dt", h_max)?;
+        while self.t < t_end - 1e-12 * (1.0 + t_end.abs()) {
+            let stretch_end = match &self.drive {
+                Drive::SquareWave(g) => g.next_switch(self.model.n_links(), self.t).min(t_end),
+                _ => t_end,
+            };
+            if let Drive::SquareWave(g) = &self.drive {
+                g.valves_at(self.model.n_links(), 0.5 * (self.t + stretch_end), &mut self.rhs.valves);
+                self.ode.invalidate();
+            }
+            self.advance_smooth(stretch_end, h_max)?;
+        }
+        self.t = t_end;
+        Ok(())
+    }
+
+    fn advance_smooth(&mut self, t_end: f64, h_max: f64) -> Result<()> {
+        let span = t_end - self.t;
+        if span <= 0.0 {
+            self.t = t_end;
+            return Ok(());
+        }
+        let model = self.model;
+        let drive = &self.drive;
+        let rhs = &mut self.rhs;
+        if let Solver::Dopri5 { rtol, atol } = self.solver {
+            let mut f = |t: f64, y: &[f64], dy: &mut [f64]| rhs.eval(model, drive, t, y, dy);
+            dopri5_integrate(&mut f, &mut self.ode, self.t, t_end, &mut self.y, h_max, rtol, atol)?;
+            self.t = t_end;
+            return self.check_finite();
+        }
+        let n_steps = ((span / h_max) * (1.0 - 1e-12)).ceil().max(1.0) as u64;
+        let h = span / n_steps as f64;
+        let t0 = self.t;
+        for s in 0..n_steps {
+            let t = t0 + s as f64 * h;
+            let mut f = |t: f64, y: &[f64], dy: &mut [f64]| rhs.eval(model, drive, t, y, dy);
+            match self.solver {
+                Solver::Euler => euler_step(&mut f, &mut self.ode, t, &mut self.y, h),
+                Solver::Rk4 => rk4_step(&mut f, &mut self.ode, t, &mut self.y, h),
+                _ => implicit_step(
+                    model,
+                    drive,
+                    rhs,
+                    &mut self.implicit,
+                    &mut self.dscratch,
+                    t,
+                    &mut self.y,
+                    h,
+                ),
+            }
+            self.steps += 1;
+            self.t = if s + 1 == n_steps {
+                t_end
+            } else {
+                t0 + (s + 1) as f64 * h
+            };
+            if !self.y.iter().all(|v| v.is_finite()) {
+                return Err(SnakeError::NonFinite {
+                    t: self.t,
+                    step: self.steps,
+                });
+            }
+        }
+        Ok(())
+    }
+
+    fn check_finite(&self) -> Result<()> {
+        if self.y.iter().all(|v| v.is_finite()) {
+            Ok(())
+        } else {
+            Err(SnakeError::NonFinite {
+                t: self.t,
+                step: self.steps(),
+            })
+        }
+    }
+
+    /// Current curvatures (1/m), their rates, and the shape (link angles, centres
+    /// relative to the CoM, their velocities) into the internal buffers; returns
+    /// them for reading.
+    pub fn observe(&mut self) -> Observation<'_> {
+        let model = self.model;
+        let sp = model.spec();
+        self.rhs.jets(model, &self.drive, self.t, &self.y, &mut self.dscratch);
+        self.rhs.shape.compute(
+            sp.l1,
+            sp.l2,
+            self.y[idx::PSI],
+            self.y[idx::PSI_DOT],
+            &self.rhs.k,
+            &self.rhs.kd,
+            &self.rhs.kdd,
+            false,
+        );
+        Observation {
+            com: [self.y[idx::PX], self.y[idx::PY]],
+            com_vel: [self.y[idx::VX], self.y[idx::VY]],
+            heading: self.y[idx::PSI],
+            heading_rate: self.y[idx::PSI_DOT],
+            kappa: &self.rhs.k,
+            kappa_dot: &self.rhs.kd,
+            shape: &self.rhs.shape,
+            kinetic_energy: kinetic_energy(model, &self.rhs.shape, [self.y[idx::VX], self.y[idx::VY]]),
+            angular_momentum: angular_momentum(model, &self.rhs.shape),
+        }
+    }
+}
+
+/// A read-only view of the snake at the current time.
+#[derive(Debug)]
+pub struct Observation<'a> {
+    /// CoM, m.
+    pub com: Vec2,
+    /// CoM velocity, m/s.
+    pub com_vel: Vec2,
+    /// Heading (mean link angle, unwrapped), rad.
+    pub heading: f64,
+    /// Heading rate, rad/s.
+    pub heading_rate: f64,
+    /// Segment curvatures, 1/m.
+    pub kappa: &'a [f64],
+    /// Segment curvature rates, 1/(m s).
+    pub kappa_dot: &'a [f64],
+    /// Link angles and centres relative to the CoM.
+    pub shape: &'a Shape,
+    /// Kinetic energy of the body, J.
+    pub kinetic_energy: f64,
+    /// Angular momentum about the CoM, `sum_i J theta_dot_i + m rho_i x rho_dot_i`, kg m^2/s.
+    pub angular_momentum: f64,
+}
+
+/// One implicit step (MODEL.md section 5) of size `h` from `t`.
+#[allow(clippy::too_many_arguments)]
+fn implicit_step(
+    model: &Model,
+    drive: &Drive,
+    rhs: &mut Rhs,
+    ws: &mut ImplicitWorkspace,
+    scratch: &mut [f64],
+    t: f64,
+    y: &mut [f64],
+    h: f64,
+) {
+    let sp = model.spec();
+    // angular momentum at t_n (rotation invariant: psi_n is fine)
+    rhs.jets(model, drive, t, y, scratch);
+    rhs.shape
+        .compute(sp.l1, sp.l2, y[idx::PSI], 0.0, &rhs.k, &rhs.kd, &rhs.kdd, false);
+    let (ls, inertia) = angular_momentum_parts(model, &rhs.shape);
+    let l_n = inertia * y[idx::PSI_DOT] + ls;
+    // actuators to t_{n+1} (stable exponential step), then the shape there
+    if drive.has_actuators() {
+        actuator_step_exponential(model, &mut y[idx::BODY..], &rhs.valves, rhs.pressure, h);
+    }
+    rhs.jets(model, drive, t + h, y, scratch);
+    let psi_pred = y[idx::PSI] + h * y[idx::PSI_DOT];
+    rhs.shape
+        .compute(sp.l1, sp.l2, psi_pred, 0.0, &rhs.k, &rhs.kd, &rhs.kdd, false);
+    implicit_body_step(model, &rhs.shape, ws, y, l_n, h);
+}
+
+/// Options of [`rollout`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RolloutOptions {
+    /// Simulated time, s.
+    pub duration: f64,
+    /// Step (fixed-step solvers) or largest step (dopri5), s.
+    pub dt: f64,
+    /// Solver.
+    pub solver: Solver,
+    /// Interval between records, s.
+    pub record_dt: f64,
+}
+
+/// A recorded trajectory, row-major arrays of `T` records.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Trajectory {
+    /// Number of links N.
+    pub n_links: usize,
+    /// Record times, s (T).
+    pub t: Vec<f64>,
+    /// CoM, m (T x 2).
+    pub com: Vec<Vec2>,
+    /// CoM velocity, m/s (T x 2).
+    pub com_vel: Vec<Vec2>,
+    /// Heading (mean link angle, unwrapped), rad (T).
+    pub heading: Vec<f64>,
+    /// Heading rate, rad/s (T).
+    pub heading_rate: Vec<f64>,
+    /// Link angles, rad (T x N).
+    pub theta: Vec<f64>,
+    /// Segment curvatures, 1/m (T x (N-1)).
+    pub kappa: Vec<f64>,
+    /// Link centres, m (T x N x 2).
+    pub links: Vec<Vec2>,
+    /// Kinetic energy, J (T).
+    pub kinetic_energy: Vec<f64>,
+    /// Angular momentum about the CoM, kg m^2/s (T).
+    pub angular_momentum: Vec<f64>,
+    /// Steps taken.
+    pub steps: u64,
+    /// Right-hand-side evaluations (explicit solvers).
+    pub rhs_evals: u64,
+}
+
+impl Trajectory {
+    fn record(&mut self, sim: &mut Simulator) {
+        let t = sim.t();
+        let o = sim.observe();
+        self.t.push(t);
+        self.com.push(o.com);
+        self.com_vel.push(o.com_vel);
+        self.heading.push(o.heading);
+        self.heading_rate.push(o.heading_rate);
+        self.theta.extend_from_slice(&o.shape.theta);
+        self.kappa.extend_from_slice(o.kappa);
+        self.links
+            .extend(o.shape.rho.iter().map(|r| [o.com[0] + r[0], o.com[1] + r[1]]));
+        self.kinetic_energy.push(o.kinetic_energy);
+        self.angular_momentum.push(o.angular_momentum);
+    }
+}
+
+/// Validates rollout options; the error names the argument.
+pub fn validate_options(o: &RolloutOptions) -> Result<usize> {
+    check_positive("duration", o.duration)?;
+    check_range("duration", o.duration, 0.0, 1e6)?;
+    check_positive("dt", o.dt)?;
+    check_range("dt", o.dt, 0.0, 1.0)?;
+    check_positive("record_dt", o.record_dt)?;
+    let n_rec = (o.duration / o.record_dt + 1e-9).floor() + 1.0;
+    if n_rec > 1e7 {
+        return Err(SnakeError::invalid(
+            "record_dt",
+            o.record_dt,
+            format!(
+                "at most 1e7 records: record_dt >= duration / 1e7 = {}",
+                o.duration / 1e7
+            ),
+        ));
+    }
+    if o.duration / o.dt > 1e10 {
+        return Err(SnakeError::invalid("dt", o.dt, "at most 1e10 steps per rollout"));
+    }
+    Ok(n_rec as usize)
+}
+
+/// Simulates one snake from rest and records every `record_dt` (from t = 0).
+pub fn rollout(model: &Model, drive: Drive, opts: &RolloutOptions) -> Result<Trajectory> {
+    let n_rec = validate_options(opts)?;
+    let mut sim = Simulator::new(model, drive, opts.solver)?;
+    let mut traj = Trajectory {
+        n_links: model.n_links(),
+        ..Default::default()
+    };
+    traj.record(&mut sim);
+    for r in 1..n_rec {
+        let t_r = r as f64 * opts.record_dt;
+        sim.advance(t_r, opts.dt)?;
+        traj.record(&mut sim);
+    }
+    traj.steps = sim.steps();
+    traj.rhs_evals = sim.rhs_evals();
+    Ok(traj)
+}

@@ -1,0 +1,373 @@
+//! Invariants and behaviours of the body dynamics (MODEL.md section 3) and of
+//! the valve gait (the shape of the paper's Fig. 17), for every solver.
+
+use softsnake::{
+    rollout, Drive, FrictionLaw, Model, RolloutOptions, Serpentine, SnakeError, SnakeModel, Solver, SquareWaveValves,
+    Trajectory,
+};
+
+fn model(f: impl FnOnce(&mut SnakeModel)) -> Model {
+    let mut s = SnakeModel::paper_simulation();
+    f(&mut s);
+    Model::new(s).unwrap()
+}
+
+fn run(m: &Model, drive: Drive, duration: f64, dt: f64, solver: Solver, record_dt: f64) -> Trajectory {
+    rollout(
+        m,
+        drive,
+        &RolloutOptions {
+            duration,
+            dt,
+            solver,
+            record_dt,
+        },
+    )
+    .unwrap()
+}
+
+const TIGHT: Solver = Solver::Dopri5 {
+    rtol: 1e-10,
+    atol: 1e-13,
+};
+
+fn all_solvers() -> Vec<(Solver, f64)> {
+    vec![
+        (Solver::Euler, 2e-5),
+        (Solver::Rk4, 5e-5),
+        (
+            Solver::Dopri5 {
+                rtol: 1e-9,
+                atol: 1e-12,
+            },
+            1e-2,
+        ),
+        (Solver::Implicit, 1e-3),
+    ]
+}
+
+/// Mean heading rate (rad/s) and mean path speed (m/s) after `t0`.
+fn turn_rate_and_speed(tr: &Trajectory, t0: f64) -> (f64, f64) {
+    let i0 = tr.t.iter().position(|&t| t >= t0).unwrap();
+    let n = tr.t.len() - 1;
+    let dt = tr.t[n] - tr.t[i0];
+    let rate = (tr.heading[n] - tr.heading[i0]) / dt;
+    let mut path = 0.0;
+    for k in i0..n {
+        path += ((tr.com[k + 1][0] - tr.com[k][0]).powi(2) + (tr.com[k + 1][1] - tr.com[k][1]).powi(2)).sqrt();
+    }
+    (rate, path / dt)
+}
+
+#[test]
+fn frictionless_snake_keeps_its_com_and_angular_momentum() {
+    let m = model(|s| {
+        s.mu_t = 0.0;
+        s.mu_n = 0.0;
+    });
+    let mut gait = Serpentine::paper();
+    gait.bias = vec![3.0, -1.0, 0.0, 2.0];
+    for (solver, dt) in all_solvers() {
+        let tr = run(&m, Drive::Curvature(gait.clone()), 3.0, dt, solver, 0.05);
+        let l0 = tr.angular_momentum[0];
+        let max_com = tr.com.iter().map(|c| c[0].abs().max(c[1].abs())).fold(0.0, f64::max);
+        let max_dl = tr.angular_momentum.iter().map(|l| (l - l0).abs()).fold(0.0, f64::max);
+        println!(
+            "{}: max |com| {max_com:e}, max |L - L0| {max_dl:e} (L0 = {l0:e})",
+            solver.name()
+        );
+        assert!(max_com < 1e-14, "{}: the CoM moved {max_com}", solver.name());
+        let tol = if solver == Solver::Euler { 1e-4 } else { 1e-9 };
+        assert!(max_dl < tol * l0.abs(), "{}: L drifted by {max_dl}", solver.name());
+        // the shape changes still turn the body (a geometric phase)
+        let swing = tr.heading.iter().fold(0.0f64, |a, h| a.max(h.abs()));
+        assert!(swing > 0.05, "{}", solver.name());
+    }
+}
+
+#[test]
+fn symmetric_gait_goes_straight_and_head_first() {
+    for spec in [SnakeModel::paper_simulation(), SnakeModel::paper_robot()] {
+        let m = Model::new(spec).unwrap();
+        let tr = run(
+            &m,
+            Drive::Curvature(Serpentine::paper()),
+            30.0,
+            1e-3,
+            Solver::Implicit,
+            0.1,
+        );
+        let (rate, speed) = turn_rate_and_speed(&tr, 6.0);
+        let end = tr.com[tr.com.len() - 1];
+        println!(
+            "l1={}: rate {rate:e} rad/s, speed {speed} m/s, end {end:?}",
+            m.spec().l1
+        );
+        assert!(rate.abs() < 1e-9, "heading drifts: {rate}");
+        // head first: the snake starts with heading 0, so it must go towards +x
+        assert!(end[0] > 0.5, "{end:?}");
+        // heading oscillates around a constant: the per-cycle mean is steady
+        let period = 3.0;
+        let per = (period / 0.1) as usize;
+        let mean = |k: usize| tr.heading[k * per..(k + 1) * per].iter().sum::<f64>() / per as f64;
+        assert!((mean(2) - mean(8)).abs() < 1e-9, "{} {}", mean(2), mean(8));
+        // and the path is straight: lateral offset from the line through the
+        // cycle-averaged positions stays far below the distance travelled
+        assert!(end[1].abs() < 0.05 * end[0], "{end:?}");
+    }
+}
+
+#[test]
+fn curvature_bias_makes_the_snake_circle_tighter_as_it_grows() {
+    let m = Model::new(SnakeModel::paper_simulation()).unwrap();
+    let mut last_radius = f64::INFINITY;
+    for b in [0.5, 1.0, 2.0, 4.0] {
+        let mut g = Serpentine::paper();
+        g.bias = vec![b; 4];
+        let tr = run(&m, Drive::Curvature(g.clone()), 30.0, 1e-3, Solver::Implicit, 0.1);
+        let (rate, speed) = turn_rate_and_speed(&tr, 6.0);
+        let radius = speed / rate;
+        println!("bias {b}: turn rate {rate} rad/s, speed {speed} m/s, radius {radius} m");
+        assert!(rate > 0.0, "a positive bias turns counter-clockwise");
+        assert!(radius < 0.75 * last_radius, "radius {radius} after {last_radius}");
+        last_radius = radius;
+        // the mirror gait turns the other way at the same rate
+        g.bias = vec![-b; 4];
+        let tr2 = run(&m, Drive::Curvature(g), 30.0, 1e-3, Solver::Implicit, 0.1);
+        let (rate2, _) = turn_rate_and_speed(&tr2, 6.0);
+        assert!((rate + rate2).abs() < 1e-9 * rate.abs().max(1.0), "{rate} vs {rate2}");
+    }
+}
+
+#[test]
+fn isotropic_friction_gives_almost_no_locomotion() {
+    let aniso = Model::new(SnakeModel::paper_simulation()).unwrap();
+    let iso = model(|s| s.mu_t = s.mu_n);
+    let d = |m: &Model| {
+        let tr = run(
+            m,
+            Drive::Curvature(Serpentine::paper()),
+            30.0,
+            1e-3,
+            Solver::Implicit,
+            0.5,
+        );
+        let e = tr.com[tr.com.len() - 1];
+        (e[0] * e[0] + e[1] * e[1]).sqrt()
+    };
+    let (da, di) = (d(&aniso), d(&iso));
+    println!("anisotropic {da} m, isotropic {di} m");
+    assert!(di < 0.05 * da, "isotropic {di} vs anisotropic {da}");
+}
+
+#[test]
+fn results_are_continuous_as_a_curvature_crosses_zero() {
+    let m = Model::new(SnakeModel::paper_robot()).unwrap();
+    let at = |b: f64| {
+        let mut g = Serpentine::paper();
+        g.bias = vec![b, 0.0, 0.0, 0.0];
+        run(&m, Drive::Curvature(g), 5.0, 1e-2, TIGHT, 0.5)
+    };
+    let (a, b, c) = (at(0.0), at(1e-9), at(-1e-9));
+    for k in 0..a.t.len() {
+        for i in 0..2 {
+            assert!((a.com[k][i] - b.com[k][i]).abs() < 1e-9);
+            assert!((a.com[k][i] - c.com[k][i]).abs() < 1e-9);
+        }
+        assert!((a.heading[k] - b.heading[k]).abs() < 1e-8);
+    }
+}
+
+#[test]
+fn all_solvers_converge_to_the_same_trajectory() {
+    let m = Model::new(SnakeModel::paper_robot()).unwrap();
+    let mut g = Serpentine::paper();
+    g.bias = vec![1.0, 0.0, -0.5, 0.5];
+    let drive = Drive::Curvature(g);
+    let reference = run(&m, drive.clone(), 5.0, 1e-2, TIGHT, 5.0);
+    let err = |tr: &Trajectory| {
+        let (a, b) = (tr.com[1], reference.com[1]);
+        ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
+    };
+    // (solver, steps, expected order, error bound at the smallest step)
+    for (solver, steps, expected, bound) in [
+        (Solver::Euler, [4e-4, 2e-4, 1e-4], 1.0, 1e-5),
+        (Solver::Rk4, [1e-4, 5e-5, 2.5e-5], 4.0, 1e-10),
+        (Solver::Implicit, [4e-3, 2e-3, 1e-3], 1.0, 5e-5),
+    ] {
+        let e: Vec<f64> = steps
+            .iter()
+            .map(|&dt| err(&run(&m, drive.clone(), 5.0, dt, solver, 5.0)))
+            .collect();
+        let order = (e[1] / e[2]).log2();
+        println!("{}: CoM errors {e:?} -> observed order {order:.2}", solver.name());
+        assert!(e[2] < e[1] && e[1] < e[0], "{}: {e:?}", solver.name());
+        assert!(e[2] < bound, "{}: {e:?}", solver.name());
+        assert!((order - expected).abs() < 0.5, "{}: order {order}", solver.name());
+    }
+    let e: Vec<f64> = [1e-6, 1e-8]
+        .iter()
+        .map(|&rtol| {
+            err(&run(
+                &m,
+                drive.clone(),
+                5.0,
+                1e-2,
+                Solver::Dopri5 {
+                    rtol,
+                    atol: rtol * 1e-3,
+                },
+                5.0,
+            ))
+        })
+        .collect();
+    println!("dopri5: CoM errors at rtol 1e-6, 1e-8: {e:?}");
+    assert!(e[1] < e[0] && e[1] < 1e-7, "{e:?}");
+}
+
+#[test]
+fn implicit_solver_is_stable_at_large_steps_where_explicit_ones_chatter() {
+    let m = Model::new(SnakeModel::paper_simulation()).unwrap();
+    let drive = Drive::Curvature(Serpentine::paper());
+    let reference = run(&m, drive.clone(), 10.0, 1e-2, TIGHT, 0.1);
+    let ke_ref = reference.kinetic_energy.iter().fold(0.0f64, |a, &b| a.max(b));
+    let end = |tr: &Trajectory| tr.com[tr.com.len() - 1];
+    let dist = |a: [f64; 2], b: [f64; 2]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+    let travelled = dist(end(&reference), [0.0, 0.0]);
+    for dt in [2e-2, 5e-2] {
+        let tr = run(&m, drive.clone(), 10.0, dt, Solver::Implicit, 0.1);
+        let e = dist(end(&tr), end(&reference));
+        let ke = tr.kinetic_energy.iter().fold(0.0f64, |a, &b| a.max(b));
+        println!("implicit dt={dt}: CoM error {e:e} m of {travelled} m, max KE {ke:e} (reference {ke_ref:e})");
+        assert!(e < 1e-3, "{e}");
+        assert!(ke < 1.01 * ke_ref);
+        for solver in [Solver::Euler, Solver::Rk4] {
+            let tr = run(&m, drive.clone(), 10.0, dt, solver, 0.1);
+            let e = dist(end(&tr), end(&reference));
+            let ke = tr.kinetic_energy.iter().fold(0.0f64, |a, &b| a.max(b));
+            println!("{} dt={dt}: CoM error {e} m, max KE {ke:e}", solver.name());
+            assert!(
+                e > 0.3 * travelled,
+                "{} is not expected to be accurate at {dt}",
+                solver.name()
+            );
+        }
+    }
+}
+
+#[test]
+fn explicit_solvers_refuse_the_set_valued_coulomb_law() {
+    let m = model(|s| s.friction = FrictionLaw::Coulomb);
+    for solver in [Solver::Euler, Solver::Rk4, Solver::Dopri5 { rtol: 1e-6, atol: 1e-9 }] {
+        let err = rollout(
+            &m,
+            Drive::Curvature(Serpentine::paper()),
+            &RolloutOptions {
+                duration: 1.0,
+                dt: 1e-3,
+                solver,
+                record_dt: 0.1,
+            },
+        )
+        .unwrap_err();
+        assert!(matches!(err, SnakeError::Unsupported(_)));
+        assert!(err.to_string().contains("implicit"), "{err}");
+    }
+}
+
+#[test]
+fn rollouts_are_deterministic() {
+    let m = Model::new(SnakeModel::paper_robot()).unwrap();
+    for (solver, dt) in all_solvers() {
+        let a = run(
+            &m,
+            Drive::SquareWave(SquareWaveValves::new(0.7, 4.0)),
+            2.0,
+            dt.max(1e-4),
+            solver,
+            0.1,
+        );
+        let b = run(
+            &m,
+            Drive::SquareWave(SquareWaveValves::new(0.7, 4.0)),
+            2.0,
+            dt.max(1e-4),
+            solver,
+            0.1,
+        );
+        assert_eq!(a, b, "{}", solver.name());
+    }
+}
+
+#[test]
+fn bad_options_are_rejected_with_the_argument_named() {
+    let m = Model::new(SnakeModel::paper_simulation()).unwrap();
+    let base = RolloutOptions {
+        duration: 1.0,
+        dt: 1e-3,
+        solver: Solver::Rk4,
+        record_dt: 0.1,
+    };
+    for (field, o) in [
+        ("duration", RolloutOptions { duration: -1.0, ..base }),
+        ("dt", RolloutOptions { dt: 0.0, ..base }),
+        ("dt", RolloutOptions { dt: f64::NAN, ..base }),
+        ("record_dt", RolloutOptions { record_dt: 0.0, ..base }),
+    ] {
+        let e = rollout(&m, Drive::Curvature(Serpentine::paper()), &o).unwrap_err();
+        assert!(
+            matches!(&e, SnakeError::InvalidParameter { field: f, .. } if f == field),
+            "{e}"
+        );
+    }
+    let mut g = Serpentine::paper();
+    g.amplitude = 1e4;
+    let e = rollout(&m, Drive::Curvature(g), &base).unwrap_err();
+    assert!(e.to_string().contains("amplitude"), "{e}");
+    let e = rollout(&m, Drive::SquareWave(SquareWaveValves::new(0.5, 50.0)), &base).unwrap_err();
+    assert!(e.to_string().contains("pressure"), "{e}");
+}
+
+/// CoM speed (m/s) of the square-wave valve gait, measured after the start-up.
+fn valve_speed(m: &Model, frequency: f64, pressure: f64) -> f64 {
+    let tr = run(
+        m,
+        Drive::SquareWave(SquareWaveValves::new(frequency, pressure)),
+        30.0,
+        2e-3,
+        Solver::Implicit,
+        0.5,
+    );
+    let (_, speed) = turn_rate_and_speed(&tr, 10.0);
+    speed
+}
+
+#[test]
+fn valve_gait_has_an_optimal_frequency_and_saturates_with_pressure() {
+    // the two observations of the paper's Fig. 17
+    let m = Model::new(SnakeModel::paper_simulation()).unwrap();
+    let freqs: Vec<f64> = (0..10).map(|i| 0.16 + (1.5 - 0.16) * i as f64 / 9.0).collect();
+    let speeds: Vec<f64> = freqs.iter().map(|&f| valve_speed(&m, f, 3.75)).collect();
+    let (i_best, &best) = speeds.iter().enumerate().max_by(|a, b| a.1.total_cmp(b.1)).unwrap();
+    println!(
+        "3.75 psi: {:?} mm/s, best at {} Hz",
+        speeds.iter().map(|v| v * 1e3).collect::<Vec<_>>(),
+        freqs[i_best]
+    );
+    assert!(i_best > 0 && i_best < freqs.len() - 1, "the optimum must be interior");
+    assert!(best > 1.5 * speeds[0] && best > 1.5 * speeds[freqs.len() - 1]);
+    let f_best = freqs[i_best];
+    let by_p: Vec<f64> = [3.125, 3.75, 4.375, 5.0]
+        .iter()
+        .map(|&p| valve_speed(&m, f_best, p))
+        .collect();
+    println!(
+        "at {f_best} Hz, 3.125..5 psi: {:?} mm/s",
+        by_p.iter().map(|v| v * 1e3).collect::<Vec<_>>()
+    );
+    for w in by_p.windows(2) {
+        assert!(w[1] > w[0], "speed rises with pressure: {by_p:?}");
+    }
+    let gains: Vec<f64> = by_p.windows(2).map(|w| w[1] - w[0]).collect();
+    assert!(gains[2] < gains[0], "and saturates: {gains:?}");
+}
