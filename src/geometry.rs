@@ -312,9 +312,59 @@ pub fn arc_points(a: Vec2, b: Vec2, kappa: f64, samples: usize, out: &mut Vec<Ve
     }
 }
 
+/// The body's centre line as a polyline from head to tail, for drawing: each
+/// rigid link as a straight piece and each soft segment as its arc (Algorithm 2),
+/// `samples >= 2` points per arc. `theta` and `centres` are the N link angles and
+/// centres, `kappa` the N-1 curvatures. Writes into `out` (cleared first).
+pub fn body_outline(l1: f64, theta: &[f64], centres: &[Vec2], kappa: &[f64], samples: usize, out: &mut Vec<Vec2>) {
+    out.clear();
+    let n = theta.len();
+    let mut arc = Vec::with_capacity(samples.max(2));
+    for i in 0..n {
+        let (head, tail) = link_ends(l1, centres[i], theta[i]);
+        if out.last() != Some(&head) {
+            out.push(head);
+        }
+        if l1 > 0.0 {
+            out.push(tail);
+        }
+        if i + 1 < n {
+            let (next_head, _) = link_ends(l1, centres[i + 1], theta[i + 1]);
+            // arc_points runs from its end `b` to `a`; here from the tail of link i
+            // to the head of link i+1, so b = tail of link i.
+            arc_points(next_head, tail, kappa[i], samples, &mut arc);
+            out.extend(arc.iter().skip(1));
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn body_outline_passes_through_every_link_and_has_the_body_length() {
+        for &l1 in &[0.0, 0.008] {
+            let l2 = 0.04;
+            let kappa = [10.0, -5.0, 0.0, 20.0];
+            let (th, c) = link_frames(l1, l2, [0.3, 0.1], 0.7, &kappa);
+            let mut pts = Vec::new();
+            body_outline(l1, &th, &c, &kappa, 200, &mut pts);
+            let len: f64 = pts
+                .windows(2)
+                .map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt())
+                .sum();
+            let body = 2.0 * l1 * 5.0 + l2 * 4.0;
+            assert!((len - body).abs() < 1e-5 * body, "{len} vs {body}");
+            for (i, ci) in c.iter().enumerate() {
+                let d = pts
+                    .iter()
+                    .map(|p| (p[0] - ci[0]).hypot(p[1] - ci[1]))
+                    .fold(f64::INFINITY, f64::min);
+                assert!(d <= l1 + 1e-12, "link {i} centre off the outline by {d}");
+            }
+        }
+    }
 
     #[test]
     fn sinc_jet_matches_closed_form_and_is_continuous() {

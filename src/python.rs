@@ -539,6 +539,9 @@ pub struct Trajectory {
     /// Kinetic energy of the body, J, shape (T,).
     #[pyo3(get)]
     kinetic_energy: Py<PyAny>,
+    /// Angular momentum about the CoM, kg m^2/s, shape (T,).
+    #[pyo3(get)]
+    angular_momentum: Py<PyAny>,
     /// Steps taken by the solver.
     #[pyo3(get)]
     steps: u64,
@@ -584,6 +587,7 @@ fn traj_to_py(py: Python<'_>, tr: CoreTrajectory) -> PyResult<Trajectory> {
         kappa: arr(py, tr.kappa, &[t_len, n - 1])?,
         links: arr(py, flat2(tr.links), &[t_len, n, 2])?,
         kinetic_energy: arr(py, tr.kinetic_energy, &[t_len])?,
+        angular_momentum: arr(py, tr.angular_momentum, &[t_len])?,
         steps: tr.steps,
         rhs_evals: tr.rhs_evals,
     })
@@ -596,9 +600,10 @@ fn traj_to_py(py: Python<'_>, tr: CoreTrajectory) -> PyResult<Trajectory> {
 /// gait: a `Serpentine` (prescribed curvatures) or `SquareWaveValves` (valves
 /// through the actuator dynamics). solver: "euler", "rk4", "dopri5" (adaptive;
 /// `dt` is its largest step, with `rtol`, `atol`) or "implicit" (stable at any
-/// step; required by friction="coulomb"). The GIL is released while it runs.
+/// step, the default; required by friction="coulomb"). The GIL is released
+/// while it runs.
 #[pyfunction]
-#[pyo3(signature = (model, gait, duration, dt=1e-3, solver="rk4", record_dt=None, rtol=1e-6, atol=1e-9))]
+#[pyo3(signature = (model, gait, duration, dt=1e-3, solver="implicit", record_dt=None, rtol=1e-6, atol=1e-9))]
 #[allow(clippy::too_many_arguments)]
 fn rollout(
     py: Python<'_>,
@@ -645,6 +650,69 @@ fn rollout(
     traj_to_py(py, tr)
 }
 
+fn float_rows(key: &str, v: &Bound<'_, PyAny>, cols: usize) -> PyResult<Vec<f64>> {
+    let flat: Vec<f64> = if cols == 1 {
+        get_list(key, v)?
+    } else {
+        let rows: Vec<Bound<'_, PyAny>> = v
+            .try_iter()
+            .map_err(|_| PyTypeError::new_err(format!("{key} must be an array of shape (n, {cols})")))?
+            .collect::<PyResult<_>>()?;
+        let mut out = Vec::with_capacity(rows.len() * cols);
+        for (i, r) in rows.iter().enumerate() {
+            let row = get_list(&format!("{key}[{i}]"), r)?;
+            if row.len() != cols {
+                return Err(PyValueError::new_err(format!(
+                    "{key} must have shape (n, {cols}), row {i} has {}",
+                    row.len()
+                )));
+            }
+            out.extend(row);
+        }
+        out
+    };
+    Ok(flat)
+}
+
+/// The body of one record as a polyline from head to tail, for drawing: rigid
+/// links as straight pieces and each soft segment as its constant-curvature arc
+/// (the paper's Algorithm 2, in a form without the 1/kappa singularity).
+/// `theta` (N,), `links` (N, 2), `kappa` (N-1,) as in a `Trajectory` record;
+/// returns an array of shape (M, 2).
+#[pyfunction]
+#[pyo3(signature = (model, theta, links, kappa, samples=12))]
+fn body_outline<'py>(
+    py: Python<'py>,
+    model: PyRef<'_, SnakeModel>,
+    theta: &Bound<'_, PyAny>,
+    links: &Bound<'_, PyAny>,
+    kappa: &Bound<'_, PyAny>,
+    samples: usize,
+) -> PyResult<Py<PyAny>> {
+    let n = model.spec.n_links;
+    let theta = float_rows("theta", theta, 1)?;
+    let links = float_rows("links", links, 2)?;
+    let kappa = float_rows("kappa", kappa, 1)?;
+    if theta.len() != n || links.len() != 2 * n || kappa.len() != n - 1 {
+        return Err(PyValueError::new_err(format!(
+            "expected theta (N,), links (N, 2), kappa (N-1,) with N = {n}; got {} angles, {} centres, {} curvatures",
+            theta.len(),
+            links.len() / 2,
+            kappa.len()
+        )));
+    }
+    if samples < 2 {
+        return Err(PyValueError::new_err(format!(
+            "invalid value for `samples`: {samples} (allowed: >= 2)"
+        )));
+    }
+    let centres: Vec<[f64; 2]> = links.chunks(2).map(|c| [c[0], c[1]]).collect();
+    let mut out = Vec::new();
+    crate::geometry::body_outline(model.spec.l1, &theta, &centres, &kappa, samples, &mut out);
+    let m = out.len();
+    arr(py, out.into_iter().flatten().collect(), &[m, 2])
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<SnakeModel>()?;
@@ -652,6 +720,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<SquareWaveValves>()?;
     m.add_class::<Trajectory>()?;
     m.add_function(wrap_pyfunction!(rollout, m)?)?;
+    m.add_function(wrap_pyfunction!(body_outline, m)?)?;
     m.add("SimulationError", m.py().get_type::<SimulationError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

@@ -15,6 +15,7 @@ from ._core import (
     SquareWaveValves,
     Trajectory,
     __version__,
+    body_outline,
     rollout,
 )
 
@@ -25,5 +26,6 @@ __all__ = [
     "SquareWaveValves",
     "Trajectory",
     "__version__",
+    "body_outline",
     "rollout",
 ]

@@ -32,24 +32,9 @@ def _speed(traj, t0: float) -> float:
     return float(path / (traj.t[-1] - traj.t[i0]))
 
 
-def _arcs(model, traj, k: int, samples: int = 12) -> np.ndarray:
-    """The body at record k as a polyline: links as segments, soft segments as arcs."""
-    theta, links, kappa = traj.theta[k], traj.links[k], traj.kappa[k]
-    l1, l2 = model.l1, model.l2
-    pts = []
-    for i in range(model.n_links):
-        u = np.array([math.cos(theta[i]), math.sin(theta[i])])
-        pts.append(links[i] + l1 * u)
-        pts.append(links[i] - l1 * u)
-        if i < model.n_links - 1:
-            start = theta[i]  # tangent at the tail end of link i, walking towards the tail
-            for s in np.linspace(0.0, l2, samples)[1:-1]:
-                # arc from the tail end of link i: turning by -kappa per unit length
-                ang = start - 0.5 * kappa[i] * s
-                x = 0.5 * kappa[i] * s
-                sinc = math.sin(x) / x if abs(x) > 1e-12 else 1.0
-                pts.append(links[i] - l1 * u - s * sinc * np.array([math.cos(ang), math.sin(ang)]))
-    return np.array(pts)
+def _body(model, traj, k: int) -> np.ndarray:
+    """The body at record k as a polyline (links straight, segments as arcs)."""
+    return ss.body_outline(model, traj.theta[k], traj.links[k], traj.kappa[k], samples=12)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -88,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     head = traj.links[:, 0, :]
     ax.plot(head[:, 0], head[:, 1], lw=0.8, label="head")
     for k, style in [(0, "k-"), (len(traj.t) - 1, "r-")]:
-        body = _arcs(model, traj, k)
+        body = _body(model, traj, k)
         ax.plot(body[:, 0], body[:, 1], style, lw=2, label=f"body at t = {traj.t[k]:.0f} s")
     ax.set_aspect("equal")
     ax.set_xlabel("x (m)")

@@ -157,3 +157,17 @@ def test_committed_presets_match_the_built_in_ones():
     envs = Path(__file__).resolve().parents[2] / "envs"
     assert ss.SnakeModel.from_toml((envs / "paper_simulation.toml").read_text()) == ss.SnakeModel.paper_simulation()
     assert ss.SnakeModel.from_toml((envs / "paper_robot.toml").read_text()) == ss.SnakeModel.paper_robot()
+
+
+def test_body_outline_draws_links_and_arcs():
+    model = ss.SnakeModel.paper_robot()
+    traj = ss.rollout(model, ss.Serpentine(), duration=1.0, dt=1e-3, record_dt=0.5)
+    pts = ss.body_outline(model, traj.theta[-1], traj.links[-1], traj.kappa[-1], samples=100)
+    assert pts.ndim == 2 and pts.shape[1] == 2
+    length = np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1))
+    assert abs(length - model.body_length) < 1e-4 * model.body_length
+    # the head end of link 1 comes first
+    head = traj.links[-1, 0] + model.l1 * np.array([np.cos(traj.theta[-1, 0]), np.sin(traj.theta[-1, 0])])
+    np.testing.assert_allclose(pts[0], head, atol=1e-14)
+    with pytest.raises(ValueError, match="N = 5"):
+        ss.body_outline(model, traj.theta[-1][:3], traj.links[-1], traj.kappa[-1])

@@ -1,0 +1,129 @@
+"""Type stubs of the compiled module softsnake._core (the pyo3 layer)."""
+
+from collections.abc import Sequence
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+
+_PerSegment = float | Sequence[float] | npt.NDArray[np.float64] | None
+
+class SimulationError(RuntimeError):
+    """The simulation failed numerically (a non-finite state or a step-size underflow)."""
+
+class SnakeModel:
+    """The parameters of one snake (immutable; `replace` returns a changed copy)."""
+
+    def __init__(self, **kwargs: Any) -> None: ...
+    @staticmethod
+    def paper_simulation() -> SnakeModel: ...
+    @staticmethod
+    def paper_robot() -> SnakeModel: ...
+    def replace(self, **kwargs: Any) -> SnakeModel: ...
+    @staticmethod
+    def from_toml(s: str) -> SnakeModel: ...
+    def to_toml(self) -> str: ...
+    @staticmethod
+    def from_json(s: str) -> SnakeModel: ...
+    def to_json(self) -> str: ...
+    def to_dict(self) -> dict[str, Any]: ...
+    @property
+    def n_links(self) -> int: ...
+    @property
+    def l1(self) -> float: ...
+    @property
+    def l2(self) -> float: ...
+    @property
+    def mass(self) -> float: ...
+    @property
+    def inertia(self) -> float: ...
+    @property
+    def gravity(self) -> float: ...
+    @property
+    def mu_t(self) -> float: ...
+    @property
+    def mu_n(self) -> float: ...
+    @property
+    def friction(self) -> Literal["tanh", "coulomb"]: ...
+    @property
+    def friction_eps(self) -> float: ...
+    @property
+    def body_length(self) -> float: ...
+    def __eq__(self, other: object) -> bool: ...
+
+class Serpentine:
+    """The prescribed-curvature serpentine gait (paper Eq. 21)."""
+
+    def __init__(
+        self,
+        amplitude: float = 21.0,
+        omega: float = ...,
+        *,
+        delta: float | None = None,
+        bias: _PerSegment = None,
+        amplitude_scale: _PerSegment = None,
+        phase: _PerSegment = None,
+    ) -> None: ...
+    @property
+    def amplitude(self) -> float: ...
+    @property
+    def omega(self) -> float: ...
+    @property
+    def delta(self) -> float | None: ...
+    @property
+    def bias(self) -> float | list[float] | None: ...
+    @property
+    def amplitude_scale(self) -> float | list[float] | None: ...
+    @property
+    def phase(self) -> float | list[float] | None: ...
+
+class SquareWaveValves:
+    """The open-loop square-wave valve gait (frequency in Hz, pressure in psi)."""
+
+    def __init__(
+        self, frequency: float = ..., pressure: float = 3.75, *, delta: float | None = None, phase: _PerSegment = None
+    ) -> None: ...
+    @property
+    def frequency(self) -> float: ...
+    @property
+    def pressure(self) -> float: ...
+    @property
+    def delta(self) -> float | None: ...
+
+class Trajectory:
+    """A recorded rollout: numpy arrays of T records."""
+
+    t: npt.NDArray[np.float64]
+    com: npt.NDArray[np.float64]
+    com_vel: npt.NDArray[np.float64]
+    heading: npt.NDArray[np.float64]
+    heading_rate: npt.NDArray[np.float64]
+    theta: npt.NDArray[np.float64]
+    kappa: npt.NDArray[np.float64]
+    links: npt.NDArray[np.float64]
+    kinetic_energy: npt.NDArray[np.float64]
+    angular_momentum: npt.NDArray[np.float64]
+    steps: int
+    rhs_evals: int
+    def __len__(self) -> int: ...
+
+def rollout(
+    model: SnakeModel,
+    gait: Serpentine | SquareWaveValves,
+    duration: float,
+    dt: float = 1e-3,
+    solver: Literal["euler", "rk4", "dopri5", "implicit"] = "implicit",
+    record_dt: float | None = None,
+    rtol: float = 1e-6,
+    atol: float = 1e-9,
+) -> Trajectory: ...
+
+def body_outline(
+    model: SnakeModel,
+    theta: npt.ArrayLike,
+    links: npt.ArrayLike,
+    kappa: npt.ArrayLike,
+    samples: int = 12,
+) -> npt.NDArray[np.float64]: ...
