@@ -50,7 +50,7 @@ fn bench_step(c: &mut Criterion) {
     let mut g = c.benchmark_group("step");
     for (mname, m) in models() {
         for (sname, solver, dt) in solvers() {
-            let mut sim = Simulator::new(&m, Drive::Curvature(Serpentine::paper()), solver).unwrap();
+            let mut sim = Simulator::new(m.clone(), Drive::Curvature(Serpentine::paper()), solver).unwrap();
             sim.advance(1.0, dt).unwrap();
             g.bench_function(BenchmarkId::new(sname, mname), |b| {
                 b.iter(|| {

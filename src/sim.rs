@@ -78,8 +78,8 @@ impl Rhs {
 
 /// One simulated snake.
 #[derive(Debug, Clone)]
-pub struct Simulator<'m> {
-    model: &'m Model,
+pub struct Simulator {
+    model: Model,
     drive: Drive,
     solver: Solver,
     /// Time, s.
@@ -94,12 +94,12 @@ pub struct Simulator<'m> {
     steps: u64,
 }
 
-impl<'m> Simulator<'m> {
+impl Simulator {
     /// A snake at rest in the gait's shape at t = 0: CoM at the origin, heading 0,
     /// CoM velocity 0, heading rate 0. Valve drives start vented, each segment at
     /// its zero-pressure curvature (its offset).
-    pub fn new(model: &'m Model, drive: Drive, solver: Solver) -> Result<Self> {
-        drive.validate(model)?;
+    pub fn new(model: Model, drive: Drive, solver: Solver) -> Result<Self> {
+        drive.validate(&model)?;
         if solver.is_explicit() && model.spec().friction == FrictionLaw::Coulomb {
             return Err(SnakeError::Unsupported(format!(
                 "friction = \"coulomb\" is the set-valued law: the explicit solver \"{}\" would chatter at every \
@@ -157,7 +157,7 @@ impl<'m> Simulator<'m> {
     }
     /// The model.
     pub fn model(&self) -> &Model {
-        self.model
+        &self.model
     }
     /// Steps taken so far (accepted steps for dopri5).
     pub fn steps(&self) -> u64 {
@@ -216,7 +216,7 @@ impl<'m> Simulator<'m> {
             self.t = t_end;
             return Ok(());
         }
-        let model = self.model;
+        let model = &self.model;
         let drive = &self.drive;
         let rhs = &mut self.rhs;
         if let Solver::Dopri5 { rtol, atol } = self.solver {
@@ -276,7 +276,7 @@ impl<'m> Simulator<'m> {
     /// relative to the CoM, their velocities) into the internal buffers; returns
     /// them for reading.
     pub fn observe(&mut self) -> Observation<'_> {
-        let model = self.model;
+        let model = &self.model;
         let sp = model.spec();
         self.rhs.jets(model, &self.drive, self.t, &self.y, &mut self.dscratch);
         self.rhs.shape.compute(
@@ -445,7 +445,7 @@ pub fn validate_options(o: &RolloutOptions) -> Result<usize> {
 /// Simulates one snake from rest and records every `record_dt` (from t = 0).
 pub fn rollout(model: &Model, drive: Drive, opts: &RolloutOptions) -> Result<Trajectory> {
     let n_rec = validate_options(opts)?;
-    let mut sim = Simulator::new(model, drive, opts.solver)?;
+    let mut sim = Simulator::new(model.clone(), drive, opts.solver)?;
     let mut traj = Trajectory {
         n_links: model.n_links(),
         ..Default::default()
