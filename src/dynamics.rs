@@ -15,7 +15,7 @@
 //! One code path serves the complete (`l1 > 0`) and simplified (`l1 = 0`) model.
 
 use crate::contact;
-use crate::friction::{log_cosh, tanh_force};
+use crate::friction::tanh_force_scaled;
 use crate::geometry::{Shape, Vec2};
 use crate::params::{FrictionLaw, Model};
 
@@ -51,10 +51,9 @@ pub fn body_rhs(model: &Model, shape: &mut Shape, k: &[f64], kd: &[f64], kdd: &[
     for i in 0..n {
         let r = shape.rho[i];
         let rd = shape.rho_dot[i];
-        let f = tanh_force(
-            model.mg,
-            sp.mu_t,
-            sp.mu_n,
+        let f = tanh_force_scaled(
+            model.link_ft[i],
+            model.link_fn[i],
             inv_eps,
             shape.tangent[i],
             [vx + rd[0], vy + rd[1]],
@@ -169,10 +168,10 @@ pub fn implicit_body_step(model: &Model, shape: &Shape, ws: &mut ImplicitWorkspa
         let nv = [-u[1], u[0]];
         let r = shape.rho[i];
         let b = shape.rho_dot[i];
-        for (slot, d, mu) in [(2 * i, u, sp.mu_t), (2 * i + 1, nv, sp.mu_n)] {
+        for (slot, d, f_max) in [(2 * i, u, model.link_ft[i]), (2 * i + 1, nv, model.link_fn[i])] {
             ws.g[slot] = [d[0], d[1], cross(r, d)];
             ws.c[slot] = d[0] * b[0] + d[1] * b[1];
-            ws.beta[slot] = h * model.mg * mu;
+            ws.beta[slot] = h * f_max;
         }
     }
     let w = match sp.friction {
@@ -194,11 +193,17 @@ pub fn implicit_body_step(model: &Model, shape: &Shape, ws: &mut ImplicitWorkspa
     y[idx::PSI] += h * w[2];
 }
 
-/// Newton's method with backtracking on the smooth, strictly convex velocity
-/// problem of the `tanh` law,
+/// Newton's method on the smooth, strictly convex velocity problem of the
+/// `tanh` law,
 /// `min 1/2 (w - w*)^T M (w - w*) + sum_k beta_k eps log cosh((g_k . w + c_k) / eps)`,
 /// whose optimality condition is the momentum balance with `tanh` friction at the
 /// new velocity.
+///
+/// The step length comes from the directional derivative (a safeguarded
+/// Illinois root search of `grad(w - t dw) . dw` on (0, 1]), never from function
+/// values: near rest the decrease of the objective is below its round-off while
+/// the gradient is still accurate. Stops when the gradient is at the round-off
+/// of its own terms.
 pub fn smooth_velocity_solve(
     m: [f64; 3],
     w_star: [f64; 3],
@@ -209,24 +214,37 @@ pub fn smooth_velocity_solve(
     w0: [f64; 3],
 ) -> [f64; 3] {
     let inv_eps = 1.0 / eps;
-    let phi = |w: &[f64; 3]| -> f64 {
-        let mut v = 0.0;
+    // gradient at w, and the magnitude of the terms summed into it (its round-off scale)
+    let gradient = |w: &[f64; 3]| -> ([f64; 3], [f64; 3]) {
+        let mut grad = [0.0; 3];
+        let mut scale = [0.0; 3];
         for a in 0..3 {
-            v += 0.5 * m[a] * (w[a] - w_star[a]).powi(2);
+            grad[a] = m[a] * (w[a] - w_star[a]);
+            scale[a] = m[a] * (w[a].abs() + w_star[a].abs());
         }
         for k in 0..g.len() {
-            let z = g[k][0] * w[0] + g[k][1] * w[1] + g[k][2] * w[2] + c[k];
-            v += beta[k] * eps * log_cosh(z * inv_eps);
+            let gk = g[k];
+            let th = ((gk[0] * w[0] + gk[1] * w[1] + gk[2] * w[2] + c[k]) * inv_eps).tanh();
+            for a in 0..3 {
+                grad[a] += beta[k] * th * gk[a];
+                scale[a] += beta[k] * gk[a].abs();
+            }
         }
-        v
+        (grad, scale)
+    };
+    let slope = |w: &[f64; 3], dw: &[f64; 3], t: f64| -> f64 {
+        let trial = [w[0] - t * dw[0], w[1] - t * dw[1], w[2] - t * dw[2]];
+        let (gr, _) = gradient(&trial);
+        gr[0] * dw[0] + gr[1] * dw[1] + gr[2] * dw[2]
     };
     let mut w = if w0.iter().all(|x| x.is_finite()) { w0 } else { w_star };
-    let mut f = phi(&w);
-    for _ in 0..100 {
+    for _ in 0..60 {
         let mut grad = [0.0; 3];
+        let mut scale = [0.0; 3];
         let mut hess = [[0.0; 3]; 3];
         for a in 0..3 {
             grad[a] = m[a] * (w[a] - w_star[a]);
+            scale[a] = m[a] * (w[a].abs() + w_star[a].abs());
             hess[a][a] = m[a];
         }
         for k in 0..g.len() {
@@ -236,44 +254,56 @@ pub fn smooth_velocity_solve(
             let curv = beta[k] * inv_eps * (1.0 - th * th);
             for a in 0..3 {
                 grad[a] += beta[k] * th * gk[a];
+                scale[a] += beta[k] * gk[a].abs();
                 for b in 0..3 {
                     hess[a][b] += curv * gk[a] * gk[b];
                 }
             }
         }
-        let Some(dw) = solve_spd3(&hess, &grad) else { break };
-        // Converged when the Newton step is at round-off of w: take it, stop.
-        if (0..3).all(|a| dw[a].abs() <= 1e-13 * w[a].abs() + 1e-16) {
-            for a in 0..3 {
-                w[a] -= dw[a];
-            }
+        if (0..3).all(|a| grad[a].abs() <= 1e-14 * scale[a] + 1e-300) {
             break;
         }
-        let decrement = grad[0] * dw[0] + grad[1] * dw[1] + grad[2] * dw[2];
-        if decrement <= 1e-10 * f.abs() {
-            // Inside the quadratic-convergence region the decrease is below the
-            // round-off of phi and a line search cannot see it: full Newton step.
-            for a in 0..3 {
-                w[a] -= dw[a];
-            }
-            f = phi(&w);
-            continue;
+        let Some(dw) = solve_spd3(&hess, &grad) else { break };
+        let s0 = grad[0] * dw[0] + grad[1] * dw[1] + grad[2] * dw[2];
+        if !(s0 > 0.0) {
+            break;
         }
-        let mut step = 1.0;
-        let mut accepted = false;
-        for _ in 0..40 {
-            let trial = [w[0] - step * dw[0], w[1] - step * dw[1], w[2] - step * dw[2]];
-            let ft = phi(&trial);
-            if ft <= f - 0.25 * step * decrement {
-                w = trial;
-                f = ft;
-                accepted = true;
-                break;
+        // step length: the root of the (decreasing) slope on (0, 1], or 1
+        let mut t = 1.0;
+        let s1 = slope(&w, &dw, 1.0);
+        if s1 < 0.0 {
+            let (mut lo, mut hi, mut slo, mut shi) = (0.0, 1.0, s0, s1);
+            let mut side = 0i32;
+            for _ in 0..30 {
+                t = (lo * shi - hi * slo) / (shi - slo);
+                let st = slope(&w, &dw, t);
+                if st.abs() <= 1e-3 * s0 {
+                    break;
+                }
+                if st > 0.0 {
+                    lo = t;
+                    slo = st;
+                    if side == 1 {
+                        shi *= 0.5;
+                    }
+                    side = 1;
+                } else {
+                    hi = t;
+                    shi = st;
+                    if side == -1 {
+                        slo *= 0.5;
+                    }
+                    side = -1;
+                }
             }
-            step *= 0.5;
         }
-        if !accepted {
-            // no decrease is measurable any more: w is at round-off of the minimiser
+        let mut small = true;
+        for a in 0..3 {
+            let step = t * dw[a];
+            w[a] -= step;
+            small &= step.abs() <= 1e-15 * w[a].abs() + 1e-300;
+        }
+        if small {
             break;
         }
     }

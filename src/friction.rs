@@ -13,10 +13,17 @@ use crate::geometry::Vec2;
 /// moving at velocity `v` (m/s). `mg` is the normal load m g (N), `eps` m/s.
 #[inline(always)]
 pub fn tanh_force(mg: f64, mu_t: f64, mu_n: f64, inv_eps: f64, u: Vec2, v: Vec2) -> Vec2 {
+    tanh_force_scaled(mg * mu_t, mg * mu_n, inv_eps, u, v)
+}
+
+/// [`tanh_force`] with the largest tangential and normal forces `ft_max`,
+/// `fn_max` (N) given directly.
+#[inline(always)]
+pub fn tanh_force_scaled(ft_max: f64, fn_max: f64, inv_eps: f64, u: Vec2, v: Vec2) -> Vec2 {
     let vt = u[0] * v[0] + u[1] * v[1];
     let vn = -u[1] * v[0] + u[0] * v[1];
-    let ft = -mg * mu_t * (vt * inv_eps).tanh();
-    let fn_ = -mg * mu_n * (vn * inv_eps).tanh();
+    let ft = -ft_max * (vt * inv_eps).tanh();
+    let fn_ = -fn_max * (vn * inv_eps).tanh();
     [ft * u[0] - fn_ * u[1], ft * u[1] + fn_ * u[0]]
 }
 

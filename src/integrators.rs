@@ -100,6 +100,15 @@ impl OdeBuffers {
         }
     }
 
+    /// Back to the state of a new buffer (keeps the allocations).
+    pub fn reset(&mut self) {
+        self.h_next = 0.0;
+        self.accepted = 0;
+        self.rejected = 0;
+        self.evals = 0;
+        self.fsal_valid = false;
+    }
+
     /// Forgets the first-same-as-last stage (call when the RHS changes
     /// discontinuously, e.g. a valve switched, or the state was edited).
     pub fn invalidate(&mut self) {

@@ -24,6 +24,7 @@
 //! ```
 
 pub mod actuator;
+pub mod batch;
 pub mod contact;
 pub mod dynamics;
 pub mod error;
@@ -31,10 +32,14 @@ pub mod friction;
 pub mod geometry;
 pub mod integrators;
 pub mod params;
+pub mod scene;
 pub mod sim;
+pub mod task;
 
 #[cfg(feature = "python")]
 mod python;
+#[cfg(feature = "python")]
+mod python_batch;
 
 pub use actuator::{Serpentine, SquareWaveValves};
 pub use error::{Result, SnakeError};

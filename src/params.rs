@@ -161,6 +161,18 @@ pub struct SnakeModel {
     /// Per-segment non-uniformities.
     #[serde(default, skip_serializing_if = "SegmentVariation::is_empty")]
     pub segments: SegmentVariation,
+    /// Per-link multiplier of both friction factors (empty: all 1): the spread
+    /// of the wheels' friction.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub link_friction_scale: Vec<f64>,
+    /// Drag of the pneumatic tubing at the tail, N: an extra Coulomb friction
+    /// force of this size on the last link, in both directions.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub tail_drag: f64,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 impl SnakeModel {
@@ -183,6 +195,8 @@ impl SnakeModel {
             friction_eps: 1e-3,
             actuator: ActuatorParams::default(),
             segments: SegmentVariation::default(),
+            link_friction_scale: Vec::new(),
+            tail_drag: 0.0,
         }
     }
 
@@ -213,6 +227,8 @@ impl SnakeModel {
             friction_eps: 1e-3,
             actuator: ActuatorParams::default(),
             segments: SegmentVariation::default(),
+            link_friction_scale: Vec::new(),
+            tail_drag: 0.0,
         }
     }
 
@@ -270,6 +286,17 @@ impl SnakeModel {
         for (name, list) in lists {
             check_per_segment(name, list, n_seg)?;
         }
+        if !self.link_friction_scale.is_empty() && self.link_friction_scale.len() != self.n_links {
+            return Err(SnakeError::invalid(
+                "link_friction_scale",
+                format!("a list of {} values", self.link_friction_scale.len()),
+                format!("an empty list or exactly n_links = {} values", self.n_links),
+            ));
+        }
+        for (i, &k) in self.link_friction_scale.iter().enumerate() {
+            check_range(&format!("link_friction_scale[{i}]"), k, 0.0, 10.0)?;
+        }
+        check_range("tail_drag", self.tail_drag, 0.0, 1e3)?;
         let lim = self.kappa_limit();
         for (i, &g) in s.gain.iter().enumerate() {
             check_range(&format!("segments.gain[{i}]"), g, 0.0, 10.0)?;
@@ -327,14 +354,16 @@ impl SnakeModel {
 #[derive(Debug, Clone)]
 pub struct Model {
     spec: SnakeModel,
-    /// m g, N: the normal load of each link's contact.
-    pub(crate) mg: f64,
     /// Per-segment gain, offset (1/m), tau1 (s), tau2 (s), asymmetry.
     pub(crate) seg_gain: Vec<f64>,
     pub(crate) seg_offset: Vec<f64>,
     pub(crate) seg_tau1: Vec<f64>,
     pub(crate) seg_tau2: Vec<f64>,
     pub(crate) seg_asym: Vec<f64>,
+    /// Per-link friction force scales, N: `m g mu_t` and `m g mu_n` with the
+    /// per-link spread and the tail drag folded in.
+    pub(crate) link_ft: Vec<f64>,
+    pub(crate) link_fn: Vec<f64>,
 }
 
 impl Model {
@@ -352,8 +381,14 @@ impl Model {
             .iter()
             .map(|k| k * spec.actuator.tau2)
             .collect();
+        let mg = spec.mass * spec.gravity;
+        let scale = |i: usize| spec.link_friction_scale.get(i).copied().unwrap_or(1.0);
+        let tail = |i: usize| if i + 1 == spec.n_links { spec.tail_drag } else { 0.0 };
+        let link_ft = (0..spec.n_links).map(|i| mg * spec.mu_t * scale(i) + tail(i)).collect();
+        let link_fn = (0..spec.n_links).map(|i| mg * spec.mu_n * scale(i) + tail(i)).collect();
         Ok(Model {
-            mg: spec.mass * spec.gravity,
+            link_ft,
+            link_fn,
             seg_gain: fill(&s.gain, 1.0),
             seg_offset: fill(&s.offset, 0.0),
             seg_tau1,
@@ -389,6 +424,11 @@ impl Model {
     /// Per-segment gains.
     pub fn segment_gain(&self) -> &[f64] {
         &self.seg_gain
+    }
+    /// Largest tangential and normal friction force of each link, N
+    /// (`m g mu` with the per-link spread and the tail drag).
+    pub fn link_friction(&self) -> (&[f64], &[f64]) {
+        (&self.link_ft, &self.link_fn)
     }
 }
 

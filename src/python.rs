@@ -102,6 +102,8 @@ fn set_field(spec: &mut Spec, key: &str, v: &Bound<'_, PyAny>) -> PyResult<()> {
         "segment_tau1_scale" => spec.segments.tau1_scale = get_list(key, v)?,
         "segment_tau2_scale" => spec.segments.tau2_scale = get_list(key, v)?,
         "segment_asymmetry" => spec.segments.asymmetry = get_list(key, v)?,
+        "link_friction_scale" => spec.link_friction_scale = get_list(key, v)?,
+        "tail_drag" => spec.tail_drag = get_f64(key, v)?,
         other => {
             return Err(PyTypeError::new_err(format!(
                 "SnakeModel got an unexpected keyword argument '{other}' (fields: {})",
@@ -112,7 +114,7 @@ fn set_field(spec: &mut Spec, key: &str, v: &Bound<'_, PyAny>) -> PyResult<()> {
     Ok(())
 }
 
-const FIELDS: [&str; 20] = [
+const FIELDS: [&str; 22] = [
     "n_links",
     "l1",
     "l2",
@@ -133,6 +135,8 @@ const FIELDS: [&str; 20] = [
     "segment_tau1_scale",
     "segment_tau2_scale",
     "segment_asymmetry",
+    "link_friction_scale",
+    "tail_drag",
 ];
 
 /// The parameters of one snake (immutable; `replace` returns a changed copy).
@@ -143,7 +147,8 @@ const FIELDS: [&str; 20] = [
 /// mu_t, mu_n (friction factors), friction ("tanh" or "coulomb"), friction_eps
 /// (m/s), tau1, tau2 (actuator time constants, s), kappa_max (1/m), p_sat, p_max
 /// (psi), segment_gain, segment_offset (1/m), segment_tau1_scale,
-/// segment_tau2_scale, segment_asymmetry (per-segment lists of N-1 values).
+/// segment_tau2_scale, segment_asymmetry (per-segment lists of N-1 values),
+/// link_friction_scale (N values), tail_drag (tubing drag at the tail, N).
 /// Unset fields take the `paper_simulation()` values.
 #[pyclass(module = "softsnake._core", frozen, eq)]
 #[derive(Clone, PartialEq)]
@@ -254,6 +259,8 @@ impl SnakeModel {
         d.set_item("segment_tau1_scale", s.segments.tau1_scale.clone())?;
         d.set_item("segment_tau2_scale", s.segments.tau2_scale.clone())?;
         d.set_item("segment_asymmetry", s.segments.asymmetry.clone())?;
+        d.set_item("link_friction_scale", s.link_friction_scale.clone())?;
+        d.set_item("tail_drag", s.tail_drag)?;
         Ok(d)
     }
 
@@ -719,6 +726,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Serpentine>()?;
     m.add_class::<SquareWaveValves>()?;
     m.add_class::<Trajectory>()?;
+    m.add_class::<crate::python_batch::BatchEnv>()?;
     m.add_function(wrap_pyfunction!(rollout, m)?)?;
     m.add_function(wrap_pyfunction!(body_outline, m)?)?;
     m.add("SimulationError", m.py().get_type::<SimulationError>())?;

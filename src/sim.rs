@@ -147,6 +147,59 @@ impl Simulator {
         })
     }
 
+    /// Back to the initial state of [`Simulator::new`] (t = 0, at rest, valves
+    /// closed), keeping the buffers.
+    pub fn reset(&mut self) {
+        self.t = 0.0;
+        self.y.iter_mut().for_each(|v| *v = 0.0);
+        if self.drive.has_actuators() {
+            for j in 0..self.model.n_segments() {
+                self.y[idx::BODY + 3 * j + 2] = self.model.seg_offset[j];
+            }
+        }
+        self.rhs.valves.iter_mut().for_each(|v| *v = 0.0);
+        self.ode.reset();
+        self.steps = 0;
+    }
+
+    /// Replaces the model (same number of links) and resets.
+    pub fn reset_with_model(&mut self, model: Model) -> Result<()> {
+        if model.n_links() != self.model.n_links() {
+            return Err(SnakeError::invalid(
+                "n_links",
+                model.n_links(),
+                format!("the simulator's n_links = {}", self.model.n_links()),
+            ));
+        }
+        self.drive.validate(&model)?;
+        self.model = model;
+        self.reset();
+        Ok(())
+    }
+
+    /// Places the body: CoM `p` (m) and heading `psi` (rad); velocities unchanged.
+    pub fn set_pose(&mut self, p: Vec2, psi: f64) {
+        self.y[idx::PX] = p[0];
+        self.y[idx::PY] = p[1];
+        self.y[idx::PSI] = psi;
+        self.ode.invalidate();
+    }
+
+    /// Overwrites one state entry (a test hook to force a numerical failure).
+    #[doc(hidden)]
+    pub fn poke_state(&mut self, i: usize, value: f64) {
+        self.y[i] = value;
+    }
+
+    /// Sets the valves without checking (the caller guarantees 2(N-1) values in [0, 1]).
+    #[inline]
+    pub(crate) fn set_valves_unchecked(&mut self, valves: &[f64]) {
+        if self.rhs.valves != valves {
+            self.rhs.valves.copy_from_slice(valves);
+            self.ode.invalidate();
+        }
+    }
+
     /// Time, s.
     pub fn t(&self) -> f64 {
         self.t

@@ -1,0 +1,327 @@
+//! The pyo3 shell of the vectorised environment: `softsnake._core.BatchEnv`.
+//! Checks shapes once, releases the GIL, steps the Rust batch, which writes
+//! straight into the caller's numpy arrays.
+
+use numpy::{PyReadonlyArrayDyn, PyReadwriteArrayDyn, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
+
+use crate::batch::{Actions, Batch, StepOutputs, N_TERMS};
+use crate::error::SnakeError;
+use crate::scene::{ActionMode, Scene, OBS_GROUPS};
+use crate::task::REWARD_TERMS;
+
+fn to_py(e: SnakeError) -> PyErr {
+    PyValueError::new_err(e.to_string())
+}
+
+fn to_toml_value(key: &str, v: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
+    if v.is_instance_of::<PyBool>() {
+        return Ok(toml::Value::Boolean(v.extract()?));
+    }
+    if v.is_instance_of::<PyInt>() {
+        let i: i64 = v.extract()?;
+        return Ok(toml::Value::Integer(i));
+    }
+    if v.is_instance_of::<PyFloat>() {
+        return Ok(toml::Value::Float(v.extract()?));
+    }
+    if v.is_instance_of::<PyString>() {
+        return Ok(toml::Value::String(v.extract()?));
+    }
+    if v.is_instance_of::<PyList>() || v.is_instance_of::<PyTuple>() {
+        let items: Vec<Bound<'_, PyAny>> = v.try_iter()?.collect::<PyResult<_>>()?;
+        let vals = items
+            .iter()
+            .enumerate()
+            .map(|(i, x)| to_toml_value(&format!("{key}[{i}]"), x))
+            .collect::<PyResult<Vec<_>>>()?;
+        return Ok(toml::Value::Array(vals));
+    }
+    if let Ok(f) = v.extract::<f64>() {
+        return Ok(toml::Value::Float(f));
+    }
+    Err(PyTypeError::new_err(format!(
+        "{key} must be a bool, int, float, str or list, got {}",
+        v.get_type().name().map(|n| n.to_string()).unwrap_or_default()
+    )))
+}
+
+/// Parses a scene and applies dotted-key overrides (`task.progress_weight`).
+fn build_scene(scene: Option<&str>, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<Scene> {
+    let text = scene.unwrap_or("");
+    let mut table: toml::Table = text
+        .parse()
+        .map_err(|e: toml::de::Error| PyValueError::new_err(format!("could not parse the scene TOML: {e}")))?;
+    if let Some(kw) = overrides {
+        for (k, v) in kw.iter() {
+            let key: String = k.extract()?;
+            let value = to_toml_value(&key, &v)?;
+            let parts: Vec<&str> = key.split('.').collect();
+            let mut t = &mut table;
+            for p in &parts[..parts.len() - 1] {
+                let entry = t
+                    .entry(p.to_string())
+                    .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+                t = entry
+                    .as_table_mut()
+                    .ok_or_else(|| PyValueError::new_err(format!("scene key `{p}` is not a table (in `{key}`)")))?;
+            }
+            t.insert(parts[parts.len() - 1].to_string(), value);
+        }
+    }
+    let text = toml::to_string(&table).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Scene::from_toml(&text).map_err(to_py)
+}
+
+/// B snakes stepped together in Rust (the core of `softsnake.envs` and
+/// `softsnake.sb3`). `scene` is a TOML document (None: the default scene);
+/// `overrides` maps dotted scene keys to values (`{"task.kind": "goal"}`).
+#[pyclass(module = "softsnake._core")]
+pub struct BatchEnv {
+    batch: Batch,
+    scene_toml: String,
+    seed: u64,
+    num_threads: Option<usize>,
+}
+
+fn slice_f32<'a>(name: &str, a: &'a mut PyReadwriteArrayDyn<'_, f32>, len: usize) -> PyResult<&'a mut [f32]> {
+    let n = a.len();
+    let s = a
+        .as_slice_mut()
+        .map_err(|_| PyValueError::new_err(format!("{name} must be a C-contiguous float32 array")))?;
+    if n != len {
+        return Err(PyValueError::new_err(format!("{name} must hold {len} values, got {n}")));
+    }
+    Ok(s)
+}
+
+fn slice_u8<'a>(name: &str, a: &'a mut PyReadwriteArrayDyn<'_, u8>, len: usize) -> PyResult<&'a mut [u8]> {
+    let n = a.len();
+    let s = a
+        .as_slice_mut()
+        .map_err(|_| PyValueError::new_err(format!("{name} must be a C-contiguous uint8 array")))?;
+    if n != len {
+        return Err(PyValueError::new_err(format!("{name} must hold {len} values, got {n}")));
+    }
+    Ok(s)
+}
+
+#[pymethods]
+impl BatchEnv {
+    #[new]
+    #[pyo3(signature = (num_envs, seed=0, scene=None, num_threads=None, overrides=None))]
+    fn new(
+        py: Python<'_>,
+        num_envs: usize,
+        seed: u64,
+        scene: Option<&str>,
+        num_threads: Option<usize>,
+        overrides: Option<&Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
+        let scene = build_scene(scene, overrides)?;
+        let scene_toml = scene.to_toml();
+        let batch = py
+            .detach(move || Batch::new(scene, num_envs, seed, num_threads))
+            .map_err(to_py)?;
+        Ok(BatchEnv {
+            batch,
+            scene_toml,
+            seed,
+            num_threads,
+        })
+    }
+
+    /// Number of environments.
+    #[getter]
+    fn num_envs(&self) -> usize {
+        self.batch.num_envs()
+    }
+    /// Length of one observation.
+    #[getter]
+    fn obs_dim(&self) -> usize {
+        self.batch.obs_dim()
+    }
+    /// Length of one action.
+    #[getter]
+    fn action_dim(&self) -> usize {
+        self.batch.action_dim()
+    }
+    /// "valves" or "gait".
+    #[getter]
+    fn action_mode(&self) -> &'static str {
+        match self.batch.scene().action_mode {
+            ActionMode::Valves => "valves",
+            ActionMode::Gait => "gait",
+        }
+    }
+    /// The task: "straight", "goal" or "speed".
+    #[getter]
+    fn task(&self) -> &'static str {
+        match self.batch.scene().task.kind {
+            crate::scene::TaskKind::Straight => "straight",
+            crate::scene::TaskKind::Goal => "goal",
+            crate::scene::TaskKind::Speed => "speed",
+        }
+    }
+    /// Number of links N.
+    #[getter]
+    fn n_links(&self) -> usize {
+        self.batch.base_model().n_links
+    }
+    /// Names of the observation entries, in order.
+    #[getter]
+    fn obs_names(&self) -> Vec<String> {
+        self.batch.obs_names()
+    }
+    /// All observation groups the scene may select, in their order.
+    #[staticmethod]
+    fn obs_groups() -> Vec<&'static str> {
+        OBS_GROUPS.to_vec()
+    }
+    /// Names of the reward terms, in the order of the `terms` array.
+    #[staticmethod]
+    fn reward_terms() -> Vec<&'static str> {
+        REWARD_TERMS.to_vec()
+    }
+    /// Control steps per episode.
+    #[getter]
+    fn episode_steps(&self) -> u32 {
+        self.batch.episode_steps()
+    }
+    /// Control period, s.
+    #[getter]
+    fn control_period(&self) -> f64 {
+        self.batch.scene().control_period
+    }
+    /// Body length of the nominal snake, m.
+    #[getter]
+    fn body_length(&self) -> f64 {
+        self.batch.body_length()
+    }
+    /// Numerical failures so far (each one reset its environment).
+    #[getter]
+    fn failures(&self) -> u64 {
+        self.batch.failures()
+    }
+    /// The effective scene (with the overrides applied) as TOML.
+    #[getter]
+    fn scene_toml(&self) -> &str {
+        &self.scene_toml
+    }
+    /// The seed the batch was built with.
+    #[getter]
+    fn seed(&self) -> u64 {
+        self.seed
+    }
+    /// The thread count asked for (None: all cores).
+    #[getter]
+    fn num_threads(&self) -> Option<usize> {
+        self.num_threads
+    }
+    /// The arena radius (m), or None.
+    #[getter]
+    fn arena_radius(&self) -> Option<f64> {
+        self.batch.scene().arena.as_ref().map(|a| a.radius)
+    }
+
+    /// Resets every environment into `obs` (float32, B x obs_dim); with `seed`,
+    /// environment i reseeds from seed + i.
+    #[pyo3(signature = (obs, seed=None))]
+    fn reset(&mut self, py: Python<'_>, mut obs: PyReadwriteArrayDyn<'_, f32>, seed: Option<u64>) -> PyResult<()> {
+        let len = self.batch.num_envs() * self.batch.obs_dim();
+        let o = slice_f32("obs", &mut obs, len)?;
+        let batch = &mut self.batch;
+        py.detach(|| batch.reset(seed, o)).map_err(to_py)
+    }
+
+    /// Resets environment `index` into `obs` (obs_dim values).
+    #[pyo3(signature = (index, obs, seed=None))]
+    fn reset_one(&mut self, index: usize, mut obs: PyReadwriteArrayDyn<'_, f32>, seed: Option<u64>) -> PyResult<()> {
+        let len = self.batch.obs_dim();
+        let o = slice_f32("obs", &mut obs, len)?;
+        self.batch.reset_one(index, seed, o).map_err(to_py)
+    }
+
+    /// Steps every environment by one control period. `actions`: uint8 (valve
+    /// mode) or float32 (gait mode), B x action_dim. Writes obs, reward,
+    /// terminated, truncated, final_obs, terms (B x 5) and failure.
+    #[allow(clippy::too_many_arguments)]
+    fn step(
+        &mut self,
+        py: Python<'_>,
+        actions: &Bound<'_, PyAny>,
+        mut obs: PyReadwriteArrayDyn<'_, f32>,
+        mut reward: PyReadwriteArrayDyn<'_, f32>,
+        mut terminated: PyReadwriteArrayDyn<'_, u8>,
+        mut truncated: PyReadwriteArrayDyn<'_, u8>,
+        mut final_obs: PyReadwriteArrayDyn<'_, f32>,
+        mut terms: PyReadwriteArrayDyn<'_, f32>,
+        mut failure: PyReadwriteArrayDyn<'_, u8>,
+    ) -> PyResult<()> {
+        let b = self.batch.num_envs();
+        let d = self.batch.obs_dim();
+        let out = StepOutputs {
+            obs: slice_f32("obs", &mut obs, b * d)?,
+            reward: slice_f32("reward", &mut reward, b)?,
+            terminated: slice_u8("terminated", &mut terminated, b)?,
+            truncated: slice_u8("truncated", &mut truncated, b)?,
+            final_obs: slice_f32("final_obs", &mut final_obs, b * d)?,
+            terms: slice_f32("terms", &mut terms, b * N_TERMS)?,
+            failure: slice_u8("failure", &mut failure, b)?,
+        };
+        let batch = &mut self.batch;
+        match batch.scene().action_mode {
+            ActionMode::Valves => {
+                let a: PyReadonlyArrayDyn<'_, u8> = actions
+                    .extract()
+                    .map_err(|_| PyTypeError::new_err("actions must be a uint8 array in valve mode"))?;
+                let a = a
+                    .as_slice()
+                    .map_err(|_| PyValueError::new_err("actions must be C-contiguous"))?;
+                py.detach(|| batch.step(Actions::Valves(a), out)).map_err(to_py)
+            }
+            ActionMode::Gait => {
+                let a: PyReadonlyArrayDyn<'_, f32> = actions
+                    .extract()
+                    .map_err(|_| PyTypeError::new_err("actions must be a float32 array in gait mode"))?;
+                let a = a
+                    .as_slice()
+                    .map_err(|_| PyValueError::new_err("actions must be C-contiguous"))?;
+                py.detach(|| batch.step(Actions::Gait(a), out)).map_err(to_py)
+            }
+        }
+    }
+
+    /// What a renderer needs of environment `index`, as a dict.
+    fn render_state<'py>(&mut self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
+        let r = self.batch.render_state(index).map_err(to_py)?;
+        let d = PyDict::new(py);
+        d.set_item("t", r.t)?;
+        d.set_item("l1", r.l1)?;
+        d.set_item("theta", r.theta)?;
+        d.set_item("links", r.links.iter().map(|p| p.to_vec()).collect::<Vec<_>>())?;
+        d.set_item("kappa", r.kappa)?;
+        d.set_item("com", r.com.to_vec())?;
+        d.set_item("heading", r.heading)?;
+        d.set_item("origin", r.origin.to_vec())?;
+        d.set_item("target_heading", r.target_heading)?;
+        d.set_item("goal", r.goal.to_vec())?;
+        d.set_item("valves", r.valves)?;
+        Ok(d)
+    }
+
+    /// The (randomised) model of environment `index` in its current episode, as TOML.
+    fn env_model_toml(&self, index: usize) -> PyResult<String> {
+        self.batch
+            .env_model(index)
+            .map(|m| m.to_toml())
+            .ok_or_else(|| PyValueError::new_err(format!("index {index} out of range")))
+    }
+
+    /// Test hook: the next step of environment `index` fails numerically.
+    fn _poison(&mut self, index: usize) -> PyResult<()> {
+        self.batch.poison(index).map_err(to_py)
+    }
+}

@@ -1,0 +1,258 @@
+//! The vectorised environment core: determinism across threads and batch
+//! splits, isolation of a numerical failure, the circling drift of randomised
+//! snakes, and input checks.
+
+use softsnake::batch::{Actions, Batch, StepOutputs, N_TERMS};
+use softsnake::scene::Scene;
+use softsnake::SquareWaveValves;
+
+struct Buffers {
+    obs: Vec<f32>,
+    reward: Vec<f32>,
+    terminated: Vec<u8>,
+    truncated: Vec<u8>,
+    final_obs: Vec<f32>,
+    terms: Vec<f32>,
+    failure: Vec<u8>,
+}
+
+impl Buffers {
+    fn new(b: &Batch) -> Self {
+        let (n, d) = (b.num_envs(), b.obs_dim());
+        Buffers {
+            obs: vec![0.0; n * d],
+            reward: vec![0.0; n],
+            terminated: vec![0; n],
+            truncated: vec![0; n],
+            final_obs: vec![0.0; n * d],
+            terms: vec![0.0; n * N_TERMS],
+            failure: vec![0; n],
+        }
+    }
+    fn out(&mut self) -> StepOutputs<'_> {
+        StepOutputs {
+            obs: &mut self.obs,
+            reward: &mut self.reward,
+            terminated: &mut self.terminated,
+            truncated: &mut self.truncated,
+            final_obs: &mut self.final_obs,
+            terms: &mut self.terms,
+            failure: &mut self.failure,
+        }
+    }
+}
+
+/// Pseudo-random valve actions that depend only on (env, step).
+fn actions(first_env: usize, n: usize, a_dim: usize, step: usize) -> Vec<u8> {
+    let mut out = Vec::with_capacity(n * a_dim);
+    for e in first_env..first_env + n {
+        for k in 0..a_dim {
+            let h =
+                (e as u64 * 1_000_003 + step as u64 * 7919 + k as u64 * 104_729).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+            out.push(((h >> 33) & 1) as u8);
+        }
+    }
+    out
+}
+
+fn run(n_envs: usize, first_env: usize, seed: u64, threads: Option<usize>, steps: usize) -> (Vec<f32>, Vec<f32>) {
+    let scene = Scene::from_toml("episode_seconds = 2.0\n[sensor_noise]\nkappa = 0.1").unwrap();
+    let mut b = Batch::new(scene, n_envs, seed, threads).unwrap();
+    let mut buf = Buffers::new(&b);
+    let (mut all_obs, mut all_rew) = (Vec::new(), Vec::new());
+    for s in 0..steps {
+        let a = actions(first_env, n_envs, b.action_dim(), s);
+        b.step(Actions::Valves(&a), buf.out()).unwrap();
+        all_obs.extend_from_slice(&buf.obs);
+        all_rew.extend_from_slice(&buf.reward);
+    }
+    (all_obs, all_rew)
+}
+
+#[test]
+fn results_are_bit_identical_for_any_thread_count_and_batch_split() {
+    let steps = 50; // crosses an episode end (2 s = 40 steps): autoreset included
+    let (o1, r1) = run(12, 0, 7, Some(1), steps);
+    for threads in [Some(2), Some(8), None] {
+        let (o, r) = run(12, 0, 7, threads, steps);
+        assert!(o == o1 && r == r1, "threads {threads:?} differ");
+    }
+    // the same 12 environments as two batches of 5 and 7 (seeds 7 and 12)
+    let (oa, ra) = run(5, 0, 7, Some(2), steps);
+    let (ob, rb) = run(7, 5, 12, Some(2), steps);
+    let d = o1.len() / (12 * steps);
+    for s in 0..steps {
+        let row = |o: &Vec<f32>, n: usize, e: usize| o[(s * n + e) * d..(s * n + e + 1) * d].to_vec();
+        for e in 0..12 {
+            let (split_obs, split_rew) = if e < 5 {
+                (row(&oa, 5, e), ra[s * 5 + e])
+            } else {
+                (row(&ob, 7, e - 5), rb[s * 7 + e - 5])
+            };
+            assert_eq!(row(&o1, 12, e), split_obs, "env {e} step {s}");
+            assert_eq!(r1[s * 12 + e], split_rew);
+        }
+    }
+}
+
+#[test]
+fn a_numerical_failure_resets_only_its_environment() {
+    let scene = Scene::default();
+    let mut a = Batch::new(scene.clone(), 6, 3, Some(2)).unwrap();
+    let mut b = Batch::new(scene, 6, 3, Some(2)).unwrap();
+    let (mut ba, mut bb) = (Buffers::new(&a), Buffers::new(&b));
+    for s in 0..30 {
+        if s == 10 {
+            b.poison(4).unwrap();
+        }
+        let act = actions(0, 6, a.action_dim(), s);
+        a.step(Actions::Valves(&act), ba.out()).unwrap();
+        b.step(Actions::Valves(&act), bb.out()).unwrap();
+        let d = a.obs_dim();
+        for e in 0..6 {
+            if e == 4 && s >= 10 {
+                continue;
+            }
+            assert_eq!(
+                ba.obs[e * d..(e + 1) * d],
+                bb.obs[e * d..(e + 1) * d],
+                "env {e} step {s}"
+            );
+        }
+        assert_eq!(bb.failure[4], u8::from(s == 10));
+        if s == 10 {
+            assert_eq!(bb.terminated[4], 1);
+            assert!(bb.obs.iter().all(|v| v.is_finite()) && bb.final_obs[4 * d..5 * d].iter().all(|v| v.is_finite()));
+        }
+    }
+    assert_eq!(b.failures(), 1);
+    assert_eq!(a.failures(), 0);
+}
+
+/// The open-loop square-wave valve gait as batch actions.
+fn square_wave_actions(n_links: usize, t: f64, f: f64) -> Vec<u8> {
+    let g = SquareWaveValves::new(f, 3.75);
+    let mut v = vec![0.0; 2 * (n_links - 1)];
+    g.valves_at(n_links, t, &mut v);
+    v.into_iter().map(|x| x as u8).collect()
+}
+
+#[test]
+fn randomised_snakes_circle_under_the_open_loop_gait_and_the_nominal_one_does_not() {
+    // heading rate and speed under the paper's 1/3 Hz square wave over 30 s
+    let measure = |scene: &str, n: usize| -> Vec<(f64, f64)> {
+        let scene = Scene::from_toml(scene).unwrap();
+        let mut b = Batch::new(scene, n, 11, None).unwrap();
+        let mut buf = Buffers::new(&b);
+        let n_links = b.base_model().n_links;
+        let period = b.scene().control_period;
+        let mut heading0 = vec![0.0; n];
+        let mut com0 = vec![[0.0; 2]; n];
+        for s in 0..600 {
+            let t = (s as f64 + 0.5) * period;
+            let a: Vec<u8> = (0..n)
+                .flat_map(|_| square_wave_actions(n_links, t, 1.0 / 3.0))
+                .collect();
+            b.step(Actions::Valves(&a), buf.out()).unwrap();
+            // measure over whole gait periods (3 s): from t = 3 s to t = 27 s
+            if s == 59 {
+                for e in 0..n {
+                    let r = b.render_state(e).unwrap();
+                    heading0[e] = r.heading;
+                    com0[e] = r.com;
+                }
+            }
+            if s == 539 {
+                return (0..n)
+                    .map(|e| {
+                        let r = b.render_state(e).unwrap();
+                        let dt = (539 - 59) as f64 * period;
+                        let rate = (r.heading - heading0[e]) / dt;
+                        let chord = ((r.com[0] - com0[e][0]).powi(2) + (r.com[1] - com0[e][1]).powi(2)).sqrt();
+                        (rate, chord)
+                    })
+                    .collect();
+            }
+        }
+        unreachable!()
+    };
+    let nominal = measure("[randomize]\nenabled = false", 1);
+    assert!(
+        nominal[0].0.abs() < 1e-6,
+        "the nominal snake goes straight: {:?}",
+        nominal[0]
+    );
+    let body = 0.1;
+    let speed_nominal = nominal[0].1 / 24.0;
+    let random = measure("", 24);
+    let mut radii: Vec<f64> = random
+        .iter()
+        .map(|(rate, _)| speed_nominal / rate.abs() / body)
+        .collect();
+    radii.sort_by(f64::total_cmp);
+    println!("circling radius in body lengths (nominal speed / turn rate): {radii:.1?}");
+    assert!(radii[0] > 2.0, "a few body lengths at the least: {radii:?}");
+    assert!(
+        radii[radii.len() / 2] < 40.0,
+        "tens of body lengths typically: {radii:?}"
+    );
+    assert!(
+        radii[radii.len() - 1] < 100.0,
+        "every randomised snake circles: {radii:?}"
+    );
+}
+
+#[test]
+fn bad_actions_and_buffers_are_rejected_with_names() {
+    let mut b = Batch::new(Scene::default(), 2, 0, Some(1)).unwrap();
+    let mut buf = Buffers::new(&b);
+    let e = b.step(Actions::Valves(&[0; 3]), buf.out()).unwrap_err().to_string();
+    assert!(e.contains("actions"), "{e}");
+    let mut a = vec![0u8; 16];
+    a[9] = 2;
+    let e = b.step(Actions::Valves(&a), buf.out()).unwrap_err().to_string();
+    assert!(e.contains("actions[1, 1]"), "{e}");
+    let e = b.step(Actions::Gait(&[0.0; 18]), buf.out()).unwrap_err().to_string();
+    assert!(e.contains("action_mode"), "{e}");
+    let mut g = Batch::new(Scene::from_toml("action_mode = \"gait\"").unwrap(), 2, 0, Some(1)).unwrap();
+    let mut gbuf = Buffers::new(&g);
+    let mut ga = vec![0.0f32; 18];
+    ga[4] = f32::NAN;
+    let e = g.step(Actions::Gait(&ga), gbuf.out()).unwrap_err().to_string();
+    assert!(e.contains("actions[0, 4]"), "{e}");
+    assert!(Batch::new(Scene::default(), 0, 0, None)
+        .unwrap_err()
+        .to_string()
+        .contains("num_envs"));
+    assert!(Batch::new(Scene::default(), 1, 0, Some(0))
+        .unwrap_err()
+        .to_string()
+        .contains("num_threads"));
+}
+
+#[test]
+fn gait_mode_moves_the_snake_and_its_bias_steers() {
+    let scene = Scene::from_toml("action_mode = \"gait\"\n[randomize]\nenabled = false").unwrap();
+    let mut b = Batch::new(scene, 3, 0, Some(1)).unwrap();
+    let mut buf = Buffers::new(&b);
+    let a_dim = b.action_dim();
+    // frequency action -0.5 (0.45 Hz), full duty, bias 0 / +0.5 / -0.5
+    let mut a = vec![0.0f32; 3 * a_dim];
+    for e in 0..3 {
+        a[e * a_dim] = -0.5;
+        for j in 0..4 {
+            a[e * a_dim + 1 + j] = [0.0, 0.5, -0.5][e];
+            a[e * a_dim + 5 + j] = 1.0;
+        }
+    }
+    for _ in 0..400 {
+        b.step(Actions::Gait(&a), buf.out()).unwrap();
+    }
+    let h: Vec<f64> = (0..3).map(|e| b.render_state(e).unwrap().heading).collect();
+    let x = b.render_state(0).unwrap().com[0];
+    println!("gait mode: x {x} m, headings {h:?}");
+    assert!(x > 0.2, "{x}");
+    // the heading swings within a gait cycle; unbiased it stays near 0
+    assert!(h[0].abs() < 0.15, "{h:?}");
+    assert!(h[1] > 1.0 && h[2] < -1.0, "{h:?}");
+}
