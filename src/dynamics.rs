@@ -265,7 +265,7 @@ pub fn smooth_velocity_solve(
         }
         let Some(dw) = solve_spd3(&hess, &grad) else { break };
         let s0 = grad[0] * dw[0] + grad[1] * dw[1] + grad[2] * dw[2];
-        if !(s0 > 0.0) {
+        if s0.is_nan() || s0 <= 0.0 {
             break;
         }
         // step length: the root of the (decreasing) slope on (0, 1], or 1
