@@ -146,23 +146,32 @@ impl ImplicitWorkspace {
 
 /// The per-step implicit (Moreau-type) body velocity update of MODEL.md section 5.
 ///
-/// On entry `y` holds the body state at `t_n`, `l_n` the angular momentum at
-/// `t_n`; `shape` must hold the shape at `t_{n+1}` computed with the predicted
-/// heading `psi_n + h psi_dot_n` and `psi_dot = 0` (so `rho_dot` is the shape-only
-/// velocity). Solves for the new body velocity `w = (v, psi_dot)`:
-/// `min 1/2 (w - w*)^T M (w - w*) + h sum_i m g (mu_t phi(t_i . v_i) + mu_n phi(n_i . v_i))`
+/// `shape` must hold the shape at `t_{n+1}` computed with the predicted heading
+/// and `psi_dot = 0` (so `rho_dot` is the shape-only velocity). Given the target
+/// linear velocity `v_star` and angular momentum `l_star` (what they would be
+/// without friction) and the friction impulse weight `h_eff`, solves for the new
+/// body velocity `w = (v, psi_dot)`:
+/// `min 1/2 (w - w*)^T M (w - w*) + h_eff sum_i m g (mu_t phi(t_i . v_i) + mu_n phi(n_i . v_i))`
 /// with `phi = |.|` (exact Coulomb, solved exactly by [`contact`]) or
-/// `phi = eps log cosh(. / eps)` (the `tanh` law, by Newton), then moves the
-/// positions with the new velocity. Exactly conserves linear and angular momentum
-/// without friction, and is stable for every step `h`.
-pub fn implicit_body_step(model: &Model, shape: &Shape, ws: &mut ImplicitWorkspace, y: &mut [f64], l_n: f64, h: f64) {
+/// `phi = eps log cosh(. / eps)` (the `tanh` law, by Newton). `w_warm` starts the
+/// iteration. Backward Euler is `v_star = v_n, l_star = L_n, h_eff = h`; BDF2 is
+/// `v_star = (4 v_n - v_{n-1}) / 3` (likewise L) and `h_eff = 2 h / 3`.
+#[allow(clippy::too_many_arguments)]
+pub fn implicit_velocity(
+    model: &Model,
+    shape: &Shape,
+    ws: &mut ImplicitWorkspace,
+    v_star: [f64; 2],
+    l_star: f64,
+    h_eff: f64,
+    w_warm: [f64; 3],
+) -> [f64; 3] {
     let sp = model.spec();
     let n = model.n_links();
     let (ls, inertia) = angular_momentum_parts(model, shape);
     let nm = n as f64 * sp.mass;
     let m = [nm, nm, inertia];
-    let w_star = [y[idx::VX], y[idx::VY], (l_n - ls) / inertia];
-    let w_warm = [y[idx::VX], y[idx::VY], y[idx::PSI_DOT]];
+    let w_star = [v_star[0], v_star[1], (l_star - ls) / inertia];
     for i in 0..n {
         let u = shape.tangent[i];
         let nv = [-u[1], u[0]];
@@ -171,10 +180,10 @@ pub fn implicit_body_step(model: &Model, shape: &Shape, ws: &mut ImplicitWorkspa
         for (slot, d, f_max) in [(2 * i, u, model.link_ft[i]), (2 * i + 1, nv, model.link_fn[i])] {
             ws.g[slot] = [d[0], d[1], cross(r, d)];
             ws.c[slot] = d[0] * b[0] + d[1] * b[1];
-            ws.beta[slot] = h * f_max;
+            ws.beta[slot] = h_eff * f_max;
         }
     }
-    let w = match sp.friction {
+    match sp.friction {
         FrictionLaw::Coulomb => {
             let sol = ws.qp.solve(m, w_star, &ws.g, &ws.c, &ws.beta, w_warm);
             ws.last_exact = sol.exact;
@@ -184,13 +193,7 @@ pub fn implicit_body_step(model: &Model, shape: &Shape, ws: &mut ImplicitWorkspa
             sol.w
         }
         FrictionLaw::Tanh => smooth_velocity_solve(m, w_star, &ws.g, &ws.c, &ws.beta, sp.friction_eps, w_warm),
-    };
-    y[idx::VX] = w[0];
-    y[idx::VY] = w[1];
-    y[idx::PSI_DOT] = w[2];
-    y[idx::PX] += h * w[0];
-    y[idx::PY] += h * w[1];
-    y[idx::PSI] += h * w[2];
+    }
 }
 
 /// Newton's method on the smooth, strictly convex velocity problem of the

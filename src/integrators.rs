@@ -1,7 +1,7 @@
 //! Time integrators of the explicit ODE `y' = f(t, y)`: semi-implicit
 //! (symplectic) Euler, classic RK4 and adaptive Dormand-Prince 5(4) (the method
 //! of Matlab's `ode45`, which the paper used). The implicit per-step solver lives
-//! in [`crate::dynamics::implicit_body_step`] and is driven by [`crate::sim`].
+//! in [`crate::dynamics::implicit_velocity`] and is driven by [`crate::sim`].
 //!
 //! All buffers are preallocated in [`OdeBuffers`]; a step allocates nothing.
 

@@ -4,7 +4,7 @@
 
 use crate::actuator::{actuator_rates, actuator_step_exponential, Serpentine, SquareWaveValves, ACT_STATE_PER_SEGMENT};
 use crate::dynamics::{
-    angular_momentum, angular_momentum_parts, body_rhs, idx, implicit_body_step, kinetic_energy, ImplicitWorkspace,
+    angular_momentum, angular_momentum_parts, body_rhs, idx, implicit_velocity, kinetic_energy, ImplicitWorkspace,
 };
 use crate::error::{check_positive, check_range, Result, SnakeError};
 use crate::geometry::{Shape, Vec2};
@@ -90,6 +90,7 @@ pub struct Simulator {
     rhs: Rhs,
     ode: OdeBuffers,
     implicit: ImplicitWorkspace,
+    history: ImplicitHistory,
     dscratch: Vec<f64>,
     steps: u64,
 }
@@ -142,6 +143,7 @@ impl Simulator {
             },
             ode: OdeBuffers::new(dim),
             implicit: ImplicitWorkspace::new(n),
+            history: ImplicitHistory::default(),
             dscratch: vec![0.0; dim],
             steps: 0,
         })
@@ -159,6 +161,7 @@ impl Simulator {
         }
         self.rhs.valves.iter_mut().for_each(|v| *v = 0.0);
         self.ode.reset();
+        self.history = ImplicitHistory::default();
         self.steps = 0;
     }
 
@@ -183,12 +186,14 @@ impl Simulator {
         self.y[idx::PY] = p[1];
         self.y[idx::PSI] = psi;
         self.ode.invalidate();
+        self.history = ImplicitHistory::default();
     }
 
     /// Overwrites one state entry (a test hook to force a numerical failure).
     #[doc(hidden)]
     pub fn poke_state(&mut self, i: usize, value: f64) {
         self.y[i] = value;
+        self.history = ImplicitHistory::default();
     }
 
     /// Sets the valves without checking (the caller guarantees 2(N-1) values in [0, 1]).
@@ -292,6 +297,7 @@ impl Simulator {
                     drive,
                     rhs,
                     &mut self.implicit,
+                    &mut self.history,
                     &mut self.dscratch,
                     t,
                     &mut self.y,
@@ -379,13 +385,34 @@ pub struct Observation<'a> {
     pub angular_momentum: f64,
 }
 
-/// One implicit step (MODEL.md section 5) of size `h` from `t`.
+/// The previous step of the implicit solver, for its two-step (BDF2) formula.
+#[derive(Debug, Clone, Copy, Default)]
+struct ImplicitHistory {
+    /// Consecutive steps taken with step size `h` (0: no history).
+    count: u32,
+    h: f64,
+    /// CoM, heading, CoM velocity and angular momentum at the start of the previous step.
+    p: [f64; 2],
+    psi: f64,
+    v: [f64; 2],
+    l: f64,
+}
+
+/// One implicit step (MODEL.md section 5) of size `h` from `t`: BDF2 (second
+/// order, L-stable) once two steps of the same size lie behind, backward Euler
+/// otherwise (at the start, after a reset or a change of step size). The start
+/// from rest has a stiff initial layer (the velocity jumps within eps / (mu g));
+/// two backward Euler steps put the history on the smooth solution before BDF2
+/// uses it. Both
+/// solve the same convex velocity problem ([`implicit_velocity`]) and keep
+/// linear and angular momentum exact without friction.
 #[allow(clippy::too_many_arguments)]
 fn implicit_step(
     model: &Model,
     drive: &Drive,
     rhs: &mut Rhs,
     ws: &mut ImplicitWorkspace,
+    hist: &mut ImplicitHistory,
     scratch: &mut [f64],
     t: f64,
     y: &mut [f64],
@@ -398,15 +425,46 @@ fn implicit_step(
         .compute(sp.l1, sp.l2, y[idx::PSI], 0.0, &rhs.k, &rhs.kd, &rhs.kdd, false);
     let (ls, inertia) = angular_momentum_parts(model, &rhs.shape);
     let l_n = inertia * y[idx::PSI_DOT] + ls;
+    let p_n = [y[idx::PX], y[idx::PY]];
+    let v_n = [y[idx::VX], y[idx::VY]];
+    let psi_n = y[idx::PSI];
     // actuators to t_{n+1} (stable exponential step), then the shape there
     if drive.has_actuators() {
         actuator_step_exponential(model, &mut y[idx::BODY..], &rhs.valves, rhs.pressure, h);
     }
     rhs.jets(model, drive, t + h, y, scratch);
-    let psi_pred = y[idx::PSI] + h * y[idx::PSI_DOT];
+    let same_h = hist.count > 0 && (hist.h - h).abs() <= 1e-9 * h;
+    let bdf2 = same_h && hist.count >= 2;
+    let (psi_base, p_base, v_star, l_star, h_eff) = if bdf2 {
+        let third = 1.0 / 3.0;
+        let psi_base = (4.0 * psi_n - hist.psi) * third;
+        let p_base = [(4.0 * p_n[0] - hist.p[0]) * third, (4.0 * p_n[1] - hist.p[1]) * third];
+        let v_star = [(4.0 * v_n[0] - hist.v[0]) * third, (4.0 * v_n[1] - hist.v[1]) * third];
+        (psi_base, p_base, v_star, (4.0 * l_n - hist.l) * third, 2.0 * h * third)
+    } else {
+        (psi_n, p_n, v_n, l_n, h)
+    };
+    // the friction directions at t_{n+1} use the heading extrapolated from t_n
+    // (an O(h^2) error in a direction: enough for second order)
+    let psi_pred = psi_n + h * y[idx::PSI_DOT];
     rhs.shape
         .compute(sp.l1, sp.l2, psi_pred, 0.0, &rhs.k, &rhs.kd, &rhs.kdd, false);
-    implicit_body_step(model, &rhs.shape, ws, y, l_n, h);
+    let w_warm = [y[idx::VX], y[idx::VY], y[idx::PSI_DOT]];
+    let w = implicit_velocity(model, &rhs.shape, ws, v_star, l_star, h_eff, w_warm);
+    *hist = ImplicitHistory {
+        count: if same_h { hist.count + 1 } else { 1 },
+        h,
+        p: p_n,
+        psi: psi_n,
+        v: v_n,
+        l: l_n,
+    };
+    y[idx::PX] = p_base[0] + h_eff * w[0];
+    y[idx::PY] = p_base[1] + h_eff * w[1];
+    y[idx::PSI] = psi_base + h_eff * w[2];
+    y[idx::VX] = w[0];
+    y[idx::VY] = w[1];
+    y[idx::PSI_DOT] = w[2];
 }
 
 /// Options of [`rollout`].

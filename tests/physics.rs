@@ -193,7 +193,7 @@ fn all_solvers_converge_to_the_same_trajectory() {
     for (solver, steps, expected, bound) in [
         (Solver::Euler, [4e-4, 2e-4, 1e-4], 1.0, 1e-5),
         (Solver::Rk4, [1e-4, 5e-5, 2.5e-5], 4.0, 1e-10),
-        (Solver::Implicit, [4e-3, 2e-3, 1e-3], 1.0, 5e-5),
+        (Solver::Implicit, [1e-3, 5e-4, 2.5e-4], 2.0, 1e-5),
     ] {
         let e: Vec<f64> = steps
             .iter()
