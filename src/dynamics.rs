@@ -184,14 +184,22 @@ pub fn implicit_velocity(
         }
     }
     match sp.friction {
-        FrictionLaw::Coulomb => {
-            let sol = ws.qp.solve(m, w_star, &ws.g, &ws.c, &ws.beta, w_warm);
-            ws.last_exact = sol.exact;
-            if !sol.exact {
-                ws.uncertified += 1;
+        FrictionLaw::Coulomb => match ws.qp.solve(m, w_star, &ws.g, &ws.c, &ws.beta, w_warm) {
+            Ok(sol) => {
+                ws.last_exact = sol.exact;
+                if !sol.exact {
+                    ws.uncertified += 1;
+                }
+                sol.w
             }
-            sol.w
-        }
+            Err(_) => {
+                // non-finite input (a state already blown up): leave it to the
+                // caller's finiteness check
+                ws.last_exact = false;
+                ws.uncertified += 1;
+                [f64::NAN; 3]
+            }
+        },
         FrictionLaw::Tanh => smooth_velocity_solve(m, w_star, &ws.g, &ws.c, &ws.beta, sp.friction_eps, w_warm),
     }
 }

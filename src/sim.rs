@@ -180,6 +180,19 @@ impl Simulator {
         Ok(())
     }
 
+    /// Sets the body velocity: CoM velocity `v` (m/s) and heading rate (rad/s).
+    pub fn set_velocity(&mut self, v: Vec2, psi_dot: f64) -> Result<()> {
+        for (name, x) in [("v[0]", v[0]), ("v[1]", v[1]), ("psi_dot", psi_dot)] {
+            crate::error::check_finite(name, x)?;
+        }
+        self.y[idx::VX] = v[0];
+        self.y[idx::VY] = v[1];
+        self.y[idx::PSI_DOT] = psi_dot;
+        self.ode.invalidate();
+        self.history = ImplicitHistory::default();
+        Ok(())
+    }
+
     /// Places the body: CoM `p` (m) and heading `psi` (rad); velocities unchanged.
     pub fn set_pose(&mut self, p: Vec2, psi: f64) {
         self.y[idx::PX] = p[0];
@@ -391,9 +404,7 @@ struct ImplicitHistory {
     /// Consecutive steps taken with step size `h` (0: no history).
     count: u32,
     h: f64,
-    /// CoM, heading, CoM velocity and angular momentum at the start of the previous step.
-    p: [f64; 2],
-    psi: f64,
+    /// CoM velocity and angular momentum at the start of the previous step.
     v: [f64; 2],
     l: f64,
 }
@@ -435,14 +446,12 @@ fn implicit_step(
     rhs.jets(model, drive, t + h, y, scratch);
     let same_h = hist.count > 0 && (hist.h - h).abs() <= 1e-9 * h;
     let bdf2 = same_h && hist.count >= 2;
-    let (psi_base, p_base, v_star, l_star, h_eff) = if bdf2 {
+    let (v_star, l_star, h_eff) = if bdf2 {
         let third = 1.0 / 3.0;
-        let psi_base = (4.0 * psi_n - hist.psi) * third;
-        let p_base = [(4.0 * p_n[0] - hist.p[0]) * third, (4.0 * p_n[1] - hist.p[1]) * third];
         let v_star = [(4.0 * v_n[0] - hist.v[0]) * third, (4.0 * v_n[1] - hist.v[1]) * third];
-        (psi_base, p_base, v_star, (4.0 * l_n - hist.l) * third, 2.0 * h * third)
+        (v_star, (4.0 * l_n - hist.l) * third, 2.0 * h * third)
     } else {
-        (psi_n, p_n, v_n, l_n, h)
+        (v_n, l_n, h)
     };
     // the friction directions at t_{n+1} use the heading extrapolated from t_n
     // (an O(h^2) error in a direction: enough for second order)
@@ -454,14 +463,21 @@ fn implicit_step(
     *hist = ImplicitHistory {
         count: if same_h { hist.count + 1 } else { 1 },
         h,
-        p: p_n,
-        psi: psi_n,
         v: v_n,
         l: l_n,
     };
-    y[idx::PX] = p_base[0] + h_eff * w[0];
-    y[idx::PY] = p_base[1] + h_eff * w[1];
-    y[idx::PSI] = psi_base + h_eff * w[2];
+    // Positions: the trapezoidal rule once BDF2 runs (second order, and a body
+    // that sticks stops dead: no creep from the two-step history), the right
+    // endpoint with backward Euler.
+    if bdf2 {
+        y[idx::PX] = p_n[0] + 0.5 * h * (v_n[0] + w[0]);
+        y[idx::PY] = p_n[1] + 0.5 * h * (v_n[1] + w[1]);
+        y[idx::PSI] = psi_n + 0.5 * h * (y[idx::PSI_DOT] + w[2]);
+    } else {
+        y[idx::PX] = p_n[0] + h * w[0];
+        y[idx::PY] = p_n[1] + h * w[1];
+        y[idx::PSI] = psi_n + h * w[2];
+    }
     y[idx::VX] = w[0];
     y[idx::VY] = w[1];
     y[idx::PSI_DOT] = w[2];
@@ -509,6 +525,8 @@ pub struct Trajectory {
     pub steps: u64,
     /// Right-hand-side evaluations (explicit solvers).
     pub rhs_evals: u64,
+    /// Implicit steps whose exact Coulomb solve could not be certified (0 in practice).
+    pub contact_uncertified: u64,
 }
 
 impl Trajectory {
@@ -569,5 +587,6 @@ pub fn rollout(model: &Model, drive: Drive, opts: &RolloutOptions) -> Result<Tra
     }
     traj.steps = sim.steps();
     traj.rhs_evals = sim.rhs_evals();
+    traj.contact_uncertified = sim.uncertified_contact_steps();
     Ok(traj)
 }

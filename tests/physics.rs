@@ -371,3 +371,81 @@ fn valve_gait_has_an_optimal_frequency_and_saturates_with_pressure() {
     let gains: Vec<f64> = by_p.windows(2).map(|w| w[1] - w[0]).collect();
     assert!(gains[2] < gains[0], "and saturates: {gains:?}");
 }
+
+#[test]
+fn coulomb_stick_is_exact_a_sliding_snake_stops_dead() {
+    use softsnake::Simulator;
+    // a straight snake (no gait motion) launched along its axis at 5 cm/s:
+    // tangential Coulomb friction decelerates it at mu_t g and it stops for good
+    let mut spec = SnakeModel::paper_simulation();
+    spec.friction = FrictionLaw::Coulomb;
+    let m = Model::new(spec.clone()).unwrap();
+    let mut sim = Simulator::new(m.clone(), Drive::Curvature(Serpentine::new(0.0, 1.0)), Solver::Implicit).unwrap();
+    sim.set_velocity([0.05, 0.0], 0.0).unwrap();
+    let mut stopped_at = None;
+    for k in 1..=200 {
+        sim.advance(k as f64 * 1e-3, 1e-3).unwrap();
+        let y = sim.state();
+        if stopped_at.is_none() && y[3] == 0.0 && y[4] == 0.0 && y[5] == 0.0 {
+            stopped_at = Some((k as f64 * 1e-3, y[0]));
+        }
+        if let Some((_, x)) = stopped_at {
+            assert_eq!((y[3], y[4], y[5]), (0.0, 0.0, 0.0), "velocity exactly zero once stuck");
+            assert_eq!(y[0], x, "no creep");
+        }
+    }
+    let (t_stop, x_stop) = stopped_at.expect("the snake must stop");
+    let decel = spec.mu_t * spec.gravity;
+    println!(
+        "stopped at t = {t_stop} s after {x_stop} m (exact: {} s, {} m)",
+        0.05 / decel,
+        0.05 * 0.05 / (2.0 * decel)
+    );
+    assert!((t_stop - 0.05 / decel).abs() < 2e-3);
+    assert!((x_stop - 0.05 * 0.05 / (2.0 * decel)).abs() < 5e-5);
+    assert_eq!(sim.uncertified_contact_steps(), 0);
+    // the tanh law never stops exactly: it creeps
+    let mut spec_t = spec.clone();
+    spec_t.friction = FrictionLaw::Tanh;
+    let mut sim = Simulator::new(
+        Model::new(spec_t).unwrap(),
+        Drive::Curvature(Serpentine::new(0.0, 1.0)),
+        Solver::Implicit,
+    )
+    .unwrap();
+    sim.set_velocity([0.05, 0.0], 0.0).unwrap();
+    sim.advance(0.2, 1e-3).unwrap();
+    assert!(sim.state()[3] > 0.0);
+}
+
+#[test]
+fn coulomb_gait_is_certified_and_the_tanh_law_converges_to_it() {
+    let coulomb = model(|s| s.friction = FrictionLaw::Coulomb);
+    let tr = run(
+        &coulomb,
+        Drive::Curvature(Serpentine::paper()),
+        10.0,
+        1e-3,
+        Solver::Implicit,
+        10.0,
+    );
+    assert_eq!(tr.contact_uncertified, 0, "every Coulomb step certified exact");
+    let end = tr.com[1];
+    let mut last = f64::INFINITY;
+    for eps in [1e-3, 1e-4, 1e-5] {
+        let m = model(|s| s.friction_eps = eps);
+        let t = run(
+            &m,
+            Drive::Curvature(Serpentine::paper()),
+            10.0,
+            1e-3,
+            Solver::Implicit,
+            10.0,
+        );
+        let e = ((t.com[1][0] - end[0]).powi(2) + (t.com[1][1] - end[1]).powi(2)).sqrt();
+        println!("tanh eps = {eps}: CoM {:?} vs coulomb {end:?}: {e:e} m", t.com[1]);
+        assert!(e < last, "the regularisation error shrinks with eps");
+        last = e;
+    }
+    assert!(last < 1e-3 * (end[0] * end[0] + end[1] * end[1]).sqrt(), "{last}");
+}

@@ -76,6 +76,10 @@ proptest! {
         };
         prop_assert!(traj.com.iter().all(|c| c[0].is_finite() && c[1].is_finite()));
         prop_assert!(traj.heading.iter().all(|h| h.is_finite()));
+        if traj.contact_uncertified > 0 {
+            eprintln!("uncertified Coulomb steps: {} of {}", traj.contact_uncertified, traj.steps);
+        }
+        prop_assert!(traj.contact_uncertified * 100 <= traj.steps, "{} of {} Coulomb steps uncertified", traj.contact_uncertified, traj.steps);
         // Bounded energy: friction only removes energy, so the body's motion is
         // driven by the shape motion alone. Its scale: link angular rates up to
         // sum_j l2 |kappa_dot_j| <= (N-1) l2 A omega, link speeds up to a body
