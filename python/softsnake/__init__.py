@@ -6,8 +6,14 @@ of Luo, Agheli & Onal (Soft Robotics, 2014).
 >>> traj = ss.rollout(model, ss.Serpentine(), duration=3.0, dt=1e-3, solver="rk4", record_dt=0.1)
 >>> traj.com.shape
 (31, 2)
+
+Reinforcement learning: ``import softsnake`` registers the Gymnasium ids
+``SoftSnake-v0``, ``SoftSnakeGoal-v0``, ``SoftSnakeSpeed-v0`` and ``SoftSnakeGait-v0``
+(see :mod:`softsnake.envs`); :mod:`softsnake.sb3` has a native Stable-Baselines3
+``VecEnv`` (needs ``pip install softsnake[rl]``).
 """
 
+from . import envs  # registers the Gymnasium ids SoftSnake-v0, ...
 from ._core import (
     Serpentine,
     SimulationError,
@@ -27,5 +33,6 @@ __all__ = [
     "Trajectory",
     "__version__",
     "body_outline",
+    "envs",
     "rollout",
 ]

@@ -127,3 +127,81 @@ def body_outline(
     kappa: npt.ArrayLike,
     samples: int = 12,
 ) -> npt.NDArray[np.float64]: ...
+
+class BatchEnv:
+    """B snakes stepped together in Rust (the core of `softsnake.envs` and `softsnake.sb3`).
+
+    `scene` is a TOML document (None: the default scene); `overrides` maps dotted
+    scene keys to values (`{"task.kind": "goal"}`). Environment i draws from the
+    random stream `seed + i`; results are bit-identical for any thread count and
+    any split of the batch. The GIL is released while stepping. Bad scenes,
+    actions and buffers raise ValueError/TypeError naming the field.
+    """
+
+    def __init__(
+        self,
+        num_envs: int,
+        seed: int = 0,
+        scene: str | None = None,
+        num_threads: int | None = None,
+        overrides: dict[str, bool | int | float | str | Sequence[Any]] | None = None,
+    ) -> None: ...
+    @property
+    def num_envs(self) -> int: ...
+    @property
+    def obs_dim(self) -> int: ...
+    @property
+    def action_dim(self) -> int: ...
+    @property
+    def action_mode(self) -> Literal["valves", "gait"]: ...
+    @property
+    def task(self) -> Literal["straight", "goal", "speed"]: ...
+    @property
+    def n_links(self) -> int: ...
+    @property
+    def obs_names(self) -> list[str]: ...
+    @staticmethod
+    def obs_groups() -> list[str]: ...
+    @staticmethod
+    def reward_terms() -> list[str]: ...
+    @property
+    def episode_steps(self) -> int: ...
+    @property
+    def control_period(self) -> float: ...
+    @property
+    def body_length(self) -> float: ...
+    @property
+    def failures(self) -> int: ...
+    @property
+    def scene_toml(self) -> str: ...
+    @property
+    def seed(self) -> int: ...
+    @property
+    def num_threads(self) -> int | None: ...
+    @property
+    def arena_radius(self) -> float | None: ...
+    def reset(self, obs: npt.NDArray[np.float32], seed: int | None = None) -> None:
+        """Resets every environment into `obs` (B x obs_dim); with `seed`, environment i reseeds from seed + i."""
+    def reset_one(self, index: int, obs: npt.NDArray[np.float32], seed: int | None = None) -> None:
+        """Resets environment `index` into `obs` (obs_dim values); with `seed`, it reseeds from `seed`."""
+    def step(
+        self,
+        actions: npt.NDArray[np.uint8] | npt.NDArray[np.float32],
+        obs: npt.NDArray[np.float32],
+        reward: npt.NDArray[np.float32],
+        terminated: npt.NDArray[np.uint8],
+        truncated: npt.NDArray[np.uint8],
+        final_obs: npt.NDArray[np.float32],
+        terms: npt.NDArray[np.float32],
+        failure: npt.NDArray[np.uint8],
+    ) -> None:
+        """One control period for every environment (same-step autoreset): `actions`
+        uint8 B x A (valves, 0/1) or float32 B x A (gait, [-1, 1]); writes obs (B x D),
+        reward (B), terminated (B), truncated (B), final_obs (B x D, rows of the ended
+        environments), terms (B x 5, weighted reward terms) and failure (B)."""
+    def render_state(self, index: int) -> dict[str, Any]:
+        """t, l1, theta, links (N x 2), kappa, com, heading, origin, target_heading, goal, valves."""
+    def env_model_toml(self, index: int) -> str:
+        """The (randomised) model of environment `index` in its current episode, as TOML."""
+    def _poison(self, index: int) -> None:
+        """Test hook: the next step of environment `index` fails numerically."""

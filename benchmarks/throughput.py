@@ -1,0 +1,98 @@
+"""Environment throughput: env-steps/s of the softsnake batch against batch size and
+thread count, beside Gymnasium's MuJoCo Swimmer-v5 (a planar swimming snake) at the
+same control period, all in one run.
+
+    python benchmarks/throughput.py [--seconds 2] [--out benchmarks/throughput.md]
+
+Random actions; one control period is 0.05 s of simulated time for both (Swimmer-v5
+with frame_skip = 5, its 0.01 s timestep times 5). Swimmer-v5 runs one environment
+in one process (its usual use, and what a vector of them costs per core).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import time
+from pathlib import Path
+
+import numpy as np
+
+import softsnake._core as core
+
+
+def softsnake_rate(num_envs: int, num_threads: int | None, seconds: float) -> float:
+    b = core.BatchEnv(num_envs, seed=0, num_threads=num_threads)
+    d, a = b.obs_dim, b.action_dim
+    obs = np.zeros((num_envs, d), np.float32)
+    rew = np.zeros(num_envs, np.float32)
+    te = np.zeros(num_envs, np.uint8)
+    tr = np.zeros(num_envs, np.uint8)
+    fo = np.zeros((num_envs, d), np.float32)
+    terms = np.zeros((num_envs, 5), np.float32)
+    fa = np.zeros(num_envs, np.uint8)
+    b.reset(obs, seed=0)
+    rng = np.random.default_rng(0)
+    actions = rng.integers(0, 2, (64, num_envs, a)).astype(np.uint8)
+    steps = 0
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        b.step(actions[steps % 64], obs, rew, te, tr, fo, terms, fa)
+        steps += 1
+    return steps * num_envs / (time.perf_counter() - t0)
+
+
+def swimmer_rate(seconds: float) -> float | None:
+    try:
+        import gymnasium as gym
+
+        env = gym.make("Swimmer-v5", frame_skip=5)
+    except Exception as e:  # mujoco not installed
+        print(f"Swimmer-v5 unavailable: {e}")
+        return None
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    steps = 0
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        _, _, term, trunc, _ = env.step(env.action_space.sample())
+        steps += 1
+        if term or trunc:
+            env.reset()
+    return steps / (time.perf_counter() - t0)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seconds", type=float, default=2.0, help="measuring time per cell")
+    p.add_argument("--out", type=Path, default=None, help="write the table (Markdown) here")
+    args = p.parse_args()
+    cores = os.cpu_count() or 1
+    swim = swimmer_rate(args.seconds)
+    rows = []
+    for n in [1, 8, 64, 512, 4096]:
+        for threads in [1, 2]:
+            if threads > cores:
+                continue
+            rows.append((n, threads, softsnake_rate(n, threads, args.seconds)))
+    lines = [
+        f"Machine: {platform.processor() or platform.machine()}, {cores} cores; random actions; control period 0.05 s.",
+        "",
+        "| env | batch | threads | env-steps/s | per thread | x Swimmer-v5 per core |",
+        "| --- | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    if swim is not None:
+        lines.append(f"| Swimmer-v5 (MuJoCo, frame_skip 5) | 1 | 1 | {swim:,.0f} | {swim:,.0f} | 1.0 |")
+    for n, threads, r in rows:
+        ratio = f"{r / threads / swim:.1f}" if swim else "n/a"
+        lines.append(f"| softsnake (straight, N = 5) | {n} | {threads} | {r:,.0f} | {r / threads:,.0f} | {ratio} |")
+    text = "\n".join(lines)
+    print(text)
+    if args.out:
+        args.out.write_text(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,604 @@
+"""Gymnasium environments of the soft robotic snake, over the Rust batch core.
+
+- :class:`SoftSnakeEnv`: one snake, a ``gymnasium.Env``.
+- :class:`SoftSnakeVectorEnv`: B snakes stepped together in Rust (threads, GIL
+  released), a ``gymnasium.vector.VectorEnv`` with same-step autoreset.
+
+Both take the same keywords: the scene (a preset name, a TOML file or TOML
+text), the task and its reward weights (each keyword overrides one scene key,
+in the style of Gymnasium's MuJoCo environments), the timing, and rendering.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import deque
+from typing import Any, Union
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from .._core import BatchEnv, SnakeModel
+from ._common import REWARD_TERMS, StepBuffers, check_actions, make_batch, observation_structure
+from .rendering import SnakeRenderer
+
+__all__ = ["SoftSnakeEnv", "SoftSnakeVectorEnv"]
+
+SceneArg = Union[str, "os.PathLike[str]", None]
+
+_SEED_MASK = (1 << 64) - 1
+_TRAIL_MAX = 20_000
+
+
+def _check_seed(seed: Any, name: str = "seed") -> int:
+    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(f"{name} must be a non-negative int or None, got {type(seed).__name__}")
+    if seed < 0:
+        raise ValueError(f"{name} must be a non-negative int, got {seed}")
+    return int(seed) & _SEED_MASK
+
+
+def _check_options(options: dict[str, Any] | None, allowed: tuple[str, ...] = ()) -> None:
+    if options is None:
+        return
+    if not isinstance(options, dict):
+        raise TypeError(f"options must be a dict or None, got {type(options).__name__}")
+    unknown = [k for k in options if k not in allowed]
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {unknown}; allowed: {list(allowed) or 'none'}")
+
+
+class _Tracker:
+    """Per-environment render snapshots and CoM trails (only while rendering)."""
+
+    def __init__(self, n: int) -> None:
+        self.snapshots: list[dict[str, Any] | None] = [None] * n
+        self.trails: list[deque[tuple[float, float]]] = [deque(maxlen=_TRAIL_MAX) for _ in range(n)]
+
+    def restart(self, batch: BatchEnv, i: int) -> None:
+        st = batch.render_state(i)
+        self.snapshots[i] = st
+        self.trails[i].clear()
+        self.trails[i].append(tuple(st["com"]))
+
+    def advance(self, batch: BatchEnv, i: int) -> None:
+        st = batch.render_state(i)
+        self.snapshots[i] = st
+        self.trails[i].append(tuple(st["com"]))
+
+    def state(self, batch: BatchEnv, i: int) -> dict[str, Any]:
+        st = self.snapshots[i]
+        return st if st is not None else batch.render_state(i)
+
+
+def _spaces(batch: BatchEnv) -> tuple[spaces.Space, spaces.Box]:
+    if batch.action_mode == "valves":
+        action_space: spaces.Space = spaces.MultiBinary(batch.action_dim)
+    else:
+        action_space = spaces.Box(-1.0, 1.0, (batch.action_dim,), np.float32)
+    observation_space = spaces.Box(-np.inf, np.inf, (batch.obs_dim,), np.float32)
+    return action_space, observation_space
+
+
+def _scene_goal_radius(scene_toml: str) -> float:
+    """``task.goal_radius`` of an effective scene (as the core writes it)."""
+    in_task = False
+    for line in scene_toml.splitlines():
+        line = line.strip()
+        if line.startswith("["):
+            in_task = line == "[task]"
+            continue
+        key, _, value = line.partition("=")
+        if in_task and key.strip() == "goal_radius":
+            return float(value.strip())
+    return 0.5
+
+
+class _SnakeBase:
+    """What the single and the vector environment share: construction from the
+    keywords, spaces, observation structure and rendering."""
+
+    #: Class-level so that ``gymnasium.make`` sees the render modes before it builds
+    #: the environment; each instance gets its own copy with its ``render_fps``.
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 20}
+    _batch: BatchEnv
+
+    def _build(
+        self,
+        num_envs: int,
+        scene: SceneArg,
+        num_threads: int | None,
+        render_mode: str | None,
+        width: int,
+        height: int,
+        scene_kwargs: dict[str, Any],
+    ) -> None:
+        if render_mode is not None and render_mode not in ("rgb_array",):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        batch, text, overrides = make_batch(num_envs, 0, scene, num_threads, scene_kwargs)
+        self._batch = batch
+        self._scene_text = text
+        self._overrides = overrides
+        self._buf = StepBuffers(batch)
+        self.render_mode = render_mode
+        self._width, self._height = int(width), int(height)
+        self._renderer: SnakeRenderer | None = None
+        self._tracker = _Tracker(batch.num_envs) if render_mode is not None else None
+        self._seeded = False
+        self.metadata = dict(type(self).metadata)
+        self.metadata["render_fps"] = max(1, int(round(1.0 / batch.control_period)))
+
+    # ---- read-only views of the core -------------------------------------------------
+    @property
+    def batch(self) -> BatchEnv:
+        """The underlying :class:`softsnake._core.BatchEnv` (for tests and advanced use)."""
+        return self._batch
+
+    @property
+    def obs_names(self) -> list[str]:
+        """Names of the observation entries, in order."""
+        return list(self._batch.obs_names)
+
+    @property
+    def observation_structure(self) -> dict[str, slice]:
+        """Observation groups and their slices, e.g. ``{"kappa": slice(0, 4), ...}``
+        (``obs[..., env.observation_structure["kappa"]]`` are the curvatures)."""
+        return observation_structure(self._batch.obs_names)
+
+    @property
+    def reward_terms(self) -> tuple[str, ...]:
+        """Names of the reward terms in ``info["reward_terms"]``."""
+        return REWARD_TERMS
+
+    @property
+    def task(self) -> str:
+        """The task of the scene: ``"straight"``, ``"goal"`` or ``"speed"``."""
+        return self._batch.task
+
+    @property
+    def action_mode(self) -> str:
+        """``"valves"`` (MultiBinary) or ``"gait"`` (Box in [-1, 1])."""
+        return self._batch.action_mode
+
+    @property
+    def control_period(self) -> float:
+        """Seconds per step."""
+        return self._batch.control_period
+
+    @property
+    def episode_steps(self) -> int:
+        """Steps per episode (the environment truncates itself there)."""
+        return self._batch.episode_steps
+
+    @property
+    def body_length(self) -> float:
+        """Body length of the nominal snake, m."""
+        return self._batch.body_length
+
+    @property
+    def scene_toml(self) -> str:
+        """The effective scene (with every override applied) as TOML."""
+        return self._batch.scene_toml
+
+    # ---- rendering -----------------------------------------------------------------------
+    def _get_renderer(self) -> SnakeRenderer:
+        if self._renderer is None:
+            model = SnakeModel.from_toml(self._batch.env_model_toml(0))
+            self._renderer = SnakeRenderer(
+                model,
+                self._batch.task,
+                goal_radius=_scene_goal_radius(self._batch.scene_toml),
+                width=self._width,
+                height=self._height,
+            )
+        return self._renderer
+
+    def _frame(self, i: int) -> np.ndarray:
+        renderer = self._get_renderer()
+        if self._tracker is not None:
+            return renderer.frame(self._tracker.state(self._batch, i), self._tracker.trails[i])
+        return renderer.frame(self._batch.render_state(i))
+
+
+class SoftSnakeEnv(_SnakeBase, gym.Env):
+    """One soft robotic snake (Luo, Agheli & Onal 2014) as a Gymnasium environment.
+
+    Valve mode (the default): every step opens or closes each of the ``2 (N-1)``
+    chamber valves for one control period, ``action_space = MultiBinary(2 (N-1))``
+    (left chamber of segment j at ``2 j``, right at ``2 j + 1``). Gait mode: the
+    action modulates an open-loop square-wave valve gait, ``Box(-1, 1, (2 (N-1) + 1,))``
+    (frequency, per-segment bias, per-segment duty). Observations:
+    ``Box(-inf, inf, (D,), float32)``; see :attr:`obs_names` and
+    :attr:`observation_structure`.
+
+    The reward is the sum of the weighted terms of ``info["reward_terms"]``
+    (``progress``, ``lateral``, ``heading``, ``switching``, ``goal``). The episode
+    is truncated after ``episode_seconds`` (no TimeLimit wrapper needed) and
+    terminated by leaving the arena (if the scene has one) or by a numerical
+    failure (``info["numerical_failure"]``, reward 0).
+
+    Args:
+        task: ``"straight"`` (hold a heading: the drift-correction task), ``"goal"``
+            or ``"speed"``. None: the scene's own task; with no scene, ``"straight"``.
+        scene: a preset name (``"straight"``, ``"goal"``, ``"speed"``,
+            ``"straight_gait"``), a path to a TOML scene file, or TOML text. None:
+            the preset named after ``task``.
+        randomize: per-episode domain randomisation of the fabrication
+            non-uniformities (None: the scene's value; the presets: True).
+        render_mode: None or ``"rgb_array"``.
+        action_mode: ``"valves"`` or ``"gait"`` (None: the scene's).
+        control_period: seconds per step (None: the scene's, 0.05).
+        episode_seconds: episode length in seconds (None: the scene's, 30).
+        num_threads: core threads (None: 1, a single snake is stepped serially).
+        progress_weight, lateral_weight, heading_weight, switch_weight, goal_bonus:
+            reward weights (None: the scene's).
+        goal_distance: ``(min, max)`` distance of random goals in body lengths.
+        goal_angle: largest goal angle off the start heading, rad.
+        goal_radius: a goal is reached within this many body lengths.
+        target_heading_range: straight task: random target heading in +- this, rad.
+        overrides: any other dotted scene keys, e.g. ``{"arena.radius": 1.0}``.
+        width, height: size of the rendered image in pixels.
+
+    Bad values raise ``ValueError`` (or ``TypeError`` for a wrong type) naming the
+    field; an unknown keyword raises ``TypeError``.
+
+    Pickling (and ``copy.deepcopy``) rebuilds the environment from its constructor
+    arguments (the scene is carried as resolved TOML text): the physical state,
+    the episode in progress and the random streams are *not* carried over; call
+    ``reset(seed=...)`` on the copy.
+
+    After an episode ends, the core has already started the next one; as
+    Gymnasium requires, ``step`` returns the ended episode's last observation and
+    the caller calls ``reset()``, which (without a seed) returns the first
+    observation of that already started episode. A numerically failed episode
+    has no finite last state: its last observation is that of the new episode.
+    """
+
+    def __init__(
+        self,
+        task: str | None = None,
+        scene: SceneArg = None,
+        randomize: bool | None = None,
+        render_mode: str | None = None,
+        action_mode: str | None = None,
+        control_period: float | None = None,
+        episode_seconds: float | None = None,
+        num_threads: int | None = None,
+        progress_weight: float | None = None,
+        lateral_weight: float | None = None,
+        heading_weight: float | None = None,
+        switch_weight: float | None = None,
+        goal_bonus: float | None = None,
+        goal_distance: float | tuple[float, float] | None = None,
+        goal_angle: float | None = None,
+        goal_radius: float | None = None,
+        target_heading_range: float | None = None,
+        overrides: dict[str, Any] | None = None,
+        width: int = 480,
+        height: int = 480,
+    ) -> None:
+        scene_kwargs = dict(
+            task=task,
+            randomize=randomize,
+            action_mode=action_mode,
+            control_period=control_period,
+            episode_seconds=episode_seconds,
+            progress_weight=progress_weight,
+            lateral_weight=lateral_weight,
+            heading_weight=heading_weight,
+            switch_weight=switch_weight,
+            goal_bonus=goal_bonus,
+            goal_distance=goal_distance,
+            goal_angle=goal_angle,
+            goal_radius=goal_radius,
+            target_heading_range=target_heading_range,
+            overrides=overrides,
+        )
+        self._build(1, scene, 1 if num_threads is None else num_threads, render_mode, width, height, scene_kwargs)
+        self._init_kwargs: dict[str, Any] = dict(
+            scene_kwargs,
+            scene=self._scene_text,
+            render_mode=render_mode,
+            num_threads=num_threads,
+            width=width,
+            height=height,
+        )
+        self.action_space, self.observation_space = _spaces(self._batch)
+        self._action_shape = (self._batch.action_dim,)
+        self._pending = False  # the core started the next episode; reset() returns it
+
+    # ---- Gymnasium API ---------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
+        """Starts an episode; returns ``(obs, info)`` with ``info = {}``.
+
+        ``seed`` reseeds the snake's random stream (the randomised model, the
+        target, sensor noise) and ``np_random``. Without a seed the stream goes
+        on; the very first reset without a seed draws one from ``np_random``
+        (so from entropy). No options are defined (None or ``{}``).
+        """
+        _check_options(options)
+        rust_seed = None if seed is None else _check_seed(seed)
+        super().reset(seed=seed)
+        obs = self._buf.obs
+        if rust_seed is None and not self._seeded:
+            rust_seed = int(self.np_random.integers(0, 2**63))
+        if rust_seed is not None:
+            self._batch.reset(obs, seed=rust_seed)
+            self._seeded = True
+        elif not self._pending:
+            self._batch.reset(obs)
+        self._pending = False
+        if self._tracker is not None:
+            self._tracker.restart(self._batch, 0)
+        return obs[0].copy(), {}
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """One control period. Returns ``(obs, reward, terminated, truncated, info)``
+        with ``info["reward_terms"]`` (the weighted terms, summing to the reward)
+        and ``info["numerical_failure"]``. At an episode end ``obs`` is the ended
+        episode's last observation."""
+        buf = self._buf
+        check_actions(action, self._batch.action_mode, self._action_shape, buf.actions[0])
+        buf.step(self._batch)
+        terminated = bool(buf.terminated[0])
+        truncated = bool(buf.truncated[0])
+        info = {
+            "reward_terms": dict(zip(REWARD_TERMS, buf.terms[0].tolist())),
+            "numerical_failure": bool(buf.failure[0]),
+        }
+        if terminated or truncated:
+            obs = buf.final_obs[0].copy()
+            self._pending = True
+        else:
+            obs = buf.obs[0].copy()
+            self._pending = False
+            if self._tracker is not None:
+                self._tracker.advance(self._batch, 0)
+        return obs, float(buf.reward[0]), terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        """An (height, width, 3) uint8 image (render_mode ``"rgb_array"``): the body,
+        its CoM trail, the target line or goal, a grid; the camera follows the CoM.
+        After an episode end it shows the last state before the final step (the
+        core has already reset the snake). None (with a warning) without a render mode."""
+        if self.render_mode is None:
+            gym.logger.warn(
+                "You are calling render method without specifying any render mode. "
+                'You can specify the render_mode at initialization, e.g. SoftSnakeEnv(render_mode="rgb_array")'
+            )
+            return None
+        return self._frame(0)
+
+    def close(self) -> None:
+        """Releases nothing (the core frees itself); safe to call twice."""
+        self._renderer = None
+
+    # ---- pickling ----------------------------------------------------------------------------
+    def __getstate__(self) -> dict[str, Any]:
+        """The constructor arguments (and the spec) only: the physical state is not carried over."""
+        return {"init_kwargs": dict(self._init_kwargs), "spec": self.spec}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Rebuilds a fresh environment from the constructor arguments."""
+        self.__init__(**state["init_kwargs"])  # type: ignore[misc]
+        self.spec = state.get("spec")
+
+    def __repr__(self) -> str:
+        return f"SoftSnakeEnv(task={self.task!r}, action_mode={self.action_mode!r})"
+
+
+class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
+    """B soft snakes stepped together in Rust: a ``gymnasium.vector.VectorEnv``.
+
+    Same keywords as :class:`SoftSnakeEnv` plus ``num_envs``; ``num_threads=None``
+    uses all cores (results are bit-identical for any thread count). Autoreset is
+    same-step (``metadata["autoreset_mode"] = AutoresetMode.SAME_STEP``), exactly
+    as ``SyncVectorEnv(..., autoreset_mode=SAME_STEP)`` of :class:`SoftSnakeEnv`
+    would return it: an environment whose episode ended this step already holds
+    the first observation of its next episode in ``obs``; ``infos["final_obs"]``
+    (an object array, None elsewhere) holds its last observation and
+    ``infos["final_info"]`` its step info (``reward_terms``, ``numerical_failure``,
+    each with its ``_key`` mask), masked by ``infos["_final_obs"]`` and
+    ``infos["_final_info"]``. The top-level ``infos["reward_terms"]`` and
+    ``infos["numerical_failure"]`` hold the step info of the other environments
+    (masked by ``infos["_reward_terms"]`` and so on; absent when every environment ended).
+    After a numerical failure (``final_info["numerical_failure"]``) ``final_obs`` is
+    the new episode's first observation: the failed state has no finite one.
+
+    ``reset(seed=s)`` seeds environment i with ``s + i``; ``seed`` may also be a list
+    (one int or None per environment). ``reset(options={"reset_mask": mask})``
+    resets only the masked environments. ``render()`` returns a tuple of B frames.
+    """
+
+    metadata: dict[str, Any] = {
+        "render_modes": ["rgb_array"],
+        "render_fps": 20,
+        "autoreset_mode": AutoresetMode.SAME_STEP,
+    }
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        task: str | None = None,
+        scene: SceneArg = None,
+        randomize: bool | None = None,
+        render_mode: str | None = None,
+        action_mode: str | None = None,
+        control_period: float | None = None,
+        episode_seconds: float | None = None,
+        num_threads: int | None = None,
+        progress_weight: float | None = None,
+        lateral_weight: float | None = None,
+        heading_weight: float | None = None,
+        switch_weight: float | None = None,
+        goal_bonus: float | None = None,
+        goal_distance: float | tuple[float, float] | None = None,
+        goal_angle: float | None = None,
+        goal_radius: float | None = None,
+        target_heading_range: float | None = None,
+        overrides: dict[str, Any] | None = None,
+        width: int = 480,
+        height: int = 480,
+    ) -> None:
+        scene_kwargs = dict(
+            task=task,
+            randomize=randomize,
+            action_mode=action_mode,
+            control_period=control_period,
+            episode_seconds=episode_seconds,
+            progress_weight=progress_weight,
+            lateral_weight=lateral_weight,
+            heading_weight=heading_weight,
+            switch_weight=switch_weight,
+            goal_bonus=goal_bonus,
+            goal_distance=goal_distance,
+            goal_angle=goal_angle,
+            goal_radius=goal_radius,
+            target_heading_range=target_heading_range,
+            overrides=overrides,
+        )
+        self._build(num_envs, scene, num_threads, render_mode, width, height, scene_kwargs)
+        self._init_kwargs: dict[str, Any] = dict(
+            scene_kwargs,
+            num_envs=num_envs,
+            scene=self._scene_text,
+            render_mode=render_mode,
+            num_threads=num_threads,
+            width=width,
+            height=height,
+        )
+        self.num_envs = self._batch.num_envs
+        self.metadata["autoreset_mode"] = AutoresetMode.SAME_STEP
+        self.single_action_space, self.single_observation_space = _spaces(self._batch)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self._action_shape = (self.num_envs, self._batch.action_dim)
+        self._obs_row = np.zeros(self._batch.obs_dim, np.float32)
+
+    def reset(
+        self,
+        *,
+        seed: int | list[int | None] | None = None,
+        options: dict[str, Any] | None = None,
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Resets every environment (or those of ``options["reset_mask"]``, a bool
+        array of shape (num_envs,)); returns ``(obs, {})``. ``seed``: None (the
+        streams go on; the first reset draws a seed from ``np_random``), an int
+        (environment i gets ``seed + i``) or a list of num_envs ints or Nones."""
+        _check_options(options, ("reset_mask",))
+        n = self.num_envs
+        mask = None
+        if options is not None and "reset_mask" in options:
+            mask = options["reset_mask"]
+            if not isinstance(mask, np.ndarray) or mask.dtype != np.bool_:
+                raise TypeError("options['reset_mask'] must be a numpy bool array")
+            if mask.shape != (n,):
+                raise ValueError(f"options['reset_mask'] must have shape ({n},), got {mask.shape}")
+            if not mask.any():
+                raise ValueError("options['reset_mask'] must select at least one environment")
+        seeds: list[int | None] | None
+        if seed is None:
+            seeds = None
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
+            base = _check_seed(seed)
+            super().reset(seed=int(seed))
+            seeds = [(base + i) & _SEED_MASK for i in range(n)]
+        else:
+            seed_list = list(seed)
+            if len(seed_list) != n:
+                raise ValueError(f"a list of seeds must have num_envs = {n} entries, got {len(seed_list)}")
+            seeds = [None if s is None else _check_seed(s, f"seed[{i}]") for i, s in enumerate(seed_list)]
+        if seeds is None and not self._seeded:
+            first = int(self.np_random.integers(0, 2**63))
+            seeds = [(first + i) & _SEED_MASK for i in range(n)]
+        obs = self._buf.obs
+        if mask is None and seeds is not None and all(s is not None for s in seeds) and all(
+            s == (seeds[0] + i) & _SEED_MASK for i, s in enumerate(seeds)  # type: ignore[operator]
+        ):
+            self._batch.reset(obs, seed=seeds[0])
+        elif mask is None and seeds is None:
+            self._batch.reset(obs)
+        else:
+            for i in range(n):
+                if mask is not None and not mask[i]:
+                    continue
+                self._batch.reset_one(i, self._obs_row, seed=None if seeds is None else seeds[i])
+                obs[i] = self._obs_row
+        if seeds is not None:
+            self._seeded = True
+        if self._tracker is not None:
+            for i in range(n):
+                if mask is None or mask[i]:
+                    self._tracker.restart(self._batch, i)
+        return obs.copy(), {}
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Steps every environment; returns ``(obs, rewards, terminations,
+        truncations, infos)`` (float64 rewards, bool flags, same-step autoreset)."""
+        buf = self._buf
+        check_actions(actions, self._batch.action_mode, self._action_shape, buf.actions, name="actions")
+        buf.step(self._batch)
+        terminated = buf.terminated.astype(bool)
+        truncated = buf.truncated.astype(bool)
+        done = terminated | truncated
+        live = ~done
+        failure = buf.failure.astype(bool)
+        terms = buf.terms.astype(np.float64)
+        infos: dict[str, Any] = {}
+        if live.any():
+            infos.update(_terms_info(terms, failure, live))
+        if done.any():
+            final_obs = np.full(self.num_envs, None, dtype=object)
+            for i in np.flatnonzero(done):
+                final_obs[i] = buf.final_obs[i].copy()
+            infos["final_obs"] = final_obs
+            infos["_final_obs"] = done.copy()
+            infos["final_info"] = _terms_info(terms, failure, done)
+            infos["_final_info"] = done.copy()
+        if self._tracker is not None:
+            for i in range(self.num_envs):
+                if done[i]:
+                    self._tracker.restart(self._batch, i)
+                else:
+                    self._tracker.advance(self._batch, i)
+        return buf.obs.copy(), buf.reward.astype(np.float64), terminated, truncated, infos
+
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One (height, width, 3) uint8 frame per environment (render_mode
+        ``"rgb_array"``); None with a warning otherwise."""
+        if self.render_mode is None:
+            gym.logger.warn("You are calling render method without specifying any render mode.")
+            return None
+        return tuple(self._frame(i) for i in range(self.num_envs))
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Drops the renderer (the core frees itself)."""
+        self._renderer = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The constructor arguments (and the spec) only: the physical state is not carried over."""
+        return {"init_kwargs": dict(self._init_kwargs), "spec": self.spec}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Rebuilds a fresh vector environment from the constructor arguments."""
+        self.__init__(**state["init_kwargs"])  # type: ignore[misc]
+        self.spec = state.get("spec")
+
+
+def _terms_info(terms: np.ndarray, failure: np.ndarray, mask: np.ndarray) -> dict[str, Any]:
+    """The step info of the environments in ``mask`` batched as Gymnasium's
+    ``VectorEnv._add_info`` batches it (zeros and False outside the mask)."""
+    rt: dict[str, Any] = {}
+    for k, name in enumerate(REWARD_TERMS):
+        rt[name] = np.where(mask, terms[:, k], 0.0)
+        rt[f"_{name}"] = mask.copy()
+    return {
+        "reward_terms": rt,
+        "_reward_terms": mask.copy(),
+        "numerical_failure": failure & mask,
+        "_numerical_failure": mask.copy(),
+    }
+

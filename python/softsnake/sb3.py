@@ -1,0 +1,321 @@
+"""A native Stable-Baselines3 ``VecEnv`` of soft snakes (B snakes stepped in Rust).
+
+>>> from stable_baselines3 import PPO
+>>> from softsnake.sb3 import SoftSnakeVecEnv
+>>> venv = SoftSnakeVecEnv(num_envs=8, seed=0)
+>>> model = PPO("MlpPolicy", venv, n_steps=32, batch_size=64).learn(512)  # doctest: +SKIP
+
+Needs ``stable-baselines3`` (``pip install softsnake[rl]``); ``import softsnake``
+does not import this module.
+
+The autoreset is SB3's (same step): when ``dones[i]``, ``obs[i]`` already is the
+first observation of the next episode and ``infos[i]["terminal_observation"]``
+the last one of the ended episode; ``infos[i]["TimeLimit.truncated"]`` is True
+when the episode ended by the time limit (and not by a termination). Every info
+also has ``reward_terms`` (the weighted terms, summing to the reward) and
+``numerical_failure``. It works under ``VecMonitor`` and ``VecNormalize``.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+
+from .envs._common import REWARD_TERMS, SCENE_KEYWORDS, StepBuffers, check_actions, make_batch, observation_structure
+from .envs.rendering import SnakeRenderer
+from .envs.soft_snake import _spaces, _Tracker
+
+__all__ = ["SoftSnakeVecEnv"]
+
+_SEED_MASK = (1 << 64) - 1
+
+
+class SoftSnakeVecEnv(VecEnv):
+    """B soft snakes as one SB3 ``VecEnv`` over :class:`softsnake._core.BatchEnv`.
+
+    Args:
+        num_envs: number of snakes B.
+        seed: seed of the batch (environment i draws from ``seed + i``); None: a
+            random one. The first :meth:`reset` uses it unless :meth:`seed` was called.
+        task: ``"straight"``, ``"goal"`` or ``"speed"`` (None: the scene's;
+            ``"straight"`` without a scene).
+        scene: a preset name, a TOML file or TOML text (as :class:`softsnake.envs.SoftSnakeEnv`).
+        num_threads: core threads (None: all cores; results do not depend on it).
+        render_mode: None or ``"rgb_array"`` (then :meth:`get_images` and
+            ``render()`` draw the snakes with their CoM trails).
+        width, height: size of one rendered image.
+        **task_kwargs: the scene keywords of :class:`softsnake.envs.SoftSnakeEnv`
+            (``randomize``, ``action_mode``, ``control_period``, ``episode_seconds``,
+            the reward weights, the task parameters, ``overrides``). An unknown
+            keyword raises ``TypeError``.
+
+    Attributes reached through :meth:`get_attr` are this object's (there are no
+    per-environment Python objects): ``get_attr(name, indices)`` returns the value
+    once per index. :meth:`env_method` calls the per-environment methods
+    ``render`` (an image), ``render_state`` (a dict), ``env_model_toml`` (the
+    episode's randomised model as TOML) and ``reset`` (resets that environment,
+    optionally with ``seed=``, returns its observation), or else a method of this
+    object once per index. :meth:`env_is_wrapped` is False for every environment
+    (no Gymnasium wrapper is involved).
+    """
+
+    def __init__(
+        self,
+        num_envs: int = 8,
+        seed: int | None = None,
+        task: str | None = None,
+        scene: str | os.PathLike[str] | None = None,
+        num_threads: int | None = None,
+        render_mode: str | None = None,
+        width: int = 240,
+        height: int = 240,
+        **task_kwargs: Any,
+    ) -> None:
+        unknown = sorted(k for k in task_kwargs if k not in SCENE_KEYWORDS or k == "task")
+        if unknown:
+            raise TypeError(
+                f"SoftSnakeVecEnv got unexpected keyword argument(s) {unknown}; "
+                f"scene keywords are {[k for k in SCENE_KEYWORDS if k != 'task']}"
+            )
+        if render_mode is not None and render_mode != "rgb_array":
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if seed is None:
+            seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> np.uint64(1))
+        elif isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+            raise ValueError(f"seed must be a non-negative int or None, got {seed!r}")
+        scene_kwargs = dict(task_kwargs, task=task)
+        batch, text, _ = make_batch(num_envs, int(seed) & _SEED_MASK, scene, num_threads, scene_kwargs)
+        self._batch = batch
+        self._init_kwargs = dict(
+            task_kwargs,
+            num_envs=num_envs,
+            seed=seed,
+            task=task,
+            scene=text,
+            num_threads=num_threads,
+            render_mode=render_mode,
+            width=width,
+            height=height,
+        )
+        self._base_seed = int(seed) & _SEED_MASK
+        self._started = False
+        self._buf = StepBuffers(batch)
+        self._row = np.zeros(batch.obs_dim, np.float32)
+        self._width, self._height = int(width), int(height)
+        self._renderer: SnakeRenderer | None = None
+        self._tracker = _Tracker(batch.num_envs) if render_mode is not None else None
+        self.render_mode = render_mode
+        self._actions_pending = False
+        action_space, observation_space = _spaces(batch)
+        super().__init__(batch.num_envs, observation_space, action_space)
+        self.metadata["render_fps"] = max(1, int(round(1.0 / batch.control_period)))
+
+    # ---- the VecEnv API -------------------------------------------------------------------
+    def reset(self) -> np.ndarray:
+        """Resets every environment, applying the seeds of :meth:`seed` (then
+        forgetting them, as SB3 does); without them the random streams go on
+        (the very first reset uses the constructor's seed)."""
+        for opts in self._options:
+            if opts:
+                raise ValueError(f"SoftSnakeVecEnv defines no reset options, got {opts}")
+        obs = self._buf.obs
+        seeds = list(self._seeds)
+        if all(s is None for s in seeds):
+            if self._started:
+                self._batch.reset(obs)
+            else:
+                self._batch.reset(obs, seed=self._base_seed)
+        elif all(s is not None for s in seeds) and all(
+            (int(s) - int(seeds[0])) == i for i, s in enumerate(seeds)  # type: ignore[arg-type]
+        ):
+            self._batch.reset(obs, seed=int(seeds[0]) & _SEED_MASK)  # type: ignore[arg-type]
+        else:
+            for i, s in enumerate(seeds):
+                self._batch.reset_one(i, self._row, seed=None if s is None else int(s) & _SEED_MASK)
+                obs[i] = self._row
+        self._started = True
+        self._reset_seeds()
+        self._reset_options()
+        self.reset_infos = [{} for _ in range(self.num_envs)]
+        if self._tracker is not None:
+            for i in range(self.num_envs):
+                self._tracker.restart(self._batch, i)
+        return obs.copy()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        """Checks the actions (shape (B, A); 0/1 in valve mode, [-1, 1] in gait
+        mode; ValueError/TypeError naming the entry) and stores them."""
+        check_actions(
+            actions, self._batch.action_mode, (self.num_envs, self._batch.action_dim), self._buf.actions, "actions"
+        )
+        self._actions_pending = True
+
+    def step_wait(self) -> VecEnvStepReturn:
+        """Steps every environment (in Rust, GIL released); returns
+        ``(obs, rewards, dones, infos)``."""
+        if not self._actions_pending:
+            raise RuntimeError("step_wait() without step_async()")
+        self._actions_pending = False
+        buf = self._buf
+        buf.step(self._batch)
+        terminated = buf.terminated.astype(bool)
+        truncated = buf.truncated.astype(bool)
+        dones = terminated | truncated
+        terms = buf.terms.tolist()
+        failure = buf.failure.tolist()
+        infos: list[dict[str, Any]] = []
+        for i in range(self.num_envs):
+            info: dict[str, Any] = {
+                "reward_terms": dict(zip(REWARD_TERMS, terms[i])),
+                "numerical_failure": bool(failure[i]),
+                "TimeLimit.truncated": bool(truncated[i] and not terminated[i]),
+            }
+            if dones[i]:
+                info["terminal_observation"] = buf.final_obs[i].copy()
+            infos.append(info)
+        if self._tracker is not None:
+            for i in range(self.num_envs):
+                if dones[i]:
+                    self._tracker.restart(self._batch, i)
+                else:
+                    self._tracker.advance(self._batch, i)
+        return buf.obs.copy(), buf.reward.copy(), dones, infos
+
+    def close(self) -> None:
+        """Drops the renderer (the core frees itself); safe to call twice."""
+        self._renderer = None
+
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Sets the seeds ``seed + i`` for the next :meth:`reset` only (SB3's
+        semantics; None draws a random seed). Returns them."""
+        if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
+            raise ValueError(f"seed must be a non-negative int or None, got {seed!r}")
+        return super().seed(None if seed is None else int(seed))
+
+    # ---- rendering ------------------------------------------------------------------------
+    def _get_renderer(self) -> SnakeRenderer:
+        if self._renderer is None:
+            from ._core import SnakeModel  # noqa: PLC0415
+            from .envs.soft_snake import _scene_goal_radius  # noqa: PLC0415
+
+            model = SnakeModel.from_toml(self._batch.env_model_toml(0))
+            self._renderer = SnakeRenderer(
+                model,
+                self._batch.task,
+                goal_radius=_scene_goal_radius(self._batch.scene_toml),
+                width=self._width,
+                height=self._height,
+            )
+        return self._renderer
+
+    def _render_one(self, i: int) -> np.ndarray:
+        renderer = self._get_renderer()
+        if self._tracker is not None:
+            return renderer.frame(self._tracker.state(self._batch, i), self._tracker.trails[i])
+        return renderer.frame(self._batch.render_state(i))
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        """One (height, width, 3) uint8 image per environment (render_mode
+        ``"rgb_array"``; a list of None with a warning otherwise)."""
+        if self.render_mode != "rgb_array":
+            import warnings  # noqa: PLC0415
+
+            warnings.warn(
+                f"The render mode is {self.render_mode}, but get_images() needs render_mode='rgb_array'.",
+                stacklevel=2,
+            )
+            return [None] * self.num_envs
+        return [self._render_one(i) for i in range(self.num_envs)]
+
+    # ---- attributes and methods of the sub-environments -----------------------------------------
+    def _indices(self, indices: VecEnvIndices) -> list[int]:
+        out = [int(i) for i in self._get_indices(indices)]  # type: ignore[union-attr]
+        for i in out:
+            if not 0 <= i < self.num_envs:
+                raise IndexError(f"environment index {i} out of range for num_envs = {self.num_envs}")
+        return out
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        """This object's attribute ``attr_name``, once per index (AttributeError if absent)."""
+        value = getattr(self, attr_name)
+        return [value for _ in self._indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
+        """Sets ``attr_name`` on this object, which all environments share: only
+        allowed for all indices (a subset raises ValueError)."""
+        idx = self._indices(indices)
+        if sorted(set(idx)) != list(range(self.num_envs)):
+            raise ValueError(
+                "SoftSnakeVecEnv has no per-environment Python attributes: set_attr applies to all environments"
+            )
+        setattr(self, attr_name, value)
+
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
+    ) -> list[Any]:
+        """Calls a per-environment method (``render``, ``render_state``,
+        ``env_model_toml``, ``reset``) for each index, or else this object's
+        method ``method_name`` once per index."""
+        idx = self._indices(indices)
+        per_env = {
+            "render": self._render_one,
+            "render_state": self._batch.render_state,
+            "env_model_toml": self._batch.env_model_toml,
+            "reset": self._reset_env,
+        }
+        if method_name in per_env:
+            fn = per_env[method_name]
+            return [fn(i, *method_args, **method_kwargs) for i in idx]
+        method = getattr(self, method_name)
+        return [method(*method_args, **method_kwargs) for _ in idx]
+
+    def _reset_env(self, i: int, seed: int | None = None) -> np.ndarray:
+        self._batch.reset_one(i, self._row, seed=None if seed is None else int(seed) & _SEED_MASK)
+        self._buf.obs[i] = self._row
+        if self._tracker is not None:
+            self._tracker.restart(self._batch, i)
+        return self._row.copy()
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+        """False for every environment: no Gymnasium wrapper is involved."""
+        return [False for _ in self._indices(indices)]
+
+    # ---- information --------------------------------------------------------------------------------
+    @property
+    def batch(self) -> Any:
+        """The underlying :class:`softsnake._core.BatchEnv`."""
+        return self._batch
+
+    @property
+    def obs_names(self) -> list[str]:
+        """Names of the observation entries."""
+        return list(self._batch.obs_names)
+
+    @property
+    def observation_structure(self) -> dict[str, slice]:
+        """Observation groups and their slices."""
+        return observation_structure(self._batch.obs_names)
+
+    @property
+    def reward_terms(self) -> tuple[str, ...]:
+        """Names of the reward terms in ``info["reward_terms"]``."""
+        return REWARD_TERMS
+
+    @property
+    def episode_steps(self) -> int:
+        """Steps per episode."""
+        return self._batch.episode_steps
+
+    def __getstate__(self) -> dict[str, Any]:
+        """The constructor arguments only (the physical state is not carried over)."""
+        return {"init_kwargs": dict(self._init_kwargs)}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Rebuilds a fresh VecEnv from the constructor arguments."""
+        self.__init__(**state["init_kwargs"])  # type: ignore[misc]
+

@@ -1,0 +1,196 @@
+"""The Stable-Baselines3 layer: SB3's env checker, the native VecEnv's same-step
+autoreset (terminal_observation, TimeLimit.truncated), seeding, VecMonitor and
+VecNormalize, the attribute/method plumbing, and a tiny PPO run."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from stable_baselines3 import PPO  # noqa: E402
+from stable_baselines3.common.env_checker import check_env  # noqa: E402
+from stable_baselines3.common.monitor import Monitor  # noqa: E402
+from stable_baselines3.common.vec_env import VecEnv, VecMonitor, VecNormalize  # noqa: E402
+
+from softsnake.envs import SoftSnakeEnv, SquareWaveGaitPolicy  # noqa: E402
+from softsnake.sb3 import SoftSnakeVecEnv  # noqa: E402
+
+TERMS = ("progress", "lateral", "heading", "switching", "goal")
+
+
+def valves(rng, n):
+    return rng.integers(0, 2, (n, 8)).astype(np.uint8)
+
+
+@pytest.mark.parametrize("mode", ["valves", "gait"])
+def test_sb3_check_env_passes(mode):
+    env = SoftSnakeEnv(action_mode=mode, episode_seconds=1.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # SB3 has no complaint about these spaces
+        check_env(env, warn=True)
+
+
+def test_vec_env_basics():
+    venv = SoftSnakeVecEnv(num_envs=4, seed=0)
+    assert isinstance(venv, VecEnv) and venv.num_envs == 4
+    assert venv.observation_space.shape == (25,) and venv.action_space.n == 8
+    obs = venv.reset()
+    assert obs.shape == (4, 25) and obs.dtype == np.float32
+    obs, rew, dones, infos = venv.step(valves(np.random.default_rng(0), 4))
+    assert obs.shape == (4, 25) and rew.shape == (4,) and rew.dtype == np.float32 and dones.dtype == bool
+    assert len(infos) == 4 and not dones.any()
+    for r, info in zip(rew, infos):
+        assert set(info) == {"reward_terms", "numerical_failure", "TimeLimit.truncated"}
+        assert tuple(info["reward_terms"]) == TERMS
+        assert sum(info["reward_terms"].values()) == pytest.approx(r, rel=1e-5, abs=1e-7)
+        assert info["numerical_failure"] is False and info["TimeLimit.truncated"] is False
+    # float 0/1 actions (what PPO's Bernoulli policy emits) are accepted; others are not
+    venv.step(np.ones((4, 8), np.float32))
+    with pytest.raises(ValueError, match=r"actions\[0, 0\] = 0.5"):
+        venv.step(np.full((4, 8), 0.5, np.float32))
+    with pytest.raises(ValueError, match="shape"):
+        venv.step(np.zeros((3, 8), np.uint8))
+    with pytest.raises(TypeError, match="dtype"):
+        venv.step(np.zeros((4, 8), complex))
+    with pytest.raises(TypeError, match="colour"):
+        SoftSnakeVecEnv(num_envs=2, colour=1)
+    gait = SoftSnakeVecEnv(num_envs=2, seed=0, scene="straight_gait")
+    assert gait.action_space.shape == (9,)
+    gait.reset()
+    gait.step(np.zeros((2, 9), np.float32))
+    with pytest.raises(ValueError, match="NaN"):
+        gait.step(np.full((2, 9), np.nan, np.float32))
+
+
+def test_terminal_observation_and_time_limit_truncated():
+    venv = SoftSnakeVecEnv(num_envs=3, seed=40, episode_seconds=1.0)
+    single = [SoftSnakeEnv(episode_seconds=1.0) for _ in range(3)]
+    obs = venv.reset()
+    for i, env in enumerate(single):
+        np.testing.assert_array_equal(env.reset(seed=40 + i)[0], obs[i])
+    rng = np.random.default_rng(4)
+    for k in range(20):
+        a = valves(rng, 3)
+        obs, rew, dones, infos = venv.step(a)
+        ref = [env.step(a[i]) for i, env in enumerate(single)]
+        assert dones.all() == (k == 19) and dones.any() == (k == 19)
+        for i in range(3):
+            assert rew[i] == np.float32(ref[i][1])
+            if k < 19:
+                np.testing.assert_array_equal(obs[i], ref[i][0])
+                assert "terminal_observation" not in infos[i]
+    s = SoftSnakeEnv().observation_structure
+    for i in range(3):
+        assert infos[i]["TimeLimit.truncated"] is True
+        term = infos[i]["terminal_observation"]
+        np.testing.assert_array_equal(term, ref[i][0])  # the ended episode's last observation
+        np.testing.assert_array_equal(obs[i], single[i].reset()[0])  # the next episode's first
+        np.testing.assert_array_equal(obs[i][s["clock"]], [0.0, 1.0])
+        assert not np.array_equal(term, obs[i])
+    # a termination (numerical failure) is not a time limit
+    venv.batch._poison(1)
+    _, rew, dones, infos = venv.step(valves(rng, 3))
+    assert list(dones) == [False, True, False] and rew[1] == 0.0
+    assert infos[1]["numerical_failure"] is True and infos[1]["TimeLimit.truncated"] is False
+    assert "terminal_observation" in infos[1] and "terminal_observation" not in infos[0]
+    # leaving the arena terminates too
+    arena = SoftSnakeVecEnv(num_envs=2, seed=0, overrides={"arena.radius": 0.002}, randomize=False)
+    arena.reset()
+    gait = SquareWaveGaitPolicy(5, 0.05)
+    for _ in range(200):
+        _, _, dones, infos = arena.step(np.tile(gait(), (2, 1)))
+        if dones.any():
+            break
+    assert dones.any() and not any(info["TimeLimit.truncated"] for info in infos)
+
+
+def test_seed_applies_to_the_next_reset_only():
+    kw = dict(num_envs=3, overrides={"sensor_noise.kappa": 0.5})
+    a = SoftSnakeVecEnv(seed=0, **kw)
+    assert a.seed(7) == [7, 8, 9]
+    obs7 = a.reset()
+    models7 = a.env_method("env_model_toml")
+    b = SoftSnakeVecEnv(seed=7, **kw)  # the constructor's seed serves the first reset
+    np.testing.assert_array_equal(b.reset(), obs7)
+    assert b.env_method("env_model_toml") == models7
+    again = a.reset()  # the seeds were used once: the streams go on
+    assert not np.array_equal(again, obs7) and a.env_method("env_model_toml") != models7
+    a.seed(7)
+    np.testing.assert_array_equal(a.reset(), obs7)
+    a._seeds = [8, None, 20]  # per-environment seeds (as SB3 stores them)
+    mixed = a.reset()
+    c = SoftSnakeVecEnv(seed=0, **kw)
+    c.seed(7)
+    c.reset()
+    np.testing.assert_array_equal(mixed[0], c.env_method("reset", seed=8, indices=0)[0])
+
+
+def test_works_under_vec_monitor_and_vec_normalize():
+    raw = SoftSnakeVecEnv(num_envs=4, seed=1, episode_seconds=1.0)
+    venv = VecNormalize(VecMonitor(raw), gamma=0.99)
+    obs = venv.reset()
+    assert obs.shape == (4, 25)
+    rng = np.random.default_rng(0)
+    returns = np.zeros(4)
+    for k in range(25):
+        obs, rew, dones, infos = venv.step(valves(rng, 4))
+        returns += venv.get_original_reward()
+        if k == 19:
+            assert dones.all()
+            for i, info in enumerate(infos):
+                assert info["episode"]["l"] == 20
+                assert info["episode"]["r"] == pytest.approx(returns[i], rel=1e-5, abs=1e-6)
+                assert info["TimeLimit.truncated"] is True
+                assert info["terminal_observation"].shape == (25,)
+                assert np.all(np.abs(info["terminal_observation"]) <= venv.clip_obs)
+            returns[:] = 0
+        else:
+            assert not dones.any() and all("episode" not in info for info in infos)
+    assert np.all(np.abs(obs) <= venv.clip_obs) and venv.obs_rms.count > 25 * 4
+    assert venv.get_attr("episode_steps") == [20] * 4
+
+
+def test_attribute_and_method_plumbing():
+    venv = SoftSnakeVecEnv(num_envs=3, seed=0, render_mode="rgb_array", width=64, height=48)
+    assert venv.get_attr("render_mode") == ["rgb_array"] * 3
+    assert venv.get_attr("episode_steps", indices=[0, 2]) == [600, 600]
+    assert venv.has_attr("obs_names") and not venv.has_attr("no_such_thing")
+    with pytest.raises(AttributeError):
+        venv.get_attr("no_such_thing")
+    assert venv.env_is_wrapped(Monitor) == [False] * 3
+    toml = venv.env_method("env_model_toml", indices=[1])
+    assert len(toml) == 1 and "n_links = 5" in toml[0]
+    states = venv.env_method("render_state")
+    assert len(states) == 3 and np.asarray(states[0]["links"]).shape == (5, 2)
+    venv.set_attr("my_flag", 3)
+    assert venv.get_attr("my_flag") == [3, 3, 3]
+    with pytest.raises(ValueError, match="all environments"):
+        venv.set_attr("my_flag", 4, indices=[0])
+    with pytest.raises(IndexError):
+        venv.get_attr("render_mode", indices=[5])
+    venv.reset()
+    venv.step(np.ones((3, 8), np.uint8))
+    images = venv.get_images()
+    assert len(images) == 3 and images[0].shape == (48, 64, 3) and images[0].dtype == np.uint8
+    tiled = venv.render()
+    assert tiled.ndim == 3 and tiled.shape[2] == 3 and tiled.shape[0] >= 48 * 2
+    venv.close()
+    venv.close()
+
+
+def test_tiny_ppo_run_completes():
+    venv = VecMonitor(SoftSnakeVecEnv(num_envs=8, seed=0, episode_seconds=1.0))
+    model = PPO("MlpPolicy", venv, n_steps=32, batch_size=64, n_epochs=2, seed=0, device="cpu", verbose=0)
+    model.learn(total_timesteps=512)
+    assert model.num_timesteps >= 512
+    assert len(model.ep_info_buffer) > 0  # episodes of 20 steps were completed and logged
+    action, _ = model.predict(venv.reset(), deterministic=True)
+    assert action.shape == (8, 8)
+    gait = PPO("MlpPolicy", SoftSnakeVecEnv(num_envs=8, seed=0, scene="straight_gait"), n_steps=32,
+               batch_size=64, n_epochs=1, seed=0, device="cpu")
+    gait.learn(total_timesteps=256)
+    assert gait.num_timesteps >= 256
