@@ -48,6 +48,34 @@ struct Env {
     scratch: Vec<f64>,
     /// Poisoned by a test hook: the next step fails numerically.
     poisoned: bool,
+    /// The last state of the episode that ended in the latest step, if one did.
+    final_state: RenderState,
+    has_final: bool,
+}
+
+impl Env {
+    /// Writes a drawing snapshot into `out` (reusing its buffers).
+    fn snapshot(&mut self, out: &mut RenderState) {
+        let t = self.sim.t();
+        let l1 = self.sim.model().spec().l1;
+        let o = self.sim.observe();
+        out.t = t;
+        out.l1 = l1;
+        out.theta.clear();
+        out.theta.extend_from_slice(&o.shape.theta);
+        out.links.clear();
+        out.links
+            .extend(o.shape.rho.iter().map(|r| [o.com[0] + r[0], o.com[1] + r[1]]));
+        out.kappa.clear();
+        out.kappa.extend_from_slice(o.kappa);
+        out.com = o.com;
+        out.heading = o.heading;
+        out.origin = self.task.origin;
+        out.target_heading = self.task.target_heading;
+        out.goal = self.task.goal;
+        out.valves.clear();
+        out.valves.extend_from_slice(&self.valves);
+    }
 }
 
 /// The output arrays of one step (rows by environment).
@@ -198,6 +226,8 @@ impl Batch {
             gait_phase: 0.0,
             scratch: vec![0.0; 2 * n_seg],
             poisoned: false,
+            final_state: RenderState::default(),
+            has_final: false,
         };
         let mut batch = Batch {
             cfg: Ctx {
@@ -479,24 +509,20 @@ impl Batch {
             .envs
             .get_mut(i)
             .ok_or_else(|| SnakeError::invalid("index", i, format!("an index < num_envs = {n}")))?;
-        let task = env.task.clone();
-        let valves = env.valves.clone();
-        let t = env.sim.t();
-        let model_l1 = env.sim.model().spec().l1;
-        let o = env.sim.observe();
-        Ok(RenderState {
-            t,
-            l1: model_l1,
-            theta: o.shape.theta.clone(),
-            links: o.shape.rho.iter().map(|r| [o.com[0] + r[0], o.com[1] + r[1]]).collect(),
-            kappa: o.kappa.to_vec(),
-            com: o.com,
-            heading: o.heading,
-            origin: task.origin,
-            target_heading: task.target_heading,
-            goal: task.goal,
-            valves,
-        })
+        let mut out = RenderState::default();
+        env.snapshot(&mut out);
+        Ok(out)
+    }
+
+    /// The last state of the episode that environment `i` ended in the latest
+    /// step (the step already reset it); None if it did not end then.
+    pub fn final_render_state(&self, i: usize) -> Result<Option<&RenderState>> {
+        let n = self.envs.len();
+        let env = self
+            .envs
+            .get(i)
+            .ok_or_else(|| SnakeError::invalid("index", i, format!("an index < num_envs = {n}")))?;
+        Ok(env.has_final.then_some(&env.final_state))
     }
 
     /// The randomised model of environment `i` in its current episode.
@@ -506,7 +532,7 @@ impl Batch {
 }
 
 /// A snapshot for drawing one environment.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Default)]
 pub struct RenderState {
     /// Time in the episode, s.
     pub t: f64,
@@ -631,6 +657,7 @@ impl Ctx {
         let n_valves = env.valves.len();
         let mut switched = 0.0;
         let mut ok = true;
+        env.has_final = false;
         if env.poisoned {
             env.sim.poke_state(idx::VX, f64::NAN);
             env.poisoned = false;
@@ -722,6 +749,10 @@ impl Ctx {
         self.write_obs(env, obs);
         if done {
             final_obs.copy_from_slice(obs);
+            let mut snap = std::mem::take(&mut env.final_state);
+            env.snapshot(&mut snap);
+            env.final_state = snap;
+            env.has_final = true;
             self.reset_env(env);
             self.write_obs(env, obs);
         }

@@ -20,10 +20,7 @@ fn to_toml_value(key: &str, v: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
     if v.is_instance_of::<PyBool>() {
         return Ok(toml::Value::Boolean(v.extract()?));
     }
-    if v.is_instance_of::<PyInt>() {
-        let i: i64 = v.extract()?;
-        return Ok(toml::Value::Integer(i));
-    }
+    // numpy floats subclass float; numpy integers are ints through __index__
     if v.is_instance_of::<PyFloat>() {
         return Ok(toml::Value::Float(v.extract()?));
     }
@@ -39,6 +36,11 @@ fn to_toml_value(key: &str, v: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
             .collect::<PyResult<Vec<_>>>()?;
         return Ok(toml::Value::Array(vals));
     }
+    if v.is_instance_of::<PyInt>() || v.hasattr("__index__")? {
+        if let Ok(i) = v.extract::<i64>() {
+            return Ok(toml::Value::Integer(i));
+        }
+    }
     if let Ok(f) = v.extract::<f64>() {
         return Ok(toml::Value::Float(f));
     }
@@ -51,6 +53,10 @@ fn to_toml_value(key: &str, v: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
 /// Parses a scene and applies dotted-key overrides (`task.progress_weight`).
 fn build_scene(scene: Option<&str>, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<Scene> {
     let text = scene.unwrap_or("");
+    if overrides.map_or(true, |kw| kw.is_empty()) {
+        // parse the user's own text, so that errors point at its lines
+        return Scene::from_toml(text).map_err(to_py);
+    }
     let mut table: toml::Table = text
         .parse()
         .map_err(|e: toml::de::Error| PyValueError::new_err(format!("could not parse the scene TOML: {e}")))?;
@@ -238,10 +244,17 @@ impl BatchEnv {
 
     /// Resets environment `index` into `obs` (obs_dim values).
     #[pyo3(signature = (index, obs, seed=None))]
-    fn reset_one(&mut self, index: usize, mut obs: PyReadwriteArrayDyn<'_, f32>, seed: Option<u64>) -> PyResult<()> {
+    fn reset_one(
+        &mut self,
+        py: Python<'_>,
+        index: usize,
+        mut obs: PyReadwriteArrayDyn<'_, f32>,
+        seed: Option<u64>,
+    ) -> PyResult<()> {
         let len = self.batch.obs_dim();
         let o = slice_f32("obs", &mut obs, len)?;
-        self.batch.reset_one(index, seed, o).map_err(to_py)
+        let batch = &mut self.batch;
+        py.detach(|| batch.reset_one(index, seed, o)).map_err(to_py)
     }
 
     /// Steps every environment by one control period. `actions`: uint8 (valve
@@ -297,19 +310,17 @@ impl BatchEnv {
     /// What a renderer needs of environment `index`, as a dict.
     fn render_state<'py>(&mut self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
         let r = self.batch.render_state(index).map_err(to_py)?;
-        let d = PyDict::new(py);
-        d.set_item("t", r.t)?;
-        d.set_item("l1", r.l1)?;
-        d.set_item("theta", r.theta)?;
-        d.set_item("links", r.links.iter().map(|p| p.to_vec()).collect::<Vec<_>>())?;
-        d.set_item("kappa", r.kappa)?;
-        d.set_item("com", r.com.to_vec())?;
-        d.set_item("heading", r.heading)?;
-        d.set_item("origin", r.origin.to_vec())?;
-        d.set_item("target_heading", r.target_heading)?;
-        d.set_item("goal", r.goal.to_vec())?;
-        d.set_item("valves", r.valves)?;
-        Ok(d)
+        render_dict(py, &r)
+    }
+
+    /// The last state of the episode that environment `index` ended in the
+    /// latest step (the step already reset it), as `render_state` gives it; None
+    /// if it did not end then.
+    fn final_render_state<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Option<Bound<'py, PyDict>>> {
+        match self.batch.final_render_state(index).map_err(to_py)? {
+            None => Ok(None),
+            Some(r) => Ok(Some(render_dict(py, r)?)),
+        }
     }
 
     /// The (randomised) model of environment `index` in its current episode, as TOML.
@@ -324,4 +335,20 @@ impl BatchEnv {
     fn _poison(&mut self, index: usize) -> PyResult<()> {
         self.batch.poison(index).map_err(to_py)
     }
+}
+
+fn render_dict<'py>(py: Python<'py>, r: &crate::batch::RenderState) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("t", r.t)?;
+    d.set_item("l1", r.l1)?;
+    d.set_item("theta", r.theta.clone())?;
+    d.set_item("links", r.links.iter().map(|p| p.to_vec()).collect::<Vec<_>>())?;
+    d.set_item("kappa", r.kappa.clone())?;
+    d.set_item("com", r.com.to_vec())?;
+    d.set_item("heading", r.heading)?;
+    d.set_item("origin", r.origin.to_vec())?;
+    d.set_item("target_heading", r.target_heading)?;
+    d.set_item("goal", r.goal.to_vec())?;
+    d.set_item("valves", r.valves.clone())?;
+    Ok(d)
 }

@@ -201,6 +201,8 @@ class BatchEnv:
         environments), terms (B x 5, weighted reward terms) and failure (B)."""
     def render_state(self, index: int) -> dict[str, Any]:
         """t, l1, theta, links (N x 2), kappa, com, heading, origin, target_heading, goal, valves."""
+    def final_render_state(self, index: int) -> dict[str, Any] | None:
+        """The final state of the episode env `index` ended in the latest step, else None."""
     def env_model_toml(self, index: int) -> str:
         """The (randomised) model of environment `index` in its current episode, as TOML."""
     def _poison(self, index: int) -> None:

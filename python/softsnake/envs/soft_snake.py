@@ -64,8 +64,11 @@ class _Tracker:
         self.trails[i].clear()
         self.trails[i].append(tuple(st["com"]))
 
-    def advance(self, batch: BatchEnv, i: int) -> None:
-        st = batch.render_state(i)
+    def advance(self, batch: BatchEnv, i: int, ended: bool = False) -> None:
+        """After a step; for an ended episode, the final state the core kept."""
+        st = batch.final_render_state(i) if ended else None
+        if st is None:
+            st = batch.render_state(i)
         self.snapshots[i] = st
         self.trails[i].append(tuple(st["com"]))
 
@@ -352,6 +355,8 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
         if terminated or truncated:
             obs = buf.final_obs[0].copy()
             self._pending = True
+            if self._tracker is not None:
+                self._tracker.advance(self._batch, 0, ended=True)
         else:
             obs = buf.obs[0].copy()
             self._pending = False
@@ -362,8 +367,8 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
     def render(self) -> np.ndarray | None:
         """An (height, width, 3) uint8 image (render_mode ``"rgb_array"``): the body,
         its CoM trail, the target line or goal, a grid; the camera follows the CoM.
-        After an episode end it shows the last state before the final step (the
-        core has already reset the snake). None (with a warning) without a render mode."""
+        After an episode end it shows the episode's final state (kept by the core,
+        which has already reset the snake). None (with a warning) without a render mode."""
         if self.render_mode is None:
             gym.logger.warn(
                 "You are calling render method without specifying any render mode. "
