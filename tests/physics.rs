@@ -449,3 +449,21 @@ fn coulomb_gait_is_certified_and_the_tanh_law_converges_to_it() {
     }
     assert!(last < 1e-3 * (end[0] * end[0] + end[1] * end[1]).sqrt(), "{last}");
 }
+
+#[test]
+fn default_solver_and_step_are_within_a_millimetre_after_30_s() {
+    // the README's claim for the rollout defaults (implicit, dt = 1 ms)
+    let m = Model::new(SnakeModel::paper_simulation()).unwrap();
+    for drive in [
+        Drive::Curvature(Serpentine::paper()),
+        Drive::SquareWave(SquareWaveValves::new(1.0 / 3.0, 3.75)),
+        Drive::SquareWave(SquareWaveValves::new(1.5, 5.0)),
+    ] {
+        let reference = run(&m, drive.clone(), 30.0, 1e-2, TIGHT, 30.0);
+        let tr = run(&m, drive.clone(), 30.0, 1e-3, Solver::Implicit, 30.0);
+        let (a, b) = (tr.com[1], reference.com[1]);
+        let e = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+        println!("{drive:?}: CoM error after 30 s {:.4} mm", e * 1e3);
+        assert!(e < 1e-3, "{e}");
+    }
+}
