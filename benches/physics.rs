@@ -7,6 +7,7 @@
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
 use softsnake::dynamics::body_rhs;
 use softsnake::geometry::Shape;
+use softsnake::ground::NoGround;
 use softsnake::{rollout, Drive, Model, RolloutOptions, Serpentine, Simulator, SnakeModel, Solver};
 
 fn models() -> Vec<(&'static str, Model)> {
@@ -38,7 +39,7 @@ fn bench_rhs(c: &mut Criterion) {
         let mut dy = [0.0; 6];
         g.bench_function(BenchmarkId::new("body_rhs", name), |b| {
             b.iter(|| {
-                body_rhs(&m, &mut shape, &k, &kd, &kdd, black_box(&y), &mut dy);
+                body_rhs(&m, &NoGround, &mut shape, &k, &kd, &kdd, black_box(&y), &mut dy);
                 black_box(dy[5])
             })
         });

@@ -210,13 +210,14 @@ impl Batch {
         let substeps = scene.substeps();
         let h = scene.control_period / substeps as f64;
         let nominal = Model::new(base.clone())?;
-        let proto = Simulator::new(
+        let mut proto = Simulator::new(
             nominal,
             Drive::HeldValves {
                 pressure: scene.pressure,
             },
             Solver::Implicit,
         )?;
+        proto.set_ground(scene.ground()?);
         let env = Env {
             sim: proto,
             rng: rng_for(seed),

@@ -17,6 +17,7 @@
 use crate::contact;
 use crate::friction::tanh_force_scaled;
 use crate::geometry::{Shape, Vec2};
+use crate::ground::FrictionField;
 use crate::params::{FrictionLaw, Model};
 
 /// Layout of the body part of the ODE state vector.
@@ -41,7 +42,16 @@ pub mod idx {
 /// curvature jets. `shape` is filled as a side effect.
 #[allow(clippy::too_many_arguments)]
 #[inline]
-pub fn body_rhs(model: &Model, shape: &mut Shape, k: &[f64], kd: &[f64], kdd: &[f64], y: &[f64], dy: &mut [f64]) {
+pub fn body_rhs<G: FrictionField>(
+    model: &Model,
+    ground: &G,
+    shape: &mut Shape,
+    k: &[f64],
+    kd: &[f64],
+    kdd: &[f64],
+    y: &[f64],
+    dy: &mut [f64],
+) {
     let sp = model.spec();
     let n = model.n_links();
     shape.compute(sp.l1, sp.l2, y[idx::PSI], y[idx::PSI_DOT], k, kd, kdd, true);
@@ -51,9 +61,10 @@ pub fn body_rhs(model: &Model, shape: &mut Shape, k: &[f64], kd: &[f64], kdd: &[
     for i in 0..n {
         let r = shape.rho[i];
         let rd = shape.rho_dot[i];
+        let s = ground.scale(y[idx::PX] + r[0], y[idx::PY] + r[1]);
         let f = tanh_force_scaled(
-            model.link_ft[i],
-            model.link_fn[i],
+            s * model.link_ft[i],
+            s * model.link_fn[i],
             inv_eps,
             shape.tangent[i],
             [vx + rd[0], vy + rd[1]],
@@ -147,7 +158,8 @@ impl ImplicitWorkspace {
 /// The per-step implicit (Moreau-type) body velocity update of MODEL.md section 5.
 ///
 /// `shape` must hold the shape at `t_{n+1}` computed with the predicted heading
-/// and `psi_dot = 0` (so `rho_dot` is the shape-only velocity). Given the target
+/// and `psi_dot = 0`, and `p_pred` the predicted CoM (where the ground's friction
+/// patches are looked up) (so `rho_dot` is the shape-only velocity). Given the target
 /// linear velocity `v_star` and angular momentum `l_star` (what they would be
 /// without friction) and the friction impulse weight `h_eff`, solves for the new
 /// body velocity `w = (v, psi_dot)`:
@@ -157,8 +169,10 @@ impl ImplicitWorkspace {
 /// iteration. Backward Euler is `v_star = v_n, l_star = L_n, h_eff = h`; BDF2 is
 /// `v_star = (4 v_n - v_{n-1}) / 3` (likewise L) and `h_eff = 2 h / 3`.
 #[allow(clippy::too_many_arguments)]
-pub fn implicit_velocity(
+pub fn implicit_velocity<G: FrictionField>(
     model: &Model,
+    ground: &G,
+    p_pred: [f64; 2],
     shape: &Shape,
     ws: &mut ImplicitWorkspace,
     v_star: [f64; 2],
@@ -177,7 +191,8 @@ pub fn implicit_velocity(
         let nv = [-u[1], u[0]];
         let r = shape.rho[i];
         let b = shape.rho_dot[i];
-        for (slot, d, f_max) in [(2 * i, u, model.link_ft[i]), (2 * i + 1, nv, model.link_fn[i])] {
+        let s = ground.scale(p_pred[0] + r[0], p_pred[1] + r[1]);
+        for (slot, d, f_max) in [(2 * i, u, s * model.link_ft[i]), (2 * i + 1, nv, s * model.link_fn[i])] {
             ws.g[slot] = [d[0], d[1], cross(r, d)];
             ws.c[slot] = d[0] * b[0] + d[1] * b[1];
             ws.beta[slot] = h_eff * f_max;

@@ -30,6 +30,7 @@ pub mod dynamics;
 pub mod error;
 pub mod friction;
 pub mod geometry;
+pub mod ground;
 pub mod integrators;
 pub mod params;
 pub mod scene;

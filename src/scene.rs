@@ -21,11 +21,17 @@
 //!
 //! [arena]                            # optional: the episode ends outside it
 //! radius = 2.0
+//!
+//! [[friction_patches]]               # optional: ground with other friction
+//! min = [0.3, -1.0]
+//! max = [0.6, 1.0]
+//! mu_scale = 0.5
 //! ```
 
 use serde::{Deserialize, Serialize};
 
 use crate::error::{check_positive, check_range, Result, SnakeError};
+use crate::ground::{FrictionPatch, Ground};
 use crate::params::SnakeModel;
 
 /// How the policy acts.
@@ -264,6 +270,10 @@ pub struct Scene {
     /// Optional arena boundary.
     #[serde(default)]
     pub arena: Option<Arena>,
+    /// Optional friction patches on the ground (`[[friction_patches]]` tables
+    /// with `min`, `max` corners in m and `mu_scale`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub friction_patches: Vec<FrictionPatch>,
 }
 
 impl Default for Scene {
@@ -411,7 +421,17 @@ impl Scene {
             check_positive("arena.radius", a.radius)?;
         }
         self.obs_groups()?;
+        self.ground()?;
         Ok(())
+    }
+
+    /// The ground of the scene: None without friction patches.
+    pub fn ground(&self) -> Result<Option<Ground>> {
+        if self.friction_patches.is_empty() {
+            Ok(None)
+        } else {
+            Ground::new(self.friction_patches.clone()).map(Some)
+        }
     }
 }
 

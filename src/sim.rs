@@ -8,6 +8,7 @@ use crate::dynamics::{
 };
 use crate::error::{check_positive, check_range, Result, SnakeError};
 use crate::geometry::{Shape, Vec2};
+use crate::ground::{Ground, NoGround};
 use crate::integrators::{dopri5_integrate, euler_step, rk4_step, OdeBuffers, Solver};
 use crate::params::{FrictionLaw, Model};
 
@@ -43,6 +44,8 @@ impl Drive {
 /// integrators can borrow both.
 #[derive(Debug, Clone)]
 struct Rhs {
+    /// Friction patches, if the scene has any.
+    ground: Option<Ground>,
     shape: Shape,
     k: Vec<f64>,
     kd: Vec<f64>,
@@ -72,7 +75,10 @@ impl Rhs {
     #[inline]
     fn eval(&mut self, model: &Model, drive: &Drive, t: f64, y: &[f64], dy: &mut [f64]) {
         self.jets(model, drive, t, y, dy);
-        body_rhs(model, &mut self.shape, &self.k, &self.kd, &self.kdd, y, dy);
+        match &self.ground {
+            None => body_rhs(model, &NoGround, &mut self.shape, &self.k, &self.kd, &self.kdd, y, dy),
+            Some(g) => body_rhs(model, g, &mut self.shape, &self.k, &self.kd, &self.kdd, y, dy),
+        }
     }
 }
 
@@ -134,6 +140,7 @@ impl Simulator {
             t: 0.0,
             y,
             rhs: Rhs {
+                ground: None,
                 shape: Shape::new(n),
                 k: vec![0.0; n_seg],
                 kd: vec![0.0; n_seg],
@@ -178,6 +185,12 @@ impl Simulator {
         self.model = model;
         self.reset();
         Ok(())
+    }
+
+    /// Puts friction patches under the snake (None: uniform ground).
+    pub fn set_ground(&mut self, ground: Option<Ground>) {
+        self.rhs.ground = ground;
+        self.ode.invalidate();
     }
 
     /// Sets the body velocity: CoM velocity `v` (m/s) and heading rate (rad/s).
@@ -459,7 +472,11 @@ fn implicit_step(
     rhs.shape
         .compute(sp.l1, sp.l2, psi_pred, 0.0, &rhs.k, &rhs.kd, &rhs.kdd, false);
     let w_warm = [y[idx::VX], y[idx::VY], y[idx::PSI_DOT]];
-    let w = implicit_velocity(model, &rhs.shape, ws, v_star, l_star, h_eff, w_warm);
+    let p_pred = [p_n[0] + h * v_n[0], p_n[1] + h * v_n[1]];
+    let w = match &rhs.ground {
+        None => implicit_velocity(model, &NoGround, p_pred, &rhs.shape, ws, v_star, l_star, h_eff, w_warm),
+        Some(g) => implicit_velocity(model, g, p_pred, &rhs.shape, ws, v_star, l_star, h_eff, w_warm),
+    };
     *hist = ImplicitHistory {
         count: if same_h { hist.count + 1 } else { 1 },
         h,

@@ -256,3 +256,29 @@ fn gait_mode_moves_the_snake_and_its_bias_steers() {
     assert!(h[0].abs() < 0.15, "{h:?}");
     assert!(h[1] > 1.0 && h[2] < -1.0, "{h:?}");
 }
+
+#[test]
+fn friction_patches_change_the_ground_and_a_neutral_patch_changes_nothing() {
+    let run_scene = |extra: &str| -> f64 {
+        let scene = Scene::from_toml(&format!("[randomize]\nenabled = false\n{extra}")).unwrap();
+        let mut b = Batch::new(scene, 1, 0, Some(1)).unwrap();
+        let mut buf = Buffers::new(&b);
+        for s in 0..400 {
+            let a = square_wave_actions(5, (s as f64 + 0.5) * 0.05, 0.7);
+            b.step(Actions::Valves(&a), buf.out()).unwrap();
+        }
+        b.render_state(0).unwrap().com[0]
+    };
+    let plain = run_scene("");
+    let neutral = run_scene("[[friction_patches]]\nmin = [-10.0, -10.0]\nmax = [10.0, 10.0]\nmu_scale = 1.0");
+    assert_eq!(
+        plain, neutral,
+        "a patch with mu_scale 1 is the plain ground, bit for bit"
+    );
+    // slippery ground ahead: wheels lose their grip there and the snake stalls
+    let ice = run_scene("[[friction_patches]]\nmin = [0.15, -10.0]\nmax = [10.0, 10.0]\nmu_scale = 0.0");
+    println!("x after 20 s: plain {plain} m, ice beyond 0.15 m {ice} m");
+    assert!(plain > 0.5 && ice < 0.3, "{plain} {ice}");
+    let e = Scene::from_toml("[[friction_patches]]\nmin = [1.0, 0.0]\nmax = [0.0, 1.0]\nmu_scale = 1.0").unwrap_err();
+    assert!(e.to_string().contains("friction_patches[0]"), "{e}");
+}

@@ -472,7 +472,12 @@ fn default_solver_and_step_are_within_a_millimetre_after_30_s() {
 fn a_non_finite_state_is_reported_not_propagated() {
     use softsnake::Simulator;
     let m = Model::new(SnakeModel::paper_simulation()).unwrap();
-    for solver in [Solver::Euler, Solver::Rk4, Solver::Dopri5 { rtol: 1e-6, atol: 1e-9 }, Solver::Implicit] {
+    for solver in [
+        Solver::Euler,
+        Solver::Rk4,
+        Solver::Dopri5 { rtol: 1e-6, atol: 1e-9 },
+        Solver::Implicit,
+    ] {
         let mut sim = Simulator::new(m.clone(), Drive::Curvature(Serpentine::paper()), solver).unwrap();
         sim.advance(0.1, 1e-3).unwrap();
         sim.poke_state(4, f64::NAN);
