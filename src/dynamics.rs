@@ -239,70 +239,89 @@ pub fn smooth_velocity_solve(
     eps: f64,
     w0: [f64; 3],
 ) -> [f64; 3] {
+    const CAP: usize = 2 * crate::params::MAX_LINKS;
+    let kk = g.len().min(CAP);
     let inv_eps = 1.0 / eps;
-    // gradient at w, and the magnitude of the terms summed into it (its round-off scale)
-    let gradient = |w: &[f64; 3]| -> ([f64; 3], [f64; 3]) {
+    // tanh of every term at w; |x| > 19.1 is +-1 to the last bit, without the call
+    let eval = |w: &[f64; 3], th: &mut [f64; CAP]| {
+        for k in 0..kk {
+            let gk = g[k];
+            let x = (gk[0] * w[0] + gk[1] * w[1] + gk[2] * w[2] + c[k]) * inv_eps;
+            th[k] = if x > 19.1 {
+                1.0
+            } else if x < -19.1 {
+                -1.0
+            } else {
+                x.tanh()
+            };
+        }
+    };
+    let grad_of = |w: &[f64; 3], th: &[f64; CAP]| -> [f64; 3] {
         let mut grad = [0.0; 3];
-        let mut scale = [0.0; 3];
         for a in 0..3 {
             grad[a] = m[a] * (w[a] - w_star[a]);
-            scale[a] = m[a] * (w[a].abs() + w_star[a].abs());
         }
-        for k in 0..g.len() {
-            let gk = g[k];
-            let th = ((gk[0] * w[0] + gk[1] * w[1] + gk[2] * w[2] + c[k]) * inv_eps).tanh();
+        for k in 0..kk {
+            let f = beta[k] * th[k];
             for a in 0..3 {
-                grad[a] += beta[k] * th * gk[a];
-                scale[a] += beta[k] * gk[a].abs();
+                grad[a] += f * g[k][a];
             }
         }
-        (grad, scale)
+        grad
     };
-    let slope = |w: &[f64; 3], dw: &[f64; 3], t: f64| -> f64 {
-        let trial = [w[0] - t * dw[0], w[1] - t * dw[1], w[2] - t * dw[2]];
-        let (gr, _) = gradient(&trial);
-        gr[0] * dw[0] + gr[1] * dw[1] + gr[2] * dw[2]
-    };
+    // the round-off scale of the gradient's friction part does not depend on w
+    let mut fscale = [0.0; 3];
+    for k in 0..kk {
+        for a in 0..3 {
+            fscale[a] += beta[k] * g[k][a].abs();
+        }
+    }
     let mut w = if w0.iter().all(|x| x.is_finite()) { w0 } else { w_star };
+    let mut th = [0.0; CAP];
+    let mut th_trial = [0.0; CAP];
+    eval(&w, &mut th);
     for _ in 0..60 {
-        let mut grad = [0.0; 3];
-        let mut scale = [0.0; 3];
+        let grad = grad_of(&w, &th);
+        if (0..3).all(|a| grad[a].abs() <= 1e-14 * (fscale[a] + m[a] * (w[a].abs() + w_star[a].abs())) + 1e-300) {
+            break;
+        }
         let mut hess = [[0.0; 3]; 3];
         for a in 0..3 {
-            grad[a] = m[a] * (w[a] - w_star[a]);
-            scale[a] = m[a] * (w[a].abs() + w_star[a].abs());
             hess[a][a] = m[a];
         }
-        for k in 0..g.len() {
-            let gk = g[k];
-            let z = gk[0] * w[0] + gk[1] * w[1] + gk[2] * w[2] + c[k];
-            let th = (z * inv_eps).tanh();
-            let curv = beta[k] * inv_eps * (1.0 - th * th);
-            for a in 0..3 {
-                grad[a] += beta[k] * th * gk[a];
-                scale[a] += beta[k] * gk[a].abs();
-                for b in 0..3 {
-                    hess[a][b] += curv * gk[a] * gk[b];
+        for k in 0..kk {
+            let curv = beta[k] * inv_eps * (1.0 - th[k] * th[k]);
+            if curv > 0.0 {
+                let gk = g[k];
+                for a in 0..3 {
+                    for b in 0..3 {
+                        hess[a][b] += curv * gk[a] * gk[b];
+                    }
                 }
             }
-        }
-        if (0..3).all(|a| grad[a].abs() <= 1e-14 * scale[a] + 1e-300) {
-            break;
         }
         let Some(dw) = solve_spd3(&hess, &grad) else { break };
         let s0 = grad[0] * dw[0] + grad[1] * dw[1] + grad[2] * dw[2];
         if s0.is_nan() || s0 <= 0.0 {
             break;
         }
-        // step length: the root of the (decreasing) slope on (0, 1], or 1
+        let trial_at = |t: f64| [w[0] - t * dw[0], w[1] - t * dw[1], w[2] - t * dw[2]];
+        let slope_at = |t: f64, th_t: &mut [f64; CAP]| -> f64 {
+            let wt = trial_at(t);
+            eval(&wt, th_t);
+            let gr = grad_of(&wt, th_t);
+            gr[0] * dw[0] + gr[1] * dw[1] + gr[2] * dw[2]
+        };
+        // step length: the root of the (decreasing) slope on (0, 1], or 1; the
+        // tanh values of the last evaluation are those of the accepted point
         let mut t = 1.0;
-        let s1 = slope(&w, &dw, 1.0);
+        let s1 = slope_at(1.0, &mut th_trial);
         if s1 < 0.0 {
             let (mut lo, mut hi, mut slo, mut shi) = (0.0, 1.0, s0, s1);
             let mut side = 0i32;
             for _ in 0..30 {
                 t = (lo * shi - hi * slo) / (shi - slo);
-                let st = slope(&w, &dw, t);
+                let st = slope_at(t, &mut th_trial);
                 if st.abs() <= 1e-3 * s0 {
                     break;
                 }
@@ -323,12 +342,10 @@ pub fn smooth_velocity_solve(
                 }
             }
         }
-        let mut small = true;
-        for a in 0..3 {
-            let step = t * dw[a];
-            w[a] -= step;
-            small &= step.abs() <= 1e-15 * w[a].abs() + 1e-300;
-        }
+        let new_w = trial_at(t);
+        let small = (0..3).all(|a| (new_w[a] - w[a]).abs() <= 1e-15 * new_w[a].abs() + 1e-300);
+        w = new_w;
+        std::mem::swap(&mut th, &mut th_trial);
         if small {
             break;
         }

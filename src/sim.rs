@@ -417,8 +417,13 @@ struct ImplicitHistory {
     /// Consecutive steps taken with step size `h` (0: no history).
     count: u32,
     h: f64,
-    /// CoM velocity and angular momentum at the start of the previous step.
+    /// CoM velocity, heading rate and angular momentum at the start of the previous step.
     v: [f64; 2],
+    psi_dot: f64,
+    /// The shape part of the angular momentum and the rotational inertia at the
+    /// end of the previous step, i.e. of the current state (valid while nothing
+    /// else touched the state): saves the shape evaluation at t_n.
+    parts: Option<(f64, f64)>,
     l: f64,
 }
 
@@ -443,11 +448,17 @@ fn implicit_step(
     h: f64,
 ) {
     let sp = model.spec();
-    // angular momentum at t_n (rotation invariant: psi_n is fine)
-    rhs.jets(model, drive, t, y, scratch);
-    rhs.shape
-        .compute(sp.l1, sp.l2, y[idx::PSI], 0.0, &rhs.k, &rhs.kd, &rhs.kdd, false);
-    let (ls, inertia) = angular_momentum_parts(model, &rhs.shape);
+    // angular momentum at t_n (rotation invariant: psi_n is fine), from the
+    // previous step's end shape when it is the current state
+    let (ls, inertia) = match hist.parts {
+        Some(parts) => parts,
+        None => {
+            rhs.jets(model, drive, t, y, scratch);
+            rhs.shape
+                .compute(sp.l1, sp.l2, y[idx::PSI], 0.0, &rhs.k, &rhs.kd, &rhs.kdd, false);
+            angular_momentum_parts(model, &rhs.shape)
+        }
+    };
     let l_n = inertia * y[idx::PSI_DOT] + ls;
     let p_n = [y[idx::PX], y[idx::PY]];
     let v_n = [y[idx::VX], y[idx::VY]];
@@ -471,7 +482,17 @@ fn implicit_step(
     let psi_pred = psi_n + h * y[idx::PSI_DOT];
     rhs.shape
         .compute(sp.l1, sp.l2, psi_pred, 0.0, &rhs.k, &rhs.kd, &rhs.kdd, false);
-    let w_warm = [y[idx::VX], y[idx::VY], y[idx::PSI_DOT]];
+    // start the solve from the velocity extrapolated linearly from the last two
+    let w_warm = if same_h {
+        [
+            2.0 * v_n[0] - hist.v[0],
+            2.0 * v_n[1] - hist.v[1],
+            2.0 * y[idx::PSI_DOT] - hist.psi_dot,
+        ]
+    } else {
+        [y[idx::VX], y[idx::VY], y[idx::PSI_DOT]]
+    };
+    let psi_dot_n = y[idx::PSI_DOT];
     let p_pred = [p_n[0] + h * v_n[0], p_n[1] + h * v_n[1]];
     let w = match &rhs.ground {
         None => implicit_velocity(model, &NoGround, p_pred, &rhs.shape, ws, v_star, l_star, h_eff, w_warm),
@@ -481,6 +502,8 @@ fn implicit_step(
         count: if same_h { hist.count + 1 } else { 1 },
         h,
         v: v_n,
+        psi_dot: psi_dot_n,
+        parts: Some(angular_momentum_parts(model, &rhs.shape)),
         l: l_n,
     };
     // Positions: the trapezoidal rule once BDF2 runs (second order, and a body
