@@ -113,7 +113,11 @@ struct Threads {
 }
 
 impl Threads {
-    fn serial(&self) -> bool {
+    fn serial(&self, n_envs: usize) -> bool {
+        // a handful of environments is not worth waking the pool
+        if n_envs <= 4 {
+            return true;
+        }
         let env_off = std::env::var("SOFTSNAKE_PARALLEL").map(|v| v == "0").unwrap_or(false)
             || std::env::var("SOFTSNAKE_NUM_THREADS")
                 .map(|v| v.trim() == "1")
@@ -340,7 +344,7 @@ impl Batch {
             ctx.reset_env(env);
             ctx.write_obs(env, row);
         };
-        if self.threads.serial() {
+        if self.threads.serial(envs.len()) {
             envs.iter_mut().zip(obs.chunks_mut(d)).enumerate().for_each(body);
         } else {
             self.threads.pool().install(|| {
@@ -456,7 +460,7 @@ impl Batch {
             };
             ctx.step_env(env, act, o, r, te, tr, fo, tm, fa);
         };
-        if self.threads.serial() {
+        if self.threads.serial(envs.len()) {
             envs.iter_mut()
                 .zip(obs.chunks_mut(d))
                 .zip(reward.iter_mut())
