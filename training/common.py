@@ -350,8 +350,11 @@ class SB3Policy:
     as a deterministic :class:`BatchPolicy`."""
 
     def __init__(self, path: str | Path, name: str | None = None) -> None:
+        import torch  # noqa: PLC0415
         from stable_baselines3 import PPO  # noqa: PLC0415
 
+        # a small MLP evaluates fastest on one thread (two contend with the core's threads)
+        torch.set_num_threads(1)
         path = Path(path)
         if path.is_dir():
             path = path / "model.zip"
