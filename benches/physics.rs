@@ -84,5 +84,80 @@ fn bench_rollout(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_rhs, bench_step, bench_rollout);
+/// What a scene's optional features cost: 64 snakes, one thread, one control
+/// period (10 implicit steps) per iteration, against the core alone (64
+/// simulators advanced with the same valves, no observations or rewards).
+fn bench_scene_cost(c: &mut Criterion) {
+    use softsnake::batch::{Actions, Batch, StepOutputs};
+    use softsnake::scene::Scene;
+    let n = 64;
+    let mut g = c.benchmark_group("scene_cost_64_envs");
+    let valves: Vec<u8> = (0..n * 8).map(|i| ((i / 8 + i % 8) % 2) as u8).collect();
+    // the core alone
+    let model = Model::new(SnakeModel::paper_simulation()).unwrap();
+    let mut sims: Vec<Simulator> = (0..n)
+        .map(|_| Simulator::new(model.clone(), Drive::HeldValves { pressure: 3.75 }, Solver::Implicit).unwrap())
+        .collect();
+    let vf: Vec<f64> = valves.iter().map(|&v| f64::from(v)).collect();
+    g.bench_function("core_alone", |b| {
+        b.iter(|| {
+            for (i, s) in sims.iter_mut().enumerate() {
+                s.set_valves(&vf[i * 8..(i + 1) * 8]).unwrap();
+                let t = s.t();
+                for k in 1..=10 {
+                    s.advance(t + 0.005 * k as f64, 0.005).unwrap();
+                }
+            }
+            black_box(sims[0].state()[0])
+        })
+    });
+    let scenes = [
+        ("bare", "episode_seconds = 1e4\n[randomize]\nenabled = false"),
+        (
+            "bare_one_obs_group",
+            "observations = [\"kappa\"]\nepisode_seconds = 1e4\n[randomize]\nenabled = false",
+        ),
+        ("randomised", "episode_seconds = 1e4"),
+        (
+            "all_features",
+            "episode_seconds = 1e4\n[sensor_noise]\nkappa = 0.5\nvelocity = 0.001\n[arena]\nradius = 100.0\n\
+             [[friction_patches]]\nmin = [0.1, -1.0]\nmax = [0.5, 1.0]\nmu_scale = 0.8",
+        ),
+        (
+            "complete_model",
+            "preset = \"paper_robot\"\nepisode_seconds = 1e4\n[randomize]\nenabled = false",
+        ),
+    ];
+    for (name, toml) in scenes {
+        let mut batch = Batch::new(Scene::from_toml(toml).unwrap(), n, 0, Some(1)).unwrap();
+        let d = batch.obs_dim();
+        let (mut o, mut r, mut te, mut tr, mut fo, mut tm, mut fa) = (
+            vec![0f32; n * d],
+            vec![0f32; n],
+            vec![0u8; n],
+            vec![0u8; n],
+            vec![0f32; n * d],
+            vec![0f32; n * 5],
+            vec![0u8; n],
+        );
+        g.bench_function(name, |b| {
+            b.iter(|| {
+                let out = StepOutputs {
+                    obs: &mut o,
+                    reward: &mut r,
+                    terminated: &mut te,
+                    truncated: &mut tr,
+                    final_obs: &mut fo,
+                    terms: &mut tm,
+                    failure: &mut fa,
+                };
+                batch.step(Actions::Valves(&valves), out).unwrap();
+                black_box(r[0])
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_rhs, bench_step, bench_rollout, bench_scene_cost);
 criterion_main!(benches);
