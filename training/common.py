@@ -42,9 +42,10 @@ DEFAULT_EVAL_SEED = 12345
 #: Gymnasium ids of the tasks (the names the configs are keyed by).
 ENV_IDS = {"straight": "SoftSnake-v0", "goal": "SoftSnakeGoal-v0", "speed": "SoftSnakeSpeed-v0"}
 
-#: Window of the moving average that removes the gait's oscillation from the CoM
-#: and the heading before the metrics are taken, s.
-SMOOTH_SECONDS = 2.0
+#: Length of the Hann window that removes the gait's own oscillation from the CoM
+#: and the heading before the metrics are taken, s (its side lobes pass less
+#: than 3 % of any oscillation faster than 0.5 Hz).
+SMOOTH_SECONDS = 4.0
 #: Distance over which drift and lateral deviation are measured, m.
 TRAVEL_M = 1.0
 
@@ -216,13 +217,14 @@ def run_episodes(
 
 
 def _smooth(x: np.ndarray, w: int) -> np.ndarray:
-    """Centred moving average along axis 0 over ``w`` samples (shorter at the ends)."""
-    if w <= 1:
-        return x.copy()
-    ker = np.ones(w)
+    """Centred Hann-window average along axis 0 over ``w`` samples (renormalised,
+    so shorter, at the ends)."""
+    if w <= 2:
+        return x.astype(float)
+    ker = np.hanning(w + 2)[1:-1]
     flat = x.reshape(x.shape[0], -1)
     out = np.empty_like(flat, dtype=float)
-    cnt = np.convolve(np.ones(x.shape[0]), ker, mode="same")
+    cnt = np.convolve(np.ones(x.shape[0]), ker, mode="same")  # the weights inside the record
     for j in range(flat.shape[1]):
         out[:, j] = np.convolve(flat[:, j], ker, mode="same") / cnt
     return out.reshape(x.shape)
