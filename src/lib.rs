@@ -46,4 +46,4 @@ pub use actuator::{Serpentine, SquareWaveValves};
 pub use error::{Result, SnakeError};
 pub use integrators::Solver;
 pub use params::{ActuatorParams, FrictionLaw, Model, SegmentVariation, SnakeModel};
-pub use sim::{rollout, Drive, RolloutOptions, Simulator, Trajectory};
+pub use sim::{rollout, rollout_many, Drive, RolloutOptions, Simulator, Trajectory};

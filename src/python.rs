@@ -600,6 +600,82 @@ fn traj_to_py(py: Python<'_>, tr: CoreTrajectory) -> PyResult<Trajectory> {
     })
 }
 
+fn to_drive(model: &SnakeModel, name: &str, gait: &Bound<'_, PyAny>) -> PyResult<Drive> {
+    let n_seg = model.spec.n_links - 1;
+    if let Ok(g) = gait.extract::<PyRef<'_, Serpentine>>() {
+        Ok(Drive::Curvature(g.to_core(n_seg)))
+    } else if let Ok(g) = gait.extract::<PyRef<'_, SquareWaveValves>>() {
+        Ok(Drive::SquareWave(CoreSquareWave {
+            frequency: g.frequency,
+            pressure: g.pressure,
+            delta: g.delta,
+            phase: g.phase.expand(n_seg),
+        }))
+    } else {
+        Err(PyTypeError::new_err(format!(
+            "{name} must be a Serpentine or a SquareWaveValves, got {}",
+            type_name(gait)
+        )))
+    }
+}
+
+/// Many rollouts of one model, one per gait, in parallel (a thread pool of
+/// `num_threads`, None: all cores; GIL released). Same arguments as `rollout`;
+/// returns a list of `Trajectory`, bit-identical to one-at-a-time rollouts.
+/// A rollout that fails numerically raises `SimulationError` naming its index.
+#[pyfunction]
+#[pyo3(signature = (model, gaits, duration, dt=1e-3, solver="implicit", record_dt=None, rtol=1e-6, atol=1e-9, num_threads=None))]
+#[allow(clippy::too_many_arguments)]
+fn rollout_many(
+    py: Python<'_>,
+    model: &Bound<'_, PyAny>,
+    gaits: &Bound<'_, PyAny>,
+    duration: f64,
+    dt: f64,
+    solver: &str,
+    record_dt: Option<f64>,
+    rtol: f64,
+    atol: f64,
+    num_threads: Option<usize>,
+) -> PyResult<Vec<Trajectory>> {
+    let model: PyRef<'_, SnakeModel> = model
+        .extract()
+        .map_err(|_| PyTypeError::new_err(format!("model must be a SnakeModel, got {}", type_name(model))))?;
+    let items: Vec<Bound<'_, PyAny>> = gaits
+        .try_iter()
+        .map_err(|_| PyTypeError::new_err("gaits must be a sequence of Serpentine or SquareWaveValves"))?
+        .collect::<PyResult<_>>()?;
+    let drives = items
+        .iter()
+        .enumerate()
+        .map(|(i, g)| to_drive(&model, &format!("gaits[{i}]"), g))
+        .collect::<PyResult<Vec<_>>>()?;
+    let solver = Solver::parse(solver, rtol, atol).map_err(to_py)?;
+    let opts = RolloutOptions {
+        duration,
+        dt,
+        solver,
+        record_dt: record_dt.unwrap_or(dt.max(1e-2)),
+    };
+    let core_model = model.model.clone();
+    let results = py
+        .detach(move || crate::sim::rollout_many(&core_model, drives, &opts, num_threads))
+        .map_err(to_py)?;
+    results
+        .into_iter()
+        .enumerate()
+        .map(|(i, r)| match r {
+            Ok(tr) => traj_to_py(py, tr),
+            Err(e) => Err(match to_py(e) {
+                err if err.is_instance_of::<SimulationError>(py) => {
+                    SimulationError::new_err(format!("gaits[{i}]: {}", err.value(py)))
+                }
+                err => PyValueError::new_err(format!("gaits[{i}]: {}", err.value(py))),
+            }),
+        })
+        .collect()
+}
+
 /// Simulates one snake from rest (the gait's shape at t = 0, CoM at the origin,
 /// heading 0, zero CoM velocity and heading rate) and records it every
 /// `record_dt` seconds.
@@ -626,22 +702,7 @@ fn rollout(
     let model: PyRef<'_, SnakeModel> = model
         .extract()
         .map_err(|_| PyTypeError::new_err(format!("model must be a SnakeModel, got {}", type_name(model))))?;
-    let n_seg = model.spec.n_links - 1;
-    let drive = if let Ok(g) = gait.extract::<PyRef<'_, Serpentine>>() {
-        Drive::Curvature(g.to_core(n_seg))
-    } else if let Ok(g) = gait.extract::<PyRef<'_, SquareWaveValves>>() {
-        Drive::SquareWave(CoreSquareWave {
-            frequency: g.frequency,
-            pressure: g.pressure,
-            delta: g.delta,
-            phase: g.phase.expand(n_seg),
-        })
-    } else {
-        return Err(PyTypeError::new_err(format!(
-            "gait must be a Serpentine or a SquareWaveValves, got {}",
-            type_name(gait)
-        )));
-    };
+    let drive = to_drive(&model, "gait", gait)?;
     let solver = Solver::parse(solver, rtol, atol).map_err(to_py)?;
     let opts = RolloutOptions {
         duration,
@@ -728,6 +789,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Trajectory>()?;
     m.add_class::<crate::python_batch::BatchEnv>()?;
     m.add_function(wrap_pyfunction!(rollout, m)?)?;
+    m.add_function(wrap_pyfunction!(rollout_many, m)?)?;
     m.add_function(wrap_pyfunction!(body_outline, m)?)?;
     m.add("SimulationError", m.py().get_type::<SimulationError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;

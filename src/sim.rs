@@ -630,3 +630,29 @@ pub fn rollout(model: &Model, drive: Drive, opts: &RolloutOptions) -> Result<Tra
     traj.contact_uncertified = sim.uncertified_contact_steps();
     Ok(traj)
 }
+
+/// Many rollouts of one model with different drives, in parallel on a thread
+/// pool of its own (`num_threads`; None: all cores; a fresh pool per call, so it
+/// is safe after `fork`). Each rollout is independent, so the results equal
+/// those of [`rollout`] one at a time, bit for bit, for any thread count. The
+/// Fig. 17 sweep is one call.
+pub fn rollout_many(
+    model: &Model,
+    drives: Vec<Drive>,
+    opts: &RolloutOptions,
+    num_threads: Option<usize>,
+) -> Result<Vec<Result<Trajectory>>> {
+    use rayon::prelude::*;
+    validate_options(opts)?;
+    if let Some(t) = num_threads {
+        if !(1..=1024).contains(&t) {
+            return Err(SnakeError::invalid("num_threads", t, "an integer in [1, 1024] or None"));
+        }
+    }
+    let n = num_threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(n)
+        .build()
+        .map_err(|e| SnakeError::Unsupported(format!("could not start {n} threads: {e}")))?;
+    Ok(pool.install(|| drives.into_par_iter().map(|d| rollout(model, d, opts)).collect()))
+}

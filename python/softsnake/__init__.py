@@ -3,7 +3,7 @@ of Luo, Agheli & Onal (Soft Robotics, 2014).
 
 >>> import softsnake as ss
 >>> model = ss.SnakeModel.paper_simulation()
->>> traj = ss.rollout(model, ss.Serpentine(), duration=3.0, dt=1e-3, solver="rk4", record_dt=0.1)
+>>> traj = ss.rollout(model, ss.Serpentine(), duration=3.0, dt=1e-3, solver="implicit", record_dt=0.1)
 >>> traj.com.shape
 (31, 2)
 
@@ -23,6 +23,7 @@ from ._core import (
     __version__,
     body_outline,
     rollout,
+    rollout_many,
 )
 
 __all__ = [
@@ -35,4 +36,5 @@ __all__ = [
     "body_outline",
     "envs",
     "rollout",
+    "rollout_many",
 ]

@@ -207,3 +207,15 @@ class BatchEnv:
         """The (randomised) model of environment `index` in its current episode, as TOML."""
     def _poison(self, index: int) -> None:
         """Test hook: the next step of environment `index` fails numerically."""
+
+def rollout_many(
+    model: SnakeModel,
+    gaits: Sequence[Serpentine | SquareWaveValves],
+    duration: float,
+    dt: float = 1e-3,
+    solver: Literal["euler", "rk4", "dopri5", "implicit"] = "implicit",
+    record_dt: float | None = None,
+    rtol: float = 1e-6,
+    atol: float = 1e-9,
+    num_threads: int | None = None,
+) -> list[Trajectory]: ...

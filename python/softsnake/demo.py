@@ -149,14 +149,12 @@ def main(argv: list[str] | None = None) -> int:
     nf, npr = (56, 31) if args.full_sweep else (15, 7)
     freqs = np.linspace(0.16, 1.5, nf)
     pressures = np.linspace(3.125, 5.0, npr)
-    speeds = np.zeros((npr, nf))
+    grid = [ss.SquareWaveValves(frequency=f, pressure=pr) for pr in pressures for f in freqs]
+    sweep_dt = 1e-2
     t0 = time.perf_counter()
-    for a, pr in enumerate(pressures):
-        for b, f in enumerate(freqs):
-            tr = ss.rollout(model, ss.SquareWaveValves(frequency=f, pressure=pr), duration=30.0, dt=5e-3,
-                            solver="implicit", record_dt=0.5)
-            speeds[a, b] = _speed(tr, 10.0) * 1e3
+    trajs = ss.rollout_many(model, grid, duration=30.0, dt=sweep_dt, solver="implicit", record_dt=0.5)
     wall = time.perf_counter() - t0
+    speeds = np.array([_speed(tr, 10.0) * 1e3 for tr in trajs]).reshape(npr, nf)
     fig, ax = plt.subplots(figsize=(7, 4.5))
     levels = np.arange(0.0, speeds.max() + 2.0, 2.0)
     cs = ax.contourf(freqs, pressures, speeds, levels=levels, cmap="jet")
@@ -172,7 +170,8 @@ def main(argv: list[str] | None = None) -> int:
     lines += [
         "## Fig. 17: CoM speed over frequency and pressure",
         "",
-        f"- {nf} x {npr} rollouts of 30 s (implicit, dt = 5 ms, one at a time): wall time {wall:.1f} s",
+        f"- {nf} x {npr} rollouts of 30 s in one parallel batch (`rollout_many`, implicit,"
+        f" dt = {sweep_dt * 1e3:.0f} ms): wall time {wall:.2f} s",
         "- optimal frequency at each pressure: "
         + ", ".join(f"{pr:.2f} psi: {freqs[i]:.2f} Hz ({speeds[k, i]:.1f} mm/s)"
                     for k, (pr, i) in enumerate(zip(pressures, best))),

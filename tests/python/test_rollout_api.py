@@ -172,3 +172,20 @@ def test_body_outline_draws_links_and_arcs():
     np.testing.assert_allclose(pts[0], head, atol=1e-14)
     with pytest.raises(ValueError, match="N = 5"):
         ss.body_outline(model, traj.theta[-1][:3], traj.links[-1], traj.kappa[-1])
+
+
+def test_rollout_many_equals_one_at_a_time_for_any_thread_count():
+    m = ss.SnakeModel.paper_simulation()
+    gaits = [ss.SquareWaveValves(frequency=f, pressure=p) for f in (0.3, 0.9) for p in (3.5, 4.5)]
+    gaits.append(ss.Serpentine(bias=1.0))
+    single = [ss.rollout(m, g, duration=3.0, dt=5e-3, record_dt=0.5) for g in gaits]
+    for threads in (1, 2, None):
+        many = ss.rollout_many(m, gaits, duration=3.0, dt=5e-3, record_dt=0.5, num_threads=threads)
+        assert len(many) == len(gaits)
+        for a, b in zip(single, many):
+            np.testing.assert_array_equal(a.com, b.com)
+            np.testing.assert_array_equal(a.kappa, b.kappa)
+    with pytest.raises(TypeError, match=r"gaits\[1\]"):
+        ss.rollout_many(m, [gaits[0], "gait"], duration=1.0)
+    with pytest.raises(ValueError, match="num_threads"):
+        ss.rollout_many(m, gaits, duration=1.0, num_threads=0)
