@@ -17,7 +17,7 @@ echo "== formatting and lints"
 cargo fmt --check
 cargo clippy --all-targets -- -D warnings
 cargo clippy --features python --lib -- -D warnings
-ruff check python tests
+ruff check python tests training benchmarks
 
 echo "== Rust tests (the physics core, no Python)"
 cargo test
