@@ -167,7 +167,9 @@ impl ImplicitWorkspace {
 /// with `phi = |.|` (exact Coulomb, solved exactly by [`contact`]) or
 /// `phi = eps log cosh(. / eps)` (the `tanh` law, by Newton). `w_warm` starts the
 /// iteration. Backward Euler is `v_star = v_n, l_star = L_n, h_eff = h`; BDF2 is
-/// `v_star = (4 v_n - v_{n-1}) / 3` (likewise L) and `h_eff = 2 h / 3`.
+/// `v_star = (4 v_n - v_{n-1}) / 3` (likewise L) and `h_eff = 2 h / 3`. Returns the
+/// velocity and the shape's `(L_shape, I)` ([`angular_momentum_parts`]), which the
+/// next step reuses.
 #[allow(clippy::too_many_arguments)]
 pub fn implicit_velocity<G: FrictionField>(
     model: &Model,
@@ -179,7 +181,7 @@ pub fn implicit_velocity<G: FrictionField>(
     l_star: f64,
     h_eff: f64,
     w_warm: [f64; 3],
-) -> [f64; 3] {
+) -> ([f64; 3], (f64, f64)) {
     let sp = model.spec();
     let n = model.n_links();
     let (ls, inertia) = angular_momentum_parts(model, shape);
@@ -198,7 +200,7 @@ pub fn implicit_velocity<G: FrictionField>(
             ws.beta[slot] = h_eff * f_max;
         }
     }
-    match sp.friction {
+    let w = match sp.friction {
         FrictionLaw::Coulomb => match ws.qp.solve(m, w_star, &ws.g, &ws.c, &ws.beta, w_warm) {
             Ok(sol) => {
                 ws.last_exact = sol.exact;
@@ -216,7 +218,8 @@ pub fn implicit_velocity<G: FrictionField>(
             }
         },
         FrictionLaw::Tanh => smooth_velocity_solve(m, w_star, &ws.g, &ws.c, &ws.beta, sp.friction_eps, w_warm),
-    }
+    };
+    (w, (ls, inertia))
 }
 
 /// Newton's method on the smooth, strictly convex velocity problem of the

@@ -382,8 +382,7 @@ impl Simulator {
             kappa: &self.rhs.k,
             kappa_dot: &self.rhs.kd,
             shape: &self.rhs.shape,
-            kinetic_energy: kinetic_energy(model, &self.rhs.shape, [self.y[idx::VX], self.y[idx::VY]]),
-            angular_momentum: angular_momentum(model, &self.rhs.shape),
+            model,
         }
     }
 }
@@ -405,10 +404,19 @@ pub struct Observation<'a> {
     pub kappa_dot: &'a [f64],
     /// Link angles and centres relative to the CoM.
     pub shape: &'a Shape,
-    /// Kinetic energy of the body, J.
-    pub kinetic_energy: f64,
+    model: &'a Model,
+}
+
+impl Observation<'_> {
+    /// Kinetic energy of the body, J (computed on demand: the step loop of an
+    /// environment never asks for it).
+    pub fn kinetic_energy(&self) -> f64 {
+        kinetic_energy(self.model, self.shape, self.com_vel)
+    }
     /// Angular momentum about the CoM, `sum_i J theta_dot_i + m rho_i x rho_dot_i`, kg m^2/s.
-    pub angular_momentum: f64,
+    pub fn angular_momentum(&self) -> f64 {
+        angular_momentum(self.model, self.shape)
+    }
 }
 
 /// The previous step of the implicit solver, for its two-step (BDF2) formula.
@@ -494,7 +502,7 @@ fn implicit_step(
     };
     let psi_dot_n = y[idx::PSI_DOT];
     let p_pred = [p_n[0] + h * v_n[0], p_n[1] + h * v_n[1]];
-    let w = match &rhs.ground {
+    let (w, parts) = match &rhs.ground {
         None => implicit_velocity(model, &NoGround, p_pred, &rhs.shape, ws, v_star, l_star, h_eff, w_warm),
         Some(g) => implicit_velocity(model, g, p_pred, &rhs.shape, ws, v_star, l_star, h_eff, w_warm),
     };
@@ -503,7 +511,7 @@ fn implicit_step(
         h,
         v: v_n,
         psi_dot: psi_dot_n,
-        parts: Some(angular_momentum_parts(model, &rhs.shape)),
+        parts: Some(parts),
         l: l_n,
     };
     // Positions: the trapezoidal rule once BDF2 runs (second order, and a body
@@ -582,8 +590,8 @@ impl Trajectory {
         self.kappa.extend_from_slice(o.kappa);
         self.links
             .extend(o.shape.rho.iter().map(|r| [o.com[0] + r[0], o.com[1] + r[1]]));
-        self.kinetic_energy.push(o.kinetic_energy);
-        self.angular_momentum.push(o.angular_momentum);
+        self.kinetic_energy.push(o.kinetic_energy());
+        self.angular_momentum.push(o.angular_momentum());
     }
 }
 
