@@ -15,7 +15,7 @@
 //! One code path serves the complete (`l1 > 0`) and simplified (`l1 = 0`) model.
 
 use crate::contact;
-use crate::friction::tanh_force_scaled;
+use crate::friction::{tanh_fast, tanh_force_scaled};
 use crate::geometry::{Shape, Vec2};
 use crate::ground::FrictionField;
 use crate::params::{FrictionLaw, Model};
@@ -222,6 +222,10 @@ pub fn implicit_velocity<G: FrictionField>(
     (w, (ls, inertia))
 }
 
+/// Fraction of the starting slope at which the line search of
+/// [`smooth_velocity_solve`] accepts a step length.
+pub const LINE_TOL: f64 = 0.1;
+
 /// Newton's method on the smooth, strictly convex velocity problem of the
 /// `tanh` law,
 /// `min 1/2 (w - w*)^T M (w - w*) + sum_k beta_k eps log cosh((g_k . w + c_k) / eps)`,
@@ -229,7 +233,10 @@ pub fn implicit_velocity<G: FrictionField>(
 /// new velocity.
 ///
 /// The step length comes from the directional derivative (a safeguarded
-/// Illinois root search of `grad(w - t dw) . dw` on (0, 1]), never from function
+/// Illinois root search of `grad(w - t dw) . dw` on (0, 1], stopped once the slope
+/// is down to [`LINE_TOL`] of its start: the curvature condition of a strong Wolfe
+/// line search; an exact search costs twice the evaluations for no fewer Newton
+/// steps), never from function
 /// values: near rest the decrease of the objective is below its round-off while
 /// the gradient is still accurate. Stops when the gradient is at the round-off
 /// of its own terms.
@@ -245,18 +252,12 @@ pub fn smooth_velocity_solve(
     const CAP: usize = 2 * crate::params::MAX_LINKS;
     let kk = g.len().min(CAP);
     let inv_eps = 1.0 / eps;
-    // tanh of every term at w; |x| > 19.1 is +-1 to the last bit, without the call
+    // tanh of every term at w
     let eval = |w: &[f64; 3], th: &mut [f64; CAP]| {
         for k in 0..kk {
             let gk = g[k];
             let x = (gk[0] * w[0] + gk[1] * w[1] + gk[2] * w[2] + c[k]) * inv_eps;
-            th[k] = if x > 19.1 {
-                1.0
-            } else if x < -19.1 {
-                -1.0
-            } else {
-                x.tanh()
-            };
+            th[k] = tanh_fast(x);
         }
     };
     let grad_of = |w: &[f64; 3], th: &[f64; CAP]| -> [f64; 3] {
@@ -315,17 +316,17 @@ pub fn smooth_velocity_solve(
             let gr = grad_of(&wt, th_t);
             gr[0] * dw[0] + gr[1] * dw[1] + gr[2] * dw[2]
         };
-        // step length: the root of the (decreasing) slope on (0, 1], or 1; the
+        // step length: near the root of the (decreasing) slope on (0, 1], or 1; the
         // tanh values of the last evaluation are those of the accepted point
         let mut t = 1.0;
         let s1 = slope_at(1.0, &mut th_trial);
-        if s1 < 0.0 {
+        if s1 < -LINE_TOL * s0 {
             let (mut lo, mut hi, mut slo, mut shi) = (0.0, 1.0, s0, s1);
             let mut side = 0i32;
             for _ in 0..30 {
                 t = (lo * shi - hi * slo) / (shi - slo);
                 let st = slope_at(t, &mut th_trial);
-                if st.abs() <= 1e-3 * s0 {
+                if st.abs() <= LINE_TOL * s0 {
                     break;
                 }
                 if st > 0.0 {

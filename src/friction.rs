@@ -34,6 +34,32 @@ pub fn tanh_dissipation(mg: f64, mu_t: f64, mu_n: f64, inv_eps: f64, u: Vec2, v:
     -(f[0] * v[0] + f[1] * v[1])
 }
 
+/// `tanh(x)` to within 2 ulp of 1 absolutely and 1e-15 relatively, about twice as
+/// fast as the C library's (which goes through `expm1`): an odd Taylor polynomial
+/// for `|x| < 1/16` (truncation below 2e-17 relative), `(1 - e) / (1 + e)` with
+/// `e = exp(-2|x|)` up to 19.1, where `tanh` is 1 to the last bit. The Newton
+/// solve of the implicit step ([`crate::dynamics::smooth_velocity_solve`]) calls it
+/// a few hundred times per step; its gradients only need this absolute accuracy.
+#[inline(always)]
+pub fn tanh_fast(x: f64) -> f64 {
+    let a = x.abs();
+    if a < 0.0625 {
+        // tanh x = x - x^3/3 + 2x^5/15 - 17x^7/315 + 62x^9/2835 - 1382x^11/155925 + ...
+        let z = x * x;
+        let p = 1.0
+            + z * (-1.0 / 3.0
+                + z * (2.0 / 15.0 + z * (-17.0 / 315.0 + z * (62.0 / 2835.0 + z * (-1382.0 / 155925.0)))));
+        x * p
+    } else if a < 19.1 {
+        let e = (-2.0 * a).exp();
+        ((1.0 - e) / (1.0 + e)).copysign(x)
+    } else if a.is_nan() {
+        x
+    } else {
+        1.0f64.copysign(x)
+    }
+}
+
 /// `log cosh(x)` without overflow: `|x| + log1p(exp(-2|x|)) - log 2`.
 #[inline]
 pub fn log_cosh(x: f64) -> f64 {
@@ -60,6 +86,31 @@ mod tests {
         for &(vx, vy) in &[(0.1, -0.3), (-1e-4, 2e-4), (0.0, 0.0), (5.0, 1.0)] {
             assert!(tanh_dissipation(1.0, 0.2, 0.7, inv_eps, u, [vx, vy]) >= 0.0);
         }
+    }
+
+    #[test]
+    fn tanh_fast_matches_the_c_library() {
+        // a dense sweep over every regime, both signs, and the branch edges
+        let mut worst_abs = 0.0f64;
+        let mut worst_rel = 0.0f64;
+        let mut xs: Vec<f64> = (0..200_001).map(|i| -25.0 + 2.5e-4 * i as f64).collect();
+        xs.extend([
+            0.0, -0.0, 1e-300, 1e-12, 0.0625, -0.0625, 0.0624999, 19.1, 19.0999, 50.0, 1e6,
+        ]);
+        xs.extend((1..60).map(|k| 0.0625 * 0.8f64.powi(k)));
+        for x in xs {
+            let (a, b) = (tanh_fast(x), x.tanh());
+            worst_abs = worst_abs.max((a - b).abs());
+            if b != 0.0 {
+                worst_rel = worst_rel.max(((a - b) / b).abs());
+            }
+            assert!(a.abs() <= 1.0 && (a == 0.0 || a.signum() == x.signum()), "{x}: {a}");
+        }
+        assert!(worst_abs <= 4.5e-16, "absolute {worst_abs:e}");
+        assert!(worst_rel <= 1e-15, "relative {worst_rel:e}");
+        assert!(tanh_fast(f64::NAN).is_nan());
+        assert_eq!(tanh_fast(f64::INFINITY), 1.0);
+        assert_eq!(tanh_fast(f64::NEG_INFINITY), -1.0);
     }
 
     #[test]
