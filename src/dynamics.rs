@@ -251,81 +251,95 @@ pub fn smooth_velocity_solve(
 ) -> [f64; 3] {
     const CAP: usize = 2 * crate::params::MAX_LINKS;
     let kk = g.len().min(CAP);
+    let (g, c, beta) = (&g[..kk], &c[..kk], &beta[..kk]);
     let inv_eps = 1.0 / eps;
-    // tanh of every term at w
-    let eval = |w: &[f64; 3], th: &mut [f64; CAP]| {
-        for k in 0..kk {
-            let gk = g[k];
-            let x = (gk[0] * w[0] + gk[1] * w[1] + gk[2] * w[2] + c[k]) * inv_eps;
-            th[k] = tanh_fast(x);
+    // the round-off scale of the gradient's friction part does not depend on w
+    let mut fscale = [0.0; 3];
+    for (gk, &bk) in g.iter().zip(beta) {
+        for a in 0..3 {
+            fscale[a] += bk * gk[a].abs();
+        }
+    }
+    let mut w = if w0.iter().all(|x| x.is_finite()) { w0 } else { w_star };
+    // per term: the tanh argument x_k = (g_k . w + c_k) / eps at w and its tanh;
+    // along a Newton direction dw the argument is x_k - t d_k with d_k = g_k . dw / eps
+    // two tanh buffers: the current point's and a trial point's, swapped by index
+    let mut th_bufs = [[0.0; CAP]; 2];
+    let mut cur = 0;
+    let mut x = [0.0; CAP];
+    let mut d = [0.0; CAP];
+    let args_at = |w: &[f64; 3], x: &mut [f64; CAP], th: &mut [f64; CAP]| {
+        for (k, (gk, &ck)) in g.iter().zip(c).enumerate() {
+            x[k] = (gk[0] * w[0] + gk[1] * w[1] + gk[2] * w[2] + ck) * inv_eps;
+            th[k] = tanh_fast(x[k]);
         }
     };
-    let grad_of = |w: &[f64; 3], th: &[f64; CAP]| -> [f64; 3] {
+    args_at(&w, &mut x, &mut th_bufs[0]);
+    for _ in 0..60 {
+        let (th, th_trial) = {
+            let [b0, b1] = &mut th_bufs;
+            if cur == 0 {
+                (&*b0, b1)
+            } else {
+                (&*b1, b0)
+            }
+        };
         let mut grad = [0.0; 3];
         for a in 0..3 {
             grad[a] = m[a] * (w[a] - w_star[a]);
         }
-        for k in 0..kk {
-            let f = beta[k] * th[k];
-            for a in 0..3 {
-                grad[a] += f * g[k][a];
-            }
+        // Hessian M + sum_k beta_k / eps (1 - tanh_k^2) g_k g_k^T, its lower triangle
+        let mut h = [m[0], 0.0, m[1], 0.0, 0.0, m[2]];
+        for (k, (gk, &bk)) in g.iter().zip(beta).enumerate() {
+            let f = bk * th[k];
+            grad[0] += f * gk[0];
+            grad[1] += f * gk[1];
+            grad[2] += f * gk[2];
+            let curv = bk * inv_eps * (1.0 - th[k] * th[k]);
+            h[0] += curv * gk[0] * gk[0];
+            h[1] += curv * gk[1] * gk[0];
+            h[2] += curv * gk[1] * gk[1];
+            h[3] += curv * gk[2] * gk[0];
+            h[4] += curv * gk[2] * gk[1];
+            h[5] += curv * gk[2] * gk[2];
         }
-        grad
-    };
-    // the round-off scale of the gradient's friction part does not depend on w
-    let mut fscale = [0.0; 3];
-    for k in 0..kk {
-        for a in 0..3 {
-            fscale[a] += beta[k] * g[k][a].abs();
-        }
-    }
-    let mut w = if w0.iter().all(|x| x.is_finite()) { w0 } else { w_star };
-    let mut th = [0.0; CAP];
-    let mut th_trial = [0.0; CAP];
-    eval(&w, &mut th);
-    for _ in 0..60 {
-        let grad = grad_of(&w, &th);
         if (0..3).all(|a| grad[a].abs() <= 1e-14 * (fscale[a] + m[a] * (w[a].abs() + w_star[a].abs())) + 1e-300) {
             break;
         }
-        let mut hess = [[0.0; 3]; 3];
-        for a in 0..3 {
-            hess[a][a] = m[a];
-        }
-        for k in 0..kk {
-            let curv = beta[k] * inv_eps * (1.0 - th[k] * th[k]);
-            if curv > 0.0 {
-                let gk = g[k];
-                for a in 0..3 {
-                    for b in 0..3 {
-                        hess[a][b] += curv * gk[a] * gk[b];
-                    }
-                }
-            }
-        }
+        let hess = [[h[0], h[1], h[3]], [h[1], h[2], h[4]], [h[3], h[4], h[5]]];
         let Some(dw) = solve_spd3(&hess, &grad) else { break };
         let s0 = grad[0] * dw[0] + grad[1] * dw[1] + grad[2] * dw[2];
         if s0.is_nan() || s0 <= 0.0 {
             break;
         }
-        let trial_at = |t: f64| [w[0] - t * dw[0], w[1] - t * dw[1], w[2] - t * dw[2]];
+        // the slope grad(w - t dw) . dw = q0 - t q1 + sum_k beta_k tanh(x_k - t d_k) eps d_k
+        let mut q0 = 0.0;
+        let mut q1 = 0.0;
+        for a in 0..3 {
+            q0 += m[a] * (w[a] - w_star[a]) * dw[a];
+            q1 += m[a] * dw[a] * dw[a];
+        }
+        for (k, gk) in g.iter().enumerate() {
+            d[k] = (gk[0] * dw[0] + gk[1] * dw[1] + gk[2] * dw[2]) * inv_eps;
+        }
         let slope_at = |t: f64, th_t: &mut [f64; CAP]| -> f64 {
-            let wt = trial_at(t);
-            eval(&wt, th_t);
-            let gr = grad_of(&wt, th_t);
-            gr[0] * dw[0] + gr[1] * dw[1] + gr[2] * dw[2]
+            let mut s = q0 - t * q1;
+            for k in 0..kk {
+                th_t[k] = tanh_fast(x[k] - t * d[k]);
+                s += beta[k] * th_t[k] * d[k] * eps;
+            }
+            s
         };
         // step length: near the root of the (decreasing) slope on (0, 1], or 1; the
         // tanh values of the last evaluation are those of the accepted point
         let mut t = 1.0;
-        let s1 = slope_at(1.0, &mut th_trial);
+        let s1 = slope_at(1.0, th_trial);
         if s1 < -LINE_TOL * s0 {
             let (mut lo, mut hi, mut slo, mut shi) = (0.0, 1.0, s0, s1);
             let mut side = 0i32;
             for _ in 0..30 {
                 t = (lo * shi - hi * slo) / (shi - slo);
-                let st = slope_at(t, &mut th_trial);
+                let st = slope_at(t, th_trial);
                 if st.abs() <= LINE_TOL * s0 {
                     break;
                 }
@@ -346,10 +360,13 @@ pub fn smooth_velocity_solve(
                 }
             }
         }
-        let new_w = trial_at(t);
+        let new_w = [w[0] - t * dw[0], w[1] - t * dw[1], w[2] - t * dw[2]];
         let small = (0..3).all(|a| (new_w[a] - w[a]).abs() <= 1e-15 * new_w[a].abs() + 1e-300);
         w = new_w;
-        std::mem::swap(&mut th, &mut th_trial);
+        for k in 0..kk {
+            x[k] -= t * d[k];
+        }
+        cur = 1 - cur;
         if small {
             break;
         }

@@ -51,13 +51,45 @@ pub fn tanh_fast(x: f64) -> f64 {
                 + z * (2.0 / 15.0 + z * (-17.0 / 315.0 + z * (62.0 / 2835.0 + z * (-1382.0 / 155925.0)))));
         x * p
     } else if a < 19.1 {
-        let e = (-2.0 * a).exp();
+        let e = exp_nonpositive(-2.0 * a);
         ((1.0 - e) / (1.0 + e)).copysign(x)
     } else if a.is_nan() {
         x
     } else {
         1.0f64.copysign(x)
     }
+}
+
+/// `exp(y)` for `-1000 < y <= 0` to 2 ulp, inlined (the C library's is a call
+/// through an errno wrapper, a third of [`tanh_fast`]'s cost): `y = k ln 2 + r`,
+/// `|r| <= ln 2 / 2` (Cody-Waite with fdlibm's split of ln 2), `exp(r)` by its
+/// Taylor polynomial to degree 13 (truncation below 2e-16), times `2^k`.
+#[inline(always)]
+fn exp_nonpositive(y: f64) -> f64 {
+    const LN2_HI: f64 = 0.693_147_180_369_123_8; // 0x3fe62e42fee00000: k LN2_HI is exact
+    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10; // 0x3dea39ef35793c76
+    const ROUND: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52: adding it rounds to an integer
+    let k = (y * std::f64::consts::LOG2_E + ROUND) - ROUND;
+    let r = (y - k * LN2_HI) - k * LN2_LO;
+    let mut p = 1.0 / 6_227_020_800.0; // 1/13!
+    for inv_fact in [
+        1.0 / 479_001_600.0,
+        1.0 / 39_916_800.0,
+        1.0 / 3_628_800.0,
+        1.0 / 362_880.0,
+        1.0 / 40_320.0,
+        1.0 / 5_040.0,
+        1.0 / 720.0,
+        1.0 / 120.0,
+        1.0 / 24.0,
+        1.0 / 6.0,
+        0.5,
+        1.0,
+        1.0,
+    ] {
+        p = p * r + inv_fact;
+    }
+    p * f64::from_bits(((k as i64 + 1023) as u64) << 52)
 }
 
 /// `log cosh(x)` without overflow: `|x| + log1p(exp(-2|x|)) - log 2`.
@@ -111,6 +143,19 @@ mod tests {
         assert!(tanh_fast(f64::NAN).is_nan());
         assert_eq!(tanh_fast(f64::INFINITY), 1.0);
         assert_eq!(tanh_fast(f64::NEG_INFINITY), -1.0);
+    }
+
+    #[test]
+    fn exp_nonpositive_matches_the_c_library() {
+        let mut worst = 0.0f64;
+        for i in 0..=400_000 {
+            let y = -40.0 * i as f64 / 400_000.0;
+            let (a, b) = (exp_nonpositive(y), y.exp());
+            worst = worst.max(((a - b) / b).abs());
+        }
+        assert!(worst <= 4.5e-16, "relative {worst:e}");
+        assert_eq!(exp_nonpositive(0.0), 1.0);
+        assert!((exp_nonpositive(-700.0) / (-700.0f64).exp() - 1.0).abs() < 1e-15);
     }
 
     #[test]
