@@ -5,7 +5,7 @@
 //! ```toml
 //! preset = "paper_simulation"        # or a full [model] table
 //! control_period = 0.05              # s, one action is held this long
-//! physics_dt = 0.005                 # s, the implicit solver's step
+//! physics_dt = 0.05                  # s, the implicit solver's step (one per control period)
 //! episode_seconds = 30.0
 //! action_mode = "valves"             # or "gait"
 //! pressure = 3.75                    # psi, the regulated supply
@@ -210,7 +210,7 @@ fn default_control() -> f64 {
     0.05
 }
 fn default_dt() -> f64 {
-    0.005
+    0.05
 }
 fn default_episode() -> f64 {
     30.0
@@ -237,7 +237,10 @@ pub struct Scene {
     #[serde(default = "default_control")]
     pub control_period: f64,
     /// Physics step of the implicit solver, s (the control period is split into
-    /// equal steps no longer than this).
+    /// equal steps no longer than this). The default, one 50 ms step per control
+    /// period, changes a learned policy's drift and speed by under 0.05 deg/m and
+    /// 0.4 % against 1 ms steps, and the open-loop gait's by 1.3 % and 0.5 %
+    /// (README, "Physics step of the environments").
     #[serde(default = "default_dt")]
     pub physics_dt: f64,
     /// Episode length, s (truncation).
@@ -444,7 +447,7 @@ mod tests {
         let s = Scene::default();
         s.validate().unwrap();
         assert_eq!(s.task.kind, TaskKind::Straight);
-        assert_eq!(s.substeps(), 10);
+        assert_eq!(s.substeps(), 1);
         assert_eq!(s.episode_steps(), 600);
         assert_eq!(Scene::from_toml(&s.to_toml()).unwrap(), s);
     }

@@ -38,6 +38,9 @@ TUNING_SEEDS = (9000, 9500)
 VALIDATION_SEEDS = (9500, 10000)
 HELD_OUT_MIN = 10_000
 DEFAULT_EVAL_SEED = 12345
+#: Physics step of evaluations, s: ten times finer than the environments' default
+#: 50 ms (training runs fast; results are measured on the accurate simulator).
+EVAL_PHYSICS_DT = 0.005
 
 #: Gymnasium ids of the tasks (the names the configs are keyed by).
 ENV_IDS = {"straight": "SoftSnake-v0", "goal": "SoftSnakeGoal-v0", "speed": "SoftSnakeSpeed-v0"}
@@ -112,20 +115,42 @@ class Episodes:
     extra: dict[str, Any] = field(default_factory=dict)
 
 
-def eval_env_kwargs(task: str, episode_seconds: float, policy_env_kwargs: dict[str, Any] | None = None) -> dict:
+def eval_env_kwargs(
+    task: str,
+    episode_seconds: float,
+    policy_env_kwargs: dict[str, Any] | None = None,
+    scene_overrides: dict[str, Any] | None = None,
+) -> dict:
     """The scene keywords of an evaluation run: the task's preset with
     randomisation, ``episode_seconds`` plus one control period (so that the
-    recorded episode is never cut by the core's autoreset), and the
+    recorded episode is never cut by the core's autoreset), the
     observation-shaping keywords of a trained policy (its ``overrides``, such as
-    the gait clock frequency, and its ``control_period``)."""
+    the gait clock frequency, and its ``control_period``), and then
+    ``scene_overrides`` (dotted scene keys, e.g. ``{"physics_dt": 0.001}`` to
+    evaluate on a finer solver step than the policy was trained on)."""
     kw: dict[str, Any] = {"task": task, "randomize": True}
     if policy_env_kwargs:
         for k, v in policy_env_kwargs.items():
             if k in ("episode_seconds", "task", "randomize"):
                 continue
             kw[k] = v
+    if scene_overrides:
+        kw["overrides"] = {**kw.get("overrides", {}), **scene_overrides}
     kw["episode_seconds"] = float(episode_seconds) + 1.0
     return kw
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` of a command line into a dotted scene key and a value (JSON
+    if it parses: numbers, booleans, lists; a string otherwise)."""
+    key, sep, value = text.partition("=")
+    if not sep or not key.strip():
+        raise ValueError(f"--override must be KEY=VALUE (a dotted scene key), got {text!r}")
+    try:
+        parsed = json.loads(value)
+    except json.JSONDecodeError:
+        parsed = value
+    return key.strip(), parsed
 
 
 def run_episodes(

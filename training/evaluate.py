@@ -42,12 +42,14 @@ from .common import (
     COMMITTED_POLICY,
     DEFAULT_EVAL_SEED,
     ENV_IDS,
+    EVAL_PHYSICS_DT,
     SMOOTH_SECONDS,
     SB3Policy,
     _smooth,
     check_held_out,
     episode_metrics,
     eval_env_kwargs,
+    parse_override,
     run_episodes,
     summarise,
 )
@@ -116,10 +118,14 @@ def evaluate(
     plots: bool = True,
     run_dir: str | Path | None = None,
     num_threads: int | None = None,
+    scene_overrides: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Runs every policy on the same held-out snakes and writes the outputs;
-    returns the summary."""
+    returns the summary. ``scene_overrides`` (dotted scene keys) apply to every
+    policy's environment after its own keywords; ``physics_dt`` is
+    ``EVAL_PHYSICS_DT`` (5 ms) unless they set it."""
     check_held_out(seed, episodes)
+    scene_overrides = {"physics_dt": EVAL_PHYSICS_DT, **(scene_overrides or {})}
     if task not in ENV_IDS:
         raise ValueError(f"task must be one of {list(ENV_IDS)}, got {task!r}")
     out = Path(out)
@@ -143,7 +149,7 @@ def evaluate(
         if label in results:
             continue
         pol = load_policy(spec, obs_names, baselines)
-        kw = eval_env_kwargs(task, seconds, getattr(pol, "env_kwargs", None))
+        kw = eval_env_kwargs(task, seconds, getattr(pol, "env_kwargs", None), scene_overrides)
         t0 = time.perf_counter()
         ep = run_episodes(pol, seeds, kw, seconds, num_threads=num_threads)
         wall = time.perf_counter() - t0
@@ -166,6 +172,7 @@ def evaluate(
             summ["params"] = {"frequency_hz": pol.frequency}
         else:
             summ["params"] = pol.params()
+        summ["scene_overrides"] = dict(scene_overrides)
         results[label] = summ
         for r in rows:
             per_snake.append({"policy": label, **r})
@@ -519,11 +526,19 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--gif-seconds", type=float, default=12.0)
     p.add_argument("--num-threads", type=int, default=None)
+    p.add_argument(
+        "--override",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a dotted scene key for every policy's environment (repeatable); default physics_dt=0.005",
+    )
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error("--episodes must be >= 1")
     policies = args.policy or [str(COMMITTED_POLICY), "open-loop", "heading-controller"]
     try:
+        overrides = dict(parse_override(o) for o in args.override)
         evaluate(
             policies,
             task=args.task,
@@ -536,6 +551,7 @@ def main(argv: list[str] | None = None) -> int:
             plots=not args.no_plots,
             run_dir=args.run_dir,
             num_threads=args.num_threads,
+            scene_overrides=overrides or None,
         )
     except (ValueError, FileNotFoundError) as e:
         p.error(str(e))
