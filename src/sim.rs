@@ -419,11 +419,17 @@ impl Observation<'_> {
     }
 }
 
+/// Largest ratio of consecutive step sizes for which the implicit solver keeps its
+/// variable-step BDF2 history (zero-stable below 1 + sqrt 2); smaller ratios are
+/// always fine, a larger one restarts with backward Euler.
+pub const BDF2_MAX_RATIO: f64 = 2.0;
+
 /// The previous step of the implicit solver, for its two-step (BDF2) formula.
 #[derive(Debug, Clone, Copy, Default)]
 struct ImplicitHistory {
-    /// Consecutive steps taken with step size `h` (0: no history).
+    /// Consecutive steps taken since the last restart (0: no history).
     count: u32,
+    /// Size of the previous step, s.
     h: f64,
     /// CoM velocity, heading rate and angular momentum at the start of the previous step.
     v: [f64; 2],
@@ -436,11 +442,13 @@ struct ImplicitHistory {
 }
 
 /// One implicit step (MODEL.md section 5) of size `h` from `t`: BDF2 (second
-/// order, L-stable) once two steps of the same size lie behind, backward Euler
-/// otherwise (at the start, after a reset or a change of step size). The start
-/// from rest has a stiff initial layer (the velocity jumps within eps / (mu g));
-/// two backward Euler steps put the history on the smooth solution before BDF2
-/// uses it. Both
+/// order, L-stable; the variable-step form for a step ratio `w = h_n / h_{n-1}`
+/// up to [`BDF2_MAX_RATIO`], so that steps cut short at a valve switch or a
+/// record time keep second order) once two steps lie behind, backward Euler
+/// otherwise (at the start, after a reset or a larger jump of step size). The
+/// start from rest has a stiff initial layer (the velocity jumps within
+/// eps / (mu g)); two backward Euler steps put the history on the smooth solution
+/// before BDF2 uses it. Both
 /// solve the same convex velocity problem ([`implicit_velocity`]) and keep
 /// linear and angular momentum exact without friction.
 #[allow(clippy::too_many_arguments)]
@@ -476,12 +484,19 @@ fn implicit_step(
         actuator_step_exponential(model, &mut y[idx::BODY..], &rhs.valves, rhs.pressure, h);
     }
     rhs.jets(model, drive, t + h, y, scratch);
-    let same_h = hist.count > 0 && (hist.h - h).abs() <= 1e-9 * h;
+    // step ratio w = h_n / h_{n-1}; within the limit the history carries on
+    let ratio = if hist.count > 0 { h / hist.h } else { f64::NAN };
+    let same_h = ratio <= BDF2_MAX_RATIO;
     let bdf2 = same_h && hist.count >= 2;
     let (v_star, l_star, h_eff) = if bdf2 {
-        let third = 1.0 / 3.0;
-        let v_star = [(4.0 * v_n[0] - hist.v[0]) * third, (4.0 * v_n[1] - hist.v[1]) * third];
-        (v_star, (4.0 * l_n - hist.l) * third, 2.0 * h * third)
+        // variable-step BDF2: y_{n+1} - a y_n + b y_{n-1} = h c f_{n+1} with
+        // a = (1 + w)^2 / (1 + 2w), b = w^2 / (1 + 2w), c = (1 + w) / (1 + 2w)
+        // (w = 1: 4/3, 1/3, 2/3)
+        let den = 1.0 / (1.0 + 2.0 * ratio);
+        let a = (1.0 + ratio) * (1.0 + ratio) * den;
+        let b = ratio * ratio * den;
+        let v_star = [a * v_n[0] - b * hist.v[0], a * v_n[1] - b * hist.v[1]];
+        (v_star, a * l_n - b * hist.l, h * (1.0 + ratio) * den)
     } else {
         (v_n, l_n, h)
     };
@@ -493,9 +508,9 @@ fn implicit_step(
     // start the solve from the velocity extrapolated linearly from the last two
     let w_warm = if same_h {
         [
-            2.0 * v_n[0] - hist.v[0],
-            2.0 * v_n[1] - hist.v[1],
-            2.0 * y[idx::PSI_DOT] - hist.psi_dot,
+            v_n[0] + ratio * (v_n[0] - hist.v[0]),
+            v_n[1] + ratio * (v_n[1] - hist.v[1]),
+            y[idx::PSI_DOT] + ratio * (y[idx::PSI_DOT] - hist.psi_dot),
         ]
     } else {
         [y[idx::VX], y[idx::VY], y[idx::PSI_DOT]]
