@@ -179,6 +179,89 @@ impl SquareWaveValves {
     }
 }
 
+/// A known valve schedule, replayed open loop (the input of a system
+/// identification experiment): row k holds the 2(N-1) valve states `valves[k]`
+/// (0 closed, 1 open, chamber layout as above) at supply pressure `pressure[k]`
+/// (psi) from `times[k]` until `times[k+1]` (the last row until the end). Before
+/// `times[0]` every valve is closed.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValveSchedule {
+    /// Switching times, s, strictly increasing, `times[0] >= 0` (K values).
+    pub times: Vec<f64>,
+    /// Valve states, row-major K x 2(N-1), each in [0, 1].
+    pub valves: Vec<f64>,
+    /// Supply pressure of each row, psi (K values).
+    pub pressure: Vec<f64>,
+}
+
+impl ValveSchedule {
+    /// Checks the schedule against a model; the error names the entry.
+    pub fn validate(&self, model: &Model) -> Result<()> {
+        let k = self.times.len();
+        let n_valves = 2 * model.n_segments();
+        if k == 0 {
+            return Err(SnakeError::invalid("times", "an empty list", "at least one row"));
+        }
+        if self.valves.len() != k * n_valves {
+            return Err(SnakeError::invalid(
+                "valves",
+                format!("{} values", self.valves.len()),
+                format!("len(times) x 2 (n_links - 1) = {k} x {n_valves} values"),
+            ));
+        }
+        if self.pressure.len() != k {
+            return Err(SnakeError::invalid(
+                "pressure",
+                format!("{} values", self.pressure.len()),
+                format!("one per row: {k} values"),
+            ));
+        }
+        for (i, &t) in self.times.iter().enumerate() {
+            check_range(&format!("times[{i}]"), t, 0.0, 1e6)?;
+            if i > 0 && t <= self.times[i - 1] {
+                return Err(SnakeError::invalid(
+                    format!("times[{i}]"),
+                    t,
+                    format!("strictly increasing times: > times[{}] = {}", i - 1, self.times[i - 1]),
+                ));
+            }
+        }
+        for (i, &p) in self.pressure.iter().enumerate() {
+            check_range(&format!("pressure[{i}]"), p, 0.0, model.spec().actuator.p_max)?;
+        }
+        for (i, &v) in self.valves.iter().enumerate() {
+            check_range(&format!("valves[{}][{}]", i / n_valves, i % n_valves), v, 0.0, 1.0)?;
+        }
+        Ok(())
+    }
+
+    /// The row in force at time `t` (None before `times[0]`).
+    pub fn row_at(&self, t: f64) -> Option<usize> {
+        self.times.partition_point(|&s| s <= t).checked_sub(1)
+    }
+
+    /// Writes the valve states at time `t` and returns the supply pressure, psi.
+    pub fn valves_at(&self, t: f64, valves: &mut [f64]) -> f64 {
+        match self.row_at(t) {
+            Some(k) => {
+                let n = valves.len();
+                valves.copy_from_slice(&self.valves[k * n..(k + 1) * n]);
+                self.pressure[k]
+            }
+            None => {
+                valves.iter_mut().for_each(|v| *v = 0.0);
+                0.0
+            }
+        }
+    }
+
+    /// The first switching time strictly after `t` (infinity after the last row).
+    pub fn next_switch(&self, t: f64) -> f64 {
+        let k = self.times.partition_point(|&s| s <= t);
+        self.times.get(k).copied().unwrap_or(f64::INFINITY)
+    }
+}
+
 /// Number of actuator state variables per segment: left and right chamber
 /// pressure (psi) and the curvature (1/m).
 pub const ACT_STATE_PER_SEGMENT: usize = 3;
@@ -286,6 +369,39 @@ mod tests {
         }
         assert!((act[2] - 21.0).abs() < 0.1, "{}", act[2]);
         assert!(act[5].abs() < 1e-12);
+    }
+
+    #[test]
+    fn valve_schedule_rows_hold_until_the_next_time() {
+        let m = Model::new(SnakeModel::paper_simulation()).unwrap();
+        let mut rows = vec![0.0; 16];
+        rows[1] = 1.0;
+        rows[8] = 1.0;
+        let s = ValveSchedule {
+            times: vec![0.5, 1.0],
+            valves: rows,
+            pressure: vec![3.0, 4.0],
+        };
+        s.validate(&m).unwrap();
+        let mut v = vec![9.0; 8];
+        assert_eq!(s.valves_at(0.2, &mut v), 0.0);
+        assert_eq!(v, vec![0.0; 8]);
+        assert_eq!(s.valves_at(0.5, &mut v), 3.0);
+        assert_eq!(v[1], 1.0);
+        assert_eq!(s.valves_at(7.0, &mut v), 4.0);
+        assert_eq!((v[0], v[1]), (1.0, 0.0));
+        assert_eq!(s.next_switch(0.0), 0.5);
+        assert_eq!(s.next_switch(0.5), 1.0);
+        assert_eq!(s.next_switch(1.0), f64::INFINITY);
+        let mut bad = s.clone();
+        bad.times = vec![1.0, 1.0];
+        assert!(bad.validate(&m).unwrap_err().to_string().contains("times[1]"));
+        let mut bad = s.clone();
+        bad.valves[3] = 1.5;
+        assert!(bad.validate(&m).unwrap_err().to_string().contains("valves[0][3]"));
+        let mut bad = s;
+        bad.pressure.pop();
+        assert!(bad.validate(&m).unwrap_err().to_string().contains("pressure"));
     }
 
     #[test]

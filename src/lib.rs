@@ -42,8 +42,8 @@ mod python;
 #[cfg(feature = "python")]
 mod python_batch;
 
-pub use actuator::{Serpentine, SquareWaveValves};
+pub use actuator::{Serpentine, SquareWaveValves, ValveSchedule};
 pub use error::{Result, SnakeError};
 pub use integrators::Solver;
 pub use params::{ActuatorParams, FrictionLaw, Model, SegmentVariation, SnakeModel};
-pub use sim::{rollout, rollout_many, Drive, RolloutOptions, Simulator, Trajectory};
+pub use sim::{rollout, rollout_many, rollout_models, Drive, RolloutOptions, Simulator, Trajectory};

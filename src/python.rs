@@ -1,7 +1,7 @@
 //! The thin pyo3 shell: check arguments once, release the GIL, call the core,
 //! convert back. No physics here.
 
-use numpy::{PyArray1, PyArrayMethods};
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -10,7 +10,7 @@ use pyo3::types::{PyDict, PyTuple};
 use crate::error::SnakeError;
 use crate::params::{FrictionLaw, Model, SnakeModel as Spec};
 use crate::sim::{rollout as core_rollout, Drive, RolloutOptions, Trajectory as CoreTrajectory};
-use crate::{Serpentine as CoreSerpentine, Solver, SquareWaveValves as CoreSquareWave};
+use crate::{Serpentine as CoreSerpentine, Solver, SquareWaveValves as CoreSquareWave, ValveSchedule as CoreSchedule};
 
 create_exception!(
     _core,
@@ -23,6 +23,16 @@ fn to_py(e: SnakeError) -> PyErr {
     match e {
         SnakeError::NonFinite { .. } | SnakeError::StepUnderflow { .. } => SimulationError::new_err(e.to_string()),
         _ => PyValueError::new_err(e.to_string()),
+    }
+}
+
+/// The error of one item of a batch, its message prefixed with the item's name.
+fn item_err(py: Python<'_>, item: &str, e: SnakeError) -> PyErr {
+    match to_py(e) {
+        err if err.is_instance_of::<SimulationError>(py) => {
+            SimulationError::new_err(format!("{item}: {}", err.value(py)))
+        }
+        err => PyValueError::new_err(format!("{item}: {}", err.value(py))),
     }
 }
 
@@ -516,6 +526,84 @@ impl SquareWaveValves {
     }
 }
 
+/// A known valve schedule, replayed open loop: row k holds the valve states
+/// `valves[k]` (2 (N-1) values in [0, 1]; chamber 2 j is segment j's left, 2 j + 1
+/// its right chamber) at supply pressure `pressure[k]` (psi; one number for every
+/// row, or one per row) from `times[k]` (s, strictly increasing, >= 0) until the
+/// next row's time (the last row until the end). Every valve is closed before
+/// `times[0]`. Checked against the model when a rollout starts.
+#[pyclass(module = "softsnake._core", frozen)]
+#[derive(Clone)]
+pub struct ValveSchedule {
+    core: CoreSchedule,
+    n_valves: usize,
+}
+
+#[pymethods]
+impl ValveSchedule {
+    #[new]
+    #[pyo3(signature = (times, valves, pressure=None))]
+    fn new(times: &Bound<'_, PyAny>, valves: &Bound<'_, PyAny>, pressure: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        let times = get_list("times", times)?;
+        let rows: Vec<Bound<'_, PyAny>> = valves
+            .try_iter()
+            .map_err(|_| PyTypeError::new_err("valves must be an array of shape (len(times), 2 (n_links - 1))"))?
+            .collect::<PyResult<_>>()?;
+        if rows.len() != times.len() {
+            return Err(PyValueError::new_err(format!(
+                "invalid value for `valves`: {} rows (allowed: one row per time, {} rows)",
+                rows.len(),
+                times.len()
+            )));
+        }
+        let n_valves = match rows.first() {
+            Some(r) => get_list("valves[0]", r)?.len(),
+            None => 0,
+        };
+        let flat = float_rows("valves", valves, n_valves.max(1))?;
+        let pressure = match PerSegment::parse("pressure", pressure)? {
+            PerSegment::Scalar(p) => vec![p; times.len()],
+            PerSegment::List(v) => v,
+            PerSegment::None => vec![3.75; times.len()],
+        };
+        Ok(ValveSchedule {
+            core: CoreSchedule {
+                times,
+                valves: flat,
+                pressure,
+            },
+            n_valves,
+        })
+    }
+    /// Switching times, s (K,).
+    #[getter]
+    fn times<'py>(&self, py: Python<'py>) -> PyResult<Py<PyAny>> {
+        arr(py, self.core.times.clone(), &[self.core.times.len()])
+    }
+    /// Valve states (K, 2 (N-1)).
+    #[getter]
+    fn valves<'py>(&self, py: Python<'py>) -> PyResult<Py<PyAny>> {
+        arr(py, self.core.valves.clone(), &[self.core.times.len(), self.n_valves])
+    }
+    /// Supply pressure of each row, psi (K,).
+    #[getter]
+    fn pressure<'py>(&self, py: Python<'py>) -> PyResult<Py<PyAny>> {
+        arr(py, self.core.pressure.clone(), &[self.core.times.len()])
+    }
+    fn __len__(&self) -> usize {
+        self.core.times.len()
+    }
+    fn __repr__(&self) -> String {
+        format!(
+            "ValveSchedule({} rows, {} valves, t = {} .. {} s)",
+            self.core.times.len(),
+            self.n_valves,
+            self.core.times.first().copied().unwrap_or(0.0),
+            self.core.times.last().copied().unwrap_or(0.0)
+        )
+    }
+}
+
 /// A recorded rollout: numpy arrays of T records.
 #[pyclass(module = "softsnake._core", frozen)]
 pub struct Trajectory {
@@ -611,9 +699,11 @@ fn to_drive(model: &SnakeModel, name: &str, gait: &Bound<'_, PyAny>) -> PyResult
             delta: g.delta,
             phase: g.phase.expand(n_seg),
         }))
+    } else if let Ok(g) = gait.extract::<PyRef<'_, ValveSchedule>>() {
+        Ok(Drive::Schedule(g.core.clone()))
     } else {
         Err(PyTypeError::new_err(format!(
-            "{name} must be a Serpentine or a SquareWaveValves, got {}",
+            "{name} must be a Serpentine, a SquareWaveValves or a ValveSchedule, got {}",
             type_name(gait)
         )))
     }
@@ -650,13 +740,7 @@ fn rollout_many(
         .enumerate()
         .map(|(i, g)| to_drive(&model, &format!("gaits[{i}]"), g))
         .collect::<PyResult<Vec<_>>>()?;
-    let solver = Solver::parse(solver, rtol, atol).map_err(to_py)?;
-    let opts = RolloutOptions {
-        duration,
-        dt,
-        solver,
-        record_dt: record_dt.unwrap_or(dt.max(1e-2)),
-    };
+    let opts = options(duration, dt, solver, record_dt, rtol, atol)?;
     let core_model = model.model.clone();
     let results = py
         .detach(move || crate::sim::rollout_many(&core_model, drives, &opts, num_threads))
@@ -666,12 +750,7 @@ fn rollout_many(
         .enumerate()
         .map(|(i, r)| match r {
             Ok(tr) => traj_to_py(py, tr),
-            Err(e) => Err(match to_py(e) {
-                err if err.is_instance_of::<SimulationError>(py) => {
-                    SimulationError::new_err(format!("gaits[{i}]: {}", err.value(py)))
-                }
-                err => PyValueError::new_err(format!("gaits[{i}]: {}", err.value(py))),
-            }),
+            Err(e) => Err(item_err(py, &format!("gaits[{i}]"), e)),
         })
         .collect()
 }
@@ -703,13 +782,7 @@ fn rollout(
         .extract()
         .map_err(|_| PyTypeError::new_err(format!("model must be a SnakeModel, got {}", type_name(model))))?;
     let drive = to_drive(&model, "gait", gait)?;
-    let solver = Solver::parse(solver, rtol, atol).map_err(to_py)?;
-    let opts = RolloutOptions {
-        duration,
-        dt,
-        solver,
-        record_dt: record_dt.unwrap_or(dt.max(1e-2)),
-    };
+    let opts = options(duration, dt, solver, record_dt, rtol, atol)?;
     crate::sim::validate_options(&opts).map_err(to_py)?;
     let core_model = model.model.clone();
     let tr = py
@@ -781,16 +854,166 @@ fn body_outline<'py>(
     arr(py, out.into_iter().flatten().collect(), &[m, 2])
 }
 
+fn options(
+    duration: f64,
+    dt: f64,
+    solver: &str,
+    record_dt: Option<f64>,
+    rtol: f64,
+    atol: f64,
+) -> PyResult<RolloutOptions> {
+    let solver = Solver::parse(solver, rtol, atol).map_err(to_py)?;
+    Ok(RolloutOptions {
+        duration,
+        dt,
+        solver,
+        record_dt: record_dt.unwrap_or(dt.max(1e-2)),
+    })
+}
+
+/// Many rollouts of one gait with different models (the candidates of a
+/// parameter fit), in parallel (a thread pool of `num_threads`, None: all cores;
+/// GIL released). All models must have the same number of links. Same
+/// arguments as `rollout`; returns a list of `Trajectory`, bit-identical to
+/// one-at-a-time rollouts. With `errors="raise"` a rollout that fails raises
+/// `SimulationError` naming its index; with `errors="none"` its place in the list
+/// holds None (a fit scores such a candidate as the worst).
+#[pyfunction]
+#[pyo3(signature = (models, gait, duration, dt=1e-3, solver="implicit", record_dt=None, rtol=1e-6, atol=1e-9, num_threads=None, errors="raise"))]
+#[allow(clippy::too_many_arguments)]
+fn rollout_models(
+    py: Python<'_>,
+    models: &Bound<'_, PyAny>,
+    gait: &Bound<'_, PyAny>,
+    duration: f64,
+    dt: f64,
+    solver: &str,
+    record_dt: Option<f64>,
+    rtol: f64,
+    atol: f64,
+    num_threads: Option<usize>,
+    errors: &str,
+) -> PyResult<Vec<Option<Trajectory>>> {
+    let keep_going = match errors {
+        "raise" => false,
+        "none" => true,
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "invalid value for `errors`: {other:?} (allowed: \"raise\" or \"none\")"
+            )))
+        }
+    };
+    let items: Vec<Bound<'_, PyAny>> = models
+        .try_iter()
+        .map_err(|_| PyTypeError::new_err("models must be a sequence of SnakeModel"))?
+        .collect::<PyResult<_>>()?;
+    let mut core_models = Vec::with_capacity(items.len());
+    for (i, m) in items.iter().enumerate() {
+        let m: PyRef<'_, SnakeModel> = m
+            .extract()
+            .map_err(|_| PyTypeError::new_err(format!("models[{i}] must be a SnakeModel, got {}", type_name(m))))?;
+        core_models.push(m.model.clone());
+    }
+    let Some(first) = items.first() else {
+        return Ok(Vec::new());
+    };
+    let first: PyRef<'_, SnakeModel> = first.extract()?;
+    for (i, m) in core_models.iter().enumerate() {
+        if m.n_links() != first.spec.n_links {
+            return Err(PyValueError::new_err(format!(
+                "invalid value for `models[{i}].n_links`: {} (allowed: the n_links of models[0], {})",
+                m.n_links(),
+                first.spec.n_links
+            )));
+        }
+    }
+    let drive = to_drive(&first, "gait", gait)?;
+    drop(first);
+    let opts = options(duration, dt, solver, record_dt, rtol, atol)?;
+    let results = py
+        .detach(move || crate::sim::rollout_models(&core_models, &drive, &opts, num_threads))
+        .map_err(to_py)?;
+    results
+        .into_iter()
+        .enumerate()
+        .map(|(i, r)| match r {
+            Ok(tr) => traj_to_py(py, tr).map(Some),
+            Err(SnakeError::NonFinite { .. } | SnakeError::StepUnderflow { .. }) if keep_going => Ok(None),
+            Err(e) => Err(item_err(py, &format!("models[{i}]"), e)),
+        })
+        .collect()
+}
+
+/// The paper's Algorithm 1 on every frame of a recording: the curvature (1/m)
+/// of each soft segment from the two markers on the rigid link at either end.
+/// `markers` has shape (T, 2 N, 2) (or (2 N, 2) for one frame): per frame the
+/// markers of link 1 (the head) to link N, each link's head-side marker first,
+/// in metres. `l` is the segment length (m). Returns (T, N - 1) (or (N - 1,)):
+/// segment j's curvature `wrap(theta_j - theta_{j+1}) / l`, positive when the
+/// head-side link is turned counter-clockwise. Non-finite markers raise
+/// ValueError naming the frame.
+#[pyfunction]
+fn segment_curvatures<'py>(py: Python<'py>, markers: PyReadonlyArrayDyn<'py, f64>, l: f64) -> PyResult<Py<PyAny>> {
+    if !(l.is_finite() && l > 0.0) {
+        return Err(PyValueError::new_err(format!(
+            "invalid value for `l`: {l} (allowed: a finite segment length > 0, m)"
+        )));
+    }
+    let shape = markers.shape().to_vec();
+    let (frames, m, single) = match shape.as_slice() {
+        [m, 2] => (1, *m, true),
+        [t, m, 2] => (*t, *m, false),
+        _ => {
+            return Err(PyValueError::new_err(format!(
+                "markers must have shape (T, 2 N, 2) or (2 N, 2), got {shape:?}"
+            )))
+        }
+    };
+    if m < 4 || m % 2 != 0 {
+        return Err(PyValueError::new_err(format!(
+            "markers must hold 2 N markers per frame, N >= 2 links (an even number >= 4), got {m}"
+        )));
+    }
+    let arr_view = markers.as_array();
+    let flat: Vec<f64> = arr_view.iter().copied().collect();
+    let n_seg = m / 2 - 1;
+    let mut out = Vec::with_capacity(frames * n_seg);
+    for f in 0..frames {
+        let fr = &flat[f * 2 * m..(f + 1) * 2 * m];
+        if let Some(k) = fr.iter().position(|v| !v.is_finite()) {
+            return Err(PyValueError::new_err(format!(
+                "invalid value for `markers[{f}]`: marker {} is not finite (allowed: finite positions; fill or drop gaps first)",
+                k / 2
+            )));
+        }
+        let p = |i: usize| [fr[2 * i], fr[2 * i + 1]];
+        for j in 0..n_seg {
+            // link j (head side, end A) and link j + 1 (end B); each marker pair points tail -> head
+            let (a_head, a_tail) = (p(2 * j), p(2 * j + 1));
+            let (b_head, b_tail) = (p(2 * j + 2), p(2 * j + 3));
+            out.push(crate::geometry::segment_curvature(a_tail, a_head, b_tail, b_head, l));
+        }
+    }
+    if single {
+        arr(py, out, &[n_seg])
+    } else {
+        arr(py, out, &[frames, n_seg])
+    }
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<SnakeModel>()?;
     m.add_class::<Serpentine>()?;
     m.add_class::<SquareWaveValves>()?;
     m.add_class::<Trajectory>()?;
+    m.add_class::<ValveSchedule>()?;
     m.add_class::<crate::python_batch::BatchEnv>()?;
     m.add_function(wrap_pyfunction!(rollout, m)?)?;
     m.add_function(wrap_pyfunction!(rollout_many, m)?)?;
     m.add_function(wrap_pyfunction!(body_outline, m)?)?;
+    m.add_function(wrap_pyfunction!(rollout_models, m)?)?;
+    m.add_function(wrap_pyfunction!(segment_curvatures, m)?)?;
     m.add("SimulationError", m.py().get_type::<SimulationError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

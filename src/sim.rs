@@ -2,7 +2,9 @@
 //! (a prescribed gait or valves), and the stepping loop for every solver.
 //! [`rollout`] records a trajectory.
 
-use crate::actuator::{actuator_rates, actuator_step_exponential, Serpentine, SquareWaveValves, ACT_STATE_PER_SEGMENT};
+use crate::actuator::{
+    actuator_rates, actuator_step_exponential, Serpentine, SquareWaveValves, ValveSchedule, ACT_STATE_PER_SEGMENT,
+};
 use crate::dynamics::{
     angular_momentum, angular_momentum_parts, body_rhs, idx, implicit_velocity, kinetic_energy, ImplicitWorkspace,
 };
@@ -25,6 +27,8 @@ pub enum Drive {
         /// Supply pressure, psi.
         pressure: f64,
     },
+    /// A known valve schedule replayed through the actuator dynamics (Eq. 22).
+    Schedule(ValveSchedule),
 }
 
 impl Drive {
@@ -36,6 +40,7 @@ impl Drive {
             Drive::Curvature(g) => g.validate(model),
             Drive::SquareWave(g) => g.validate(model),
             Drive::HeldValves { pressure } => check_range("pressure", *pressure, 0.0, model.spec().actuator.p_max),
+            Drive::Schedule(s) => s.validate(model),
         }
     }
 }
@@ -131,7 +136,7 @@ impl Simulator {
         let pressure = match &drive {
             Drive::SquareWave(g) => g.pressure,
             Drive::HeldValves { pressure } => *pressure,
-            Drive::Curvature(_) => 0.0,
+            Drive::Curvature(_) | Drive::Schedule(_) => 0.0,
         };
         Ok(Simulator {
             model,
@@ -275,18 +280,27 @@ impl Simulator {
     }
 
     /// Integrates to `t_end` with steps of at most `h_max` (s), never stepping
-    /// across a valve switch of the square-wave gait. Fixed-step solvers split each
-    /// smooth stretch into equal steps.
+    /// across a valve switch of the square-wave gait or of a valve schedule.
+    /// Fixed-step solvers split each smooth stretch into equal steps.
     pub fn advance(&mut self, t_end: f64, h_max: f64) -> Result<()> {
         check_positive("dt", h_max)?;
         while self.t < t_end - 1e-12 * (1.0 + t_end.abs()) {
             let stretch_end = match &self.drive {
                 Drive::SquareWave(g) => g.next_switch(self.model.n_links(), self.t).min(t_end),
+                Drive::Schedule(s) => s.next_switch(self.t).min(t_end),
                 _ => t_end,
             };
-            if let Drive::SquareWave(g) = &self.drive {
-                g.valves_at(self.model.n_links(), 0.5 * (self.t + stretch_end), &mut self.rhs.valves);
-                self.ode.invalidate();
+            let mid = 0.5 * (self.t + stretch_end);
+            match &self.drive {
+                Drive::SquareWave(g) => {
+                    g.valves_at(self.model.n_links(), mid, &mut self.rhs.valves);
+                    self.ode.invalidate();
+                }
+                Drive::Schedule(s) => {
+                    self.rhs.pressure = s.valves_at(mid, &mut self.rhs.valves);
+                    self.ode.invalidate();
+                }
+                _ => {}
             }
             self.advance_smooth(stretch_end, h_max)?;
         }
@@ -652,15 +666,36 @@ pub fn rollout_many(
 ) -> Result<Vec<Result<Trajectory>>> {
     use rayon::prelude::*;
     validate_options(opts)?;
+    let pool = rollout_pool(num_threads)?;
+    Ok(pool.install(|| drives.into_par_iter().map(|d| rollout(model, d, opts)).collect()))
+}
+
+/// Many rollouts of one drive with different models (the candidates of a
+/// parameter fit), in parallel on a pool of their own like [`rollout_many`]; the
+/// results equal those of [`rollout`] one at a time, bit for bit, for any
+/// thread count.
+pub fn rollout_models(
+    models: &[Model],
+    drive: &Drive,
+    opts: &RolloutOptions,
+    num_threads: Option<usize>,
+) -> Result<Vec<Result<Trajectory>>> {
+    use rayon::prelude::*;
+    validate_options(opts)?;
+    let pool = rollout_pool(num_threads)?;
+    Ok(pool.install(|| models.par_iter().map(|m| rollout(m, drive.clone(), opts)).collect()))
+}
+
+/// A fresh thread pool of `num_threads` (None: all cores) for a batch of rollouts.
+fn rollout_pool(num_threads: Option<usize>) -> Result<rayon::ThreadPool> {
     if let Some(t) = num_threads {
         if !(1..=1024).contains(&t) {
             return Err(SnakeError::invalid("num_threads", t, "an integer in [1, 1024] or None"));
         }
     }
     let n = num_threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    let pool = rayon::ThreadPoolBuilder::new()
+    rayon::ThreadPoolBuilder::new()
         .num_threads(n)
         .build()
-        .map_err(|e| SnakeError::Unsupported(format!("could not start {n} threads: {e}")))?;
-    Ok(pool.install(|| drives.into_par_iter().map(|d| rollout(model, d, opts)).collect()))
+        .map_err(|e| SnakeError::Unsupported(format!("could not start {n} threads: {e}")))
 }
