@@ -314,15 +314,19 @@ pub fn arc_points(a: Vec2, b: Vec2, kappa: f64, samples: usize, out: &mut Vec<Ve
 
 /// The body's centre line as a polyline from head to tail, for drawing: each
 /// rigid link as a straight piece and each soft segment as its arc (Algorithm 2),
-/// `samples >= 2` points per arc. `theta` and `centres` are the N link angles and
-/// centres, `kappa` the N-1 curvatures. Writes into `out` (cleared first).
+/// `samples >= 2` points per arc: always `1 + N (l1 > 0) + (N - 1)(samples - 1)`
+/// points, so two outlines compare point for point. `theta` and `centres` are
+/// the N link angles and centres, `kappa` the N-1 curvatures. Writes into `out`
+/// (cleared first).
 pub fn body_outline(l1: f64, theta: &[f64], centres: &[Vec2], kappa: &[f64], samples: usize, out: &mut Vec<Vec2>) {
     out.clear();
     let n = theta.len();
     let mut arc = Vec::with_capacity(samples.max(2));
     for i in 0..n {
         let (head, tail) = link_ends(l1, centres[i], theta[i]);
-        if out.last() != Some(&head) {
+        // after the first link, the previous arc ended at this head: always
+        // 1 + N (l1 > 0) + (N - 1)(samples - 1) points, so outlines compare point for point
+        if i == 0 {
             out.push(head);
         }
         if l1 > 0.0 {
@@ -350,6 +354,7 @@ mod tests {
             let (th, c) = link_frames(l1, l2, [0.3, 0.1], 0.7, &kappa);
             let mut pts = Vec::new();
             body_outline(l1, &th, &c, &kappa, 200, &mut pts);
+            assert_eq!(pts.len(), 1 + if l1 > 0.0 { 5 } else { 0 } + 4 * 199);
             let len: f64 = pts
                 .windows(2)
                 .map(|w| ((w[1][0] - w[0][0]).powi(2) + (w[1][1] - w[0][1]).powi(2)).sqrt())

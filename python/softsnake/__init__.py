@@ -10,7 +10,9 @@ of Luo, Agheli & Onal (Soft Robotics, 2014).
 Reinforcement learning: ``import softsnake`` registers the Gymnasium ids
 ``SoftSnake-v0``, ``SoftSnakeGoal-v0``, ``SoftSnakeSpeed-v0`` and ``SoftSnakeGait-v0``
 (see :mod:`softsnake.envs`); :mod:`softsnake.sb3` has a native Stable-Baselines3
-``VecEnv`` (needs ``pip install softsnake[rl]``).
+``VecEnv`` (needs ``pip install softsnake[rl]``). :mod:`softsnake.tools` reads
+marker recordings, measures them as the paper does and fits a model to them
+(needs ``pip install softsnake[tools]``).
 """
 
 from . import envs  # registers the Gymnasium ids SoftSnake-v0, ...
@@ -20,10 +22,13 @@ from ._core import (
     SnakeModel,
     SquareWaveValves,
     Trajectory,
+    ValveSchedule,
     __version__,
     body_outline,
     rollout,
     rollout_many,
+    rollout_models,
+    segment_curvatures,
 )
 
 __all__ = [
@@ -32,9 +37,12 @@ __all__ = [
     "SnakeModel",
     "SquareWaveValves",
     "Trajectory",
+    "ValveSchedule",
     "__version__",
     "body_outline",
     "envs",
     "rollout",
     "rollout_many",
+    "rollout_models",
+    "segment_curvatures",
 ]

@@ -92,6 +92,23 @@ class SquareWaveValves:
     @property
     def delta(self) -> float | None: ...
 
+class ValveSchedule:
+    """A known valve schedule: row k (2 (N-1) valve states, 0/1) at pressure[k] psi from times[k] s."""
+
+    def __init__(
+        self,
+        times: Sequence[float] | npt.NDArray[np.float64],
+        valves: Sequence[Sequence[float]] | npt.NDArray[np.float64],
+        pressure: float | Sequence[float] | npt.NDArray[np.float64] | None = None,
+    ) -> None: ...
+    @property
+    def times(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def valves(self) -> npt.NDArray[np.float64]: ...
+    @property
+    def pressure(self) -> npt.NDArray[np.float64]: ...
+    def __len__(self) -> int: ...
+
 class Trajectory:
     """A recorded rollout: numpy arrays of T records."""
 
@@ -111,7 +128,7 @@ class Trajectory:
 
 def rollout(
     model: SnakeModel,
-    gait: Serpentine | SquareWaveValves,
+    gait: Serpentine | SquareWaveValves | ValveSchedule,
     duration: float,
     dt: float = 1e-3,
     solver: Literal["euler", "rk4", "dopri5", "implicit"] = "implicit",
@@ -210,7 +227,7 @@ class BatchEnv:
 
 def rollout_many(
     model: SnakeModel,
-    gaits: Sequence[Serpentine | SquareWaveValves],
+    gaits: Sequence[Serpentine | SquareWaveValves | ValveSchedule],
     duration: float,
     dt: float = 1e-3,
     solver: Literal["euler", "rk4", "dopri5", "implicit"] = "implicit",
@@ -219,3 +236,22 @@ def rollout_many(
     atol: float = 1e-9,
     num_threads: int | None = None,
 ) -> list[Trajectory]: ...
+
+def rollout_models(
+    models: Sequence[SnakeModel],
+    gait: Serpentine | SquareWaveValves | ValveSchedule,
+    duration: float,
+    dt: float = 1e-3,
+    solver: Literal["euler", "rk4", "dopri5", "implicit"] = "implicit",
+    record_dt: float | None = None,
+    rtol: float = 1e-6,
+    atol: float = 1e-9,
+    num_threads: int | None = None,
+    errors: Literal["raise", "none"] = "raise",
+) -> list[Trajectory | None]:
+    """One gait, many models (same n_links), in parallel, bit-identical to one at a time;
+    errors="none" puts None where a rollout failed numerically."""
+
+def segment_curvatures(markers: npt.NDArray[np.float64], l: float) -> npt.NDArray[np.float64]:
+    """Algorithm 1 per frame: markers (T, 2N, 2) or (2N, 2), head link first, head-side marker
+    first; returns (T, N-1) or (N-1,) curvatures, 1/m."""

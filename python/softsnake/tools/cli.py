@@ -1,0 +1,201 @@
+"""Command lines of ``python -m softsnake.tools.fit`` and ``python -m softsnake.tools.measure``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .._core import SnakeModel, rollout
+from .measure import compare, measure_recording, measure_trajectory, summary
+from .recording import MISSING, UNITS, read_recording, read_schedule
+
+
+def _load_model(path: str | None) -> SnakeModel:
+    return SnakeModel.from_toml(Path(path).read_text()) if path else SnakeModel.paper_robot()
+
+
+def _recording_args(ap: argparse.ArgumentParser) -> None:
+    ap.add_argument(
+        "recording", help="marker CSV (native layout or a Tracker export; see docs/system_identification.md)"
+    )
+    ap.add_argument("--model", help="model TOML: l1, l2 and the starting point of a fit (default: paper_robot)")
+    ap.add_argument("--marker-offset", type=float, help="distance of each marker from its link centre, m (default: l1)")
+    ap.add_argument("--units", choices=sorted(UNITS), help="units of the file (default: its '# units:' line, else m)")
+    ap.add_argument("--scale", type=float, help="metres per pixel, with --units px")
+    ap.add_argument("--missing", choices=MISSING, default="error", help="policy for missing samples (default: error)")
+
+
+def _read(args, model: SnakeModel):
+    return read_recording(
+        args.recording, n_links=model.n_links, units=args.units, scale=args.scale, missing=args.missing
+    )
+
+
+def _print_residuals(res: dict[str, float]) -> None:
+    print(f"curvature RMS        {res['curvature_rms']:.3f} 1/m")
+    print(
+        f"CoM error            final {1e3 * res['com_error_final']:.1f} mm, largest {1e3 * res['com_error_max']:.1f} mm"
+        f" = {100 * res['com_error_max_frac']:.2f} % of the {res['distance']:.3f} m travelled"
+    )
+    print(
+        f"shape RMS (Fig. 14)  {1e3 * res['shape_rms_mean']:.2f} mm = {100 * res['shape_rms_frac']:.2f} % of the body"
+    )
+    speeds = f"recording {1e3 * res['speed_rec']:.1f} mm/s, simulation {1e3 * res['speed_sim']:.1f} mm/s"
+    print(f"mean CoM speed       {speeds}")
+
+
+def _guarded(run):
+    """Runs a command; bad input (a ValueError such as RecordingError) prints one line and exits with 2."""
+
+    def main(argv: list[str] | None = None) -> int:
+        try:
+            return run(argv)
+        except (ValueError, OSError) as e:
+            print(f"error: {e}", file=sys.stderr)
+            return 2
+
+    return main
+
+
+@_guarded
+def measure_main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m softsnake.tools.measure",
+        description="Measure a marker recording as the paper does (Algorithms 1-2, CoM velocity, heading, tail angle); "
+        "with --valves and --compare, also simulate a model on the schedule and compare (Figs. 10-16).",
+    )
+    _recording_args(ap)
+    ap.add_argument("--valves", help="valve schedule CSV of the recording (for --compare)")
+    ap.add_argument("--compare", help="model TOML to simulate on the schedule and compare (default: --model)")
+    ap.add_argument("--dt", type=float, default=0.005, help="simulation step, s (default 0.005)")
+    ap.add_argument("--plots", help="directory for the plots")
+    ap.add_argument("--json", help="write the measurements as JSON here")
+    args = ap.parse_args(argv)
+    model = _load_model(args.model)
+    rec = _read(args, model)
+    m = measure_recording(rec, model, args.marker_offset)
+    out = {"recording": summary(m), "dropped_frames": rec.dropped, "filled_samples": rec.filled}
+    s = out["recording"]
+    print(
+        f"{args.recording}: {s['frames']} frames over {s['duration']:.2f} s, {rec.n_links} links "
+        f"({rec.dropped} frames dropped, {rec.filled} samples filled)"
+    )
+    print(
+        f"distance {s['distance']:.3f} m, mean CoM speed {1e3 * s['mean_speed']:.1f} mm/s, "
+        f"heading change {s['heading_change_deg']:.1f} deg"
+    )
+    print("segment curvature mean (1/m): " + ", ".join(f"{x:.2f}" for x in s["kappa_mean"]))
+    print("segment curvature amplitude (1/m): " + ", ".join(f"{x:.2f}" for x in s["kappa_amplitude"]))
+    sim_m = None
+    if args.valves:
+        sim_model = _load_model(args.compare) if args.compare else model
+        sched = read_schedule(args.valves, model.n_links)
+        traj = rollout(sim_model, sched, float(rec.t[-1]), dt=args.dt, record_dt=rec.frame_dt)
+        sim_m = measure_trajectory(traj, rec.t)
+        res = compare(model, m, sim_m)
+        out["comparison"] = res
+        _print_residuals(res)
+    if args.plots:
+        from .plots import plot_all
+
+        for p in plot_all(model, m, sim_m, args.plots):
+            print(f"wrote {p}")
+    if args.json:
+        Path(args.json).write_text(json.dumps(out, indent=2))
+    return 0
+
+
+@_guarded
+def fit_main(argv: list[str] | None = None) -> int:
+    from .fit import DEFAULT_GROUPS, PARAM_GROUPS, fit_model
+
+    ap = argparse.ArgumentParser(
+        prog="python -m softsnake.tools.fit",
+        description="Fit friction, actuator constants and per-segment non-uniformities to a marker recording of a "
+        "known valve schedule (CMA-ES over batches of simulated candidates, then Gauss-Newton); write the calibrated "
+        "model as TOML.",
+    )
+    _recording_args(ap)
+    ap.add_argument("--valves", required=True, help="valve schedule CSV (t,pressure,v0,...)")
+    ap.add_argument("--out", required=True, help="calibrated model TOML to write")
+    ap.add_argument(
+        "--params",
+        default=",".join(DEFAULT_GROUPS),
+        help=f"comma-separated groups to fit (default: all of {','.join(PARAM_GROUPS)})",
+    )
+    ap.add_argument("--popsize", type=int, default=16, help="CMA-ES candidates per batch (default 16)")
+    ap.add_argument("--generations", type=int, default=15, help="CMA-ES generations at most (default 15)")
+    ap.add_argument(
+        "--polish", type=int, default=10, help="Levenberg-Marquardt evaluations per stage at --dt (default 10; 0: none)"
+    )
+    ap.add_argument("--dt", type=float, default=0.01, help="simulation step of the candidates, s (default 0.01)")
+    ap.add_argument(
+        "--refine-dt", type=float, default=0.002, help="finer step of the last iterations, s (default 0.002)"
+    )
+    ap.add_argument(
+        "--refine", type=int, default=3, help="Levenberg-Marquardt evaluations at --refine-dt (default 3; 0: none)"
+    )
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--threads", type=int, help="threads for the batches (default: all cores)")
+    ap.add_argument("--truth", help="the true model TOML of a synthetic recording: print the errors")
+    ap.add_argument("--plots", help="directory for the plots of the recording beside the fitted model")
+    ap.add_argument("--report", help="write the fit (values, sd, residuals, timings) as JSON here")
+    ap.add_argument("-v", "--verbose", action="store_true")
+    args = ap.parse_args(argv)
+    model = _load_model(args.model)
+    rec = _read(args, model)
+    sched = read_schedule(args.valves, model.n_links)
+    res = fit_model(
+        rec,
+        sched,
+        model,
+        [p.strip() for p in args.params.split(",") if p.strip()],
+        marker_offset=args.marker_offset,
+        dt=args.dt,
+        popsize=args.popsize,
+        max_generations=args.generations,
+        polish=args.polish,
+        refine_dt=args.refine_dt,
+        refine=args.refine,
+        seed=args.seed,
+        num_threads=args.threads,
+        verbose=args.verbose,
+    )
+    Path(args.out).write_text(res.toml())
+    truth = _load_model(args.truth) if args.truth else None
+    print(res.table(truth))
+    _print_residuals(res.residuals)
+    print(
+        f"{res.evaluations} simulations in {res.batches} batches ({res.generations} CMA-ES generations), "
+        f"{res.wall_seconds:.1f} s wall ({res.sim_seconds:.1f} s simulating)"
+    )
+    print(f"wrote {args.out}")
+    if args.report:
+        Path(args.report).write_text(
+            json.dumps(
+                {
+                    "values": res.values,
+                    "sd": res.sd,
+                    "start": res.start,
+                    "residuals": res.residuals,
+                    "evaluations": res.evaluations,
+                    "batches": res.batches,
+                    "generations": res.generations,
+                    "wall_seconds": res.wall_seconds,
+                    "sim_seconds": res.sim_seconds,
+                    "history": res.history,
+                },
+                indent=2,
+            )
+        )
+    if args.plots:
+        from .plots import plot_all
+
+        m = measure_recording(rec, model, args.marker_offset)
+        step = args.refine_dt if args.refine and args.refine_dt else args.dt
+        traj = rollout(res.model, sched, float(rec.t[-1]), dt=step, record_dt=rec.frame_dt)
+        for p in plot_all(model, m, measure_trajectory(traj, rec.t), args.plots):
+            print(f"wrote {p}")
+    return 0

@@ -1,0 +1,116 @@
+"""System identification on a synthetic recording: the fit recovers the snake that made it."""
+
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import softsnake as ss
+from softsnake.tools import calibrated_scene, fit_model, write_recording, write_schedule
+from softsnake.tools.fit import Parametrisation
+from softsnake.tools.synthetic import example_truth, identification_schedule, synthesize
+
+pytest.importorskip("cma")
+
+
+@pytest.fixture(scope="module")
+def fitted():
+    truth = example_truth()
+    sched = identification_schedule(5, duration=30.0)
+    # 15 fps, 1 mm marker noise, 5 dropped frames, fixed seed
+    rec = synthesize(truth, sched, duration=30.0, fps=15.0, noise=1e-3, dropped=5, seed=0)
+    res = fit_model(rec, sched, ss.SnakeModel.paper_robot(), seed=1)
+    return truth, sched, rec, res
+
+
+def test_fit_recovers_friction_time_constants_and_offsets(fitted):
+    truth, _, _, res = fitted
+    tv = Parametrisation(truth).values_by_name()
+    print(res.table(truth))
+    for name in ("mu_t", "mu_n"):
+        assert abs(res.values[name] / tv[name] - 1) < 0.05, name
+    for name in ("tau1", "tau2"):
+        assert abs(res.values[name] / tv[name] - 1) < 0.10, name
+    offsets = np.array([res.values[f"segment_offset[{j}]"] for j in range(4)])
+    true_offsets = np.array(truth.to_dict()["segment_offset"])
+    assert np.abs(offsets - true_offsets).max() < 0.25, offsets
+    # each fitted value comes with a finite, positive uncertainty
+    assert all(np.isfinite(res.sd[n]) and res.sd[n] > 0 for n in res.names)
+    # started from the nominal snake, which is far from the truth
+    assert abs(res.start["mu_n"] / tv["mu_n"] - 1) > 0.08
+    assert np.abs(true_offsets).max() > 0.5
+
+
+def test_fitted_model_reproduces_the_recording(fitted):
+    truth, sched, rec, res = fitted
+    r = res.residuals
+    # the 30 s CoM path within 5 % of the distance, the shapes within 1 % of the body length
+    assert r["com_error_max_frac"] < 0.05, r
+    assert r["shape_rms_frac"] < 0.01, r
+    assert r["distance"] > 1.5
+    # the nominal model does not
+    from softsnake.tools.measure import compare, measure_recording, measure_trajectory
+
+    nominal = ss.SnakeModel.paper_robot()
+    mr = measure_recording(rec, nominal)
+    nom = compare(nominal, mr, measure_trajectory(ss.rollout(nominal, sched, 30.0, dt=2e-3, record_dt=1 / 15), mr.t))
+    assert nom["com_error_max_frac"] > 3 * r["com_error_max_frac"], (nom, r)
+
+
+def test_calibrated_model_loads_in_the_rollout_api_and_the_environment(fitted, tmp_path):
+    _, _, _, res = fitted
+    text = res.toml()
+    assert ss.SnakeModel.from_toml(text) == res.model
+    env = gym.make("SoftSnake-v0", scene=calibrated_scene(text), randomize=False)
+    env.reset(seed=0)
+    assert ss.SnakeModel.from_toml(env.unwrapped.batch.env_model_toml(0)) == res.model
+    env.close()
+
+
+def _tool(name, *args):
+    return subprocess.run(
+        [sys.executable, "-m", f"softsnake.tools.{name}", *map(str, args)], capture_output=True, text=True, timeout=300
+    )
+
+
+def test_command_lines_fit_and_measure(tmp_path):
+    # a short recording and a short fit of one group: the CLI runs end to end and writes what it says
+    truth = example_truth()
+    sched = identification_schedule(5, duration=8.0, blocks=((1.0, 0.6, 4.0),))
+    rec = synthesize(truth, sched, duration=8.0, seed=2)
+    rec_csv, sched_csv, out = tmp_path / "rec.csv", tmp_path / "sched.csv", tmp_path / "cal.toml"
+    write_recording(rec_csv, rec)
+    write_schedule(sched_csv, sched)
+    run = _tool(
+        "fit",
+        rec_csv,
+        "--valves",
+        sched_csv,
+        "--out",
+        out,
+        "--params",
+        "segment_offset",
+        "--generations",
+        3,
+        "--popsize",
+        6,
+        "--polish",
+        3,
+        "--refine",
+        1,
+        "--plots",
+        tmp_path / "plots",
+    )
+    assert run.returncode == 0, run.stderr
+    assert "segment_offset[3]" in run.stdout and "shape RMS" in run.stdout
+    cal = ss.SnakeModel.from_toml(out.read_text())
+    assert cal.n_links == 5
+    for name in ("curvatures", "shapes", "shape_rms", "com_speed", "path"):
+        assert (tmp_path / "plots" / f"{name}.png").stat().st_size > 1000
+    run = _tool("measure", rec_csv, "--valves", sched_csv, "--compare", out, "--json", tmp_path / "m.json")
+    assert run.returncode == 0, run.stderr
+    assert "curvature RMS" in run.stdout and (tmp_path / "m.json").exists()
+    bad = _tool("measure", sched_csv)
+    assert bad.returncode == 2 and "columns" in bad.stderr
