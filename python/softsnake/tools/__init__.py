@@ -10,10 +10,36 @@ schedule (system identification). Needs the ``tools`` extra
 - :mod:`softsnake.tools.fit`: the fit (``python -m softsnake.tools.fit``).
 """
 
-from .fit import FitResult, calibrated_scene, fit_model
-from .measure import Measurements, compare, measure_recording, measure_trajectory, shape_rms
-from .recording import Recording, RecordingError, read_recording, read_schedule, write_recording, write_schedule
-from .synthetic import identification_schedule, synthesize
+import importlib
+from typing import Any
+
+# Loaded on first use, so that ``python -m softsnake.tools.fit`` (and the other
+# command lines) do not import their own module twice.
+_WHERE = {
+    "FitResult": "fit",
+    "calibrated_scene": "fit",
+    "fit_model": "fit",
+    "Measurements": "measure",
+    "compare": "measure",
+    "measure_recording": "measure",
+    "measure_trajectory": "measure",
+    "shape_rms": "measure",
+    "Recording": "recording",
+    "RecordingError": "recording",
+    "read_recording": "recording",
+    "read_schedule": "recording",
+    "write_recording": "recording",
+    "write_schedule": "recording",
+    "identification_schedule": "synthetic",
+    "synthesize": "synthetic",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        return getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 __all__ = [
     "FitResult",

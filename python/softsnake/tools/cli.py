@@ -76,11 +76,17 @@ def measure_main(argv: list[str] | None = None) -> int:
     model = _load_model(args.model)
     rec = _read(args, model)
     m = measure_recording(rec, model, args.marker_offset)
-    out = {"recording": summary(m), "dropped_frames": rec.dropped, "filled_samples": rec.filled}
+    out = {
+        "recording": summary(m),
+        "missing_frames": rec.missing_frames,
+        "dropped_frames": rec.dropped,
+        "filled_samples": rec.filled,
+    }
     s = out["recording"]
     print(
         f"{args.recording}: {s['frames']} frames over {s['duration']:.2f} s, {rec.n_links} links "
-        f"({rec.dropped} frames dropped, {rec.filled} samples filled)"
+        f"({rec.missing_frames} missing from the {1 / rec.frame_dt:.3g} fps sequence; for missing samples "
+        f"{rec.dropped} frames dropped, {rec.filled} samples filled)"
     )
     print(
         f"distance {s['distance']:.3f} m, mean CoM speed {1e3 * s['mean_speed']:.1f} mm/s, "

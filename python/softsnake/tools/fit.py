@@ -169,6 +169,7 @@ class Problem:
     sigma_kappa: float = 3.0
     sigma_com: float = 1e-3
     num_threads: int | None = None
+    one_at_a_time: bool = False
     evaluations: int = 0
     batches: int = 0
     sim_seconds: float = 0.0
@@ -179,15 +180,11 @@ class Problem:
 
     def simulate(self, models: Sequence[SnakeModel]) -> list[Trajectory | None]:
         t0 = time.perf_counter()
-        out = rollout_models(
-            models,
-            self.schedule,
-            self.duration,
-            dt=self.dt,
-            record_dt=self.record_dt,
-            num_threads=self.num_threads,
-            errors="none",
-        )
+        kw = dict(dt=self.dt, record_dt=self.record_dt, errors="none")
+        if self.one_at_a_time:  # the same simulations without the batch (for the benchmark)
+            out = [rollout_models([m], self.schedule, self.duration, num_threads=1, **kw)[0] for m in models]
+        else:
+            out = rollout_models(models, self.schedule, self.duration, num_threads=self.num_threads, **kw)
         self.sim_seconds += time.perf_counter() - t0
         self.evaluations += len(models)
         self.batches += 1
@@ -375,6 +372,7 @@ def fit_model(
     refine: int = 3,
     seed: int = 1,
     num_threads: int | None = None,
+    one_at_a_time: bool = False,
     verbose: bool = False,
 ) -> FitResult:
     """Fits ``params`` of ``base`` to the recording ``rec`` of ``schedule``.
@@ -389,12 +387,13 @@ def fit_model(
     removes the coarse step's bias (a few tenths of a millimetre of CoM path at
     5-10 ms, enough to pull the time constants by percents). ``dt`` is the
     simulation step of the candidates (implicit solver). The uncertainties and
-    residuals are those at the finest step used.
+    residuals are those at the finest step used. ``one_at_a_time`` simulates
+    each candidate by itself, one after the other (what the batch saves).
     """
     t_start = time.perf_counter()
     rec_m = measure_recording(rec, base, marker_offset)
     par = Parametrisation(base, params)
-    prob = Problem(rec_m, schedule, par, dt=dt, num_threads=num_threads)
+    prob = Problem(rec_m, schedule, par, dt=dt, num_threads=num_threads, one_at_a_time=one_at_a_time)
     x = par.start(rest_offsets(rec_m, schedule))
     history: list[tuple[int, float]] = []
     generations = 0

@@ -53,7 +53,7 @@ def plot_all(model: SnakeModel, rec: Measurements, sim: Measurements | None, out
     ss = in_com_frame(body_shapes(model, sim), sim.com, sim.heading) if sim is not None else None
     for ax, k in zip(axes, picks):
         ax.plot(sr[k, :, 0], sr[k, :, 1], "-", label="recording")
-        ax.plot(sr[k, 0, 0], sr[k, 0, 1], "o", ms=3)
+        ax.plot(sr[k, 0, 0], sr[k, 0, 1], "o", ms=3, c="k")  # the head
         if ss is not None:
             ax.plot(ss[k, :, 0], ss[k, :, 1], "--", label="simulation")
         ax.set_title(f"t = {rec.t[k]:.1f} s")

@@ -107,6 +107,12 @@ class Recording:
         return self.markers.shape[1] // 2
 
     @property
+    def missing_frames(self) -> int:
+        """Frames missing from the camera's regular sequence, judged from the gaps in the times."""
+        gaps = np.diff(self.t) / self.frame_dt
+        return int(np.sum(np.maximum(np.rint(gaps) - 1, 0)))
+
+    @property
     def frame_dt(self) -> float:
         """The camera's frame interval, s (the median gap between frames)."""
         return float(np.median(np.diff(self.t)))
