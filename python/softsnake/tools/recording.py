@@ -33,9 +33,10 @@ Native CSV layout (``write_recording`` writes it)::
 Tracker (the open-source video analysis tool the paper used) exports a table of
 several point masses as a tab- or comma-separated text file whose first line is
 ``#multi:``, the second the track names and the third the column names
-(``t x y x y ...``); a single track's export has its name on the first line and
-``t x y`` on the second. ``read_recording`` recognises both: order the tracks
-head to tail, each link's head-side marker first.
+(``t x y x y ...``). ``read_recording`` reads it as it is (track-name lines
+before the ``t`` header are skipped): export all 2 N marker tracks in one table,
+ordered head to tail, each link's head-side marker first. (A single track's
+export holds one marker, not a recording.)
 
 Valve schedule CSV (``write_schedule``/``read_schedule``)::
 
