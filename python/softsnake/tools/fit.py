@@ -292,7 +292,10 @@ class _Stage:
     def fun(self, z: np.ndarray) -> np.ndarray:
         r = self.residuals([z])[0]
         if r is None:
-            raise FloatingPointError("the simulation failed during the Gauss-Newton iterations")
+            # an invalid or failed candidate: a residual far worse than any real one, so the step is refused
+            nk = self.prob.n_kappa
+            n = {"kappa": nk, "com": 2 * len(self.prob.rec.t), "all": nk + 2 * len(self.prob.rec.t)}[self.part]
+            return np.full(n, 1e6)
         return r
 
     def jac(self, z: np.ndarray, r0: np.ndarray | None = None, h: float = 1e-3) -> np.ndarray:
