@@ -1,0 +1,61 @@
+"""From tracked markers to a calibrated snake: read recordings, measure them as
+the paper does (Algorithms 1-2, CoM velocity, heading, tail angle, shape RMS),
+make synthetic recordings, and fit a model to a recording of a known valve
+schedule (system identification). Needs the ``tools`` extra
+(``pip install softsnake[tools]``: scipy, cma, matplotlib).
+
+- :mod:`softsnake.tools.recording`: the CSV layouts, ``read_recording``, ``read_schedule``;
+- :mod:`softsnake.tools.measure`: the measurements (``python -m softsnake.tools.measure``);
+- :mod:`softsnake.tools.synthetic`: synthetic recordings (``python -m softsnake.tools.synthetic``);
+- :mod:`softsnake.tools.fit`: the fit (``python -m softsnake.tools.fit``).
+"""
+
+import importlib
+from typing import Any
+
+# Loaded on first use, so that ``python -m softsnake.tools.fit`` (and the other
+# command lines) do not import their own module twice.
+_WHERE = {
+    "FitResult": "fit",
+    "calibrated_scene": "fit",
+    "fit_model": "fit",
+    "Measurements": "measure",
+    "compare": "measure",
+    "measure_recording": "measure",
+    "measure_trajectory": "measure",
+    "shape_rms": "measure",
+    "Recording": "recording",
+    "RecordingError": "recording",
+    "read_recording": "recording",
+    "read_schedule": "recording",
+    "write_recording": "recording",
+    "write_schedule": "recording",
+    "identification_schedule": "synthetic",
+    "synthesize": "synthetic",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _WHERE:
+        return getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = [
+    "FitResult",
+    "Measurements",
+    "Recording",
+    "RecordingError",
+    "calibrated_scene",
+    "compare",
+    "fit_model",
+    "identification_schedule",
+    "measure_recording",
+    "measure_trajectory",
+    "read_recording",
+    "read_schedule",
+    "shape_rms",
+    "synthesize",
+    "write_recording",
+    "write_schedule",
+]
