@@ -452,19 +452,35 @@ fn coulomb_gait_is_certified_and_the_tanh_law_converges_to_it() {
 
 #[test]
 fn default_solver_and_step_are_within_a_millimetre_after_30_s() {
-    // the README's claim for the rollout defaults (implicit, dt = 1 ms)
-    let m = Model::new(SnakeModel::paper_simulation()).unwrap();
-    for drive in [
-        Drive::Curvature(Serpentine::paper()),
-        Drive::SquareWave(SquareWaveValves::new(1.0 / 3.0, 3.75)),
-        Drive::SquareWave(SquareWaveValves::new(1.5, 5.0)),
+    // the README's claim for the rollout defaults (implicit, dt = 1 ms), in the four
+    // scenarios of the work-precision benchmark (benchmarks/work_precision.py) and the
+    // valve gait at the paper's gait frequency
+    let sim = Model::new(SnakeModel::paper_simulation()).unwrap();
+    let robot = Model::new(SnakeModel::paper_robot()).unwrap();
+    let mut circling = Serpentine::paper();
+    circling.bias = vec![2.0; 4];
+    for (name, m, drive) in [
+        ("straight", &sim, Drive::Curvature(Serpentine::paper())),
+        ("circling", &sim, Drive::Curvature(circling)),
+        ("complete", &robot, Drive::Curvature(Serpentine::paper())),
+        (
+            "valves 1.5 Hz",
+            &sim,
+            Drive::SquareWave(SquareWaveValves::new(1.5, 5.0)),
+        ),
+        (
+            "valves 1/3 Hz",
+            &sim,
+            Drive::SquareWave(SquareWaveValves::new(1.0 / 3.0, 3.75)),
+        ),
     ] {
-        let reference = run(&m, drive.clone(), 30.0, 1e-2, TIGHT, 30.0);
-        let tr = run(&m, drive.clone(), 30.0, 1e-3, Solver::Implicit, 30.0);
+        let reference = run(m, drive.clone(), 30.0, 1e-2, TIGHT, 30.0);
+        let tr = run(m, drive.clone(), 30.0, 1e-3, Solver::Implicit, 30.0);
         let (a, b) = (tr.com[1], reference.com[1]);
         let e = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
-        println!("{drive:?}: CoM error after 30 s {:.4} mm", e * 1e3);
-        assert!(e < 1e-3, "{e}");
+        let dist = (b[0] * b[0] + b[1] * b[1]).sqrt();
+        println!("{name}: CoM error after 30 s {:.4} mm of {:.1} mm", e * 1e3, dist * 1e3);
+        assert!(e < 1e-3, "{name}: {e}");
     }
 }
 

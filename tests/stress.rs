@@ -1,13 +1,30 @@
-//! Numerical stress: random models and gaits over the valid parameter space,
-//! at a size that fits CI (`PROPTEST_CASES` raises it for a soak).
+//! Numerical stress: random models and gaits over the whole valid parameter space,
+//! at a size that fits CI (`PROPTEST_CASES` raises it for a soak:
+//! `python benchmarks/soak.py`).
 //!
-//! Asserted for every case: no panic, no NaN/Inf (a failure is an error, never
-//! a silent NaN), and friction only dissipates: the kinetic energy never exceeds
-//! what the shape motion alone can carry (the kinetic energy of the prescribed
-//! shape velocities, bounded from the gait) by more than round-off.
+//! The space: N 2-64 links, l1 0-20 mm (simplified and complete model), l2 5-80 mm,
+//! friction factors 0-2, the tanh law with eps down to 1e-6 m/s and exact Coulomb,
+//! link inertia 1e-9 to 1e-2 kg m^2, curvatures up to the physical limit of a segment
+//! (`2 pi / l2`, a segment curled into a full circle), steps up to 50 ms, runs up to
+//! 120 s. Asserted for every case: no panic, no NaN/Inf (a failure is a typed error,
+//! never a silent NaN), friction only dissipates (the kinetic energy stays below what
+//! the shape motion alone can carry) and the implicit solver's Coulomb stick is exact
+//! (a snake that stops has exactly zero velocity and does not creep). Exact-Coulomb
+//! steps whose solve carries no KKT certificate are counted; under a prescribed
+//! curvature gait at most 1 % of the steps may lack one (asserted), and the known
+//! cases of many uncertified steps are collected in the ignored test at the end.
+//!
+//! Each property prints `stress NAME: C cases, S steps, 0 failures, U uncertified
+//! Coulomb steps`.
+
+use std::cell::Cell;
 
 use proptest::prelude::*;
-use softsnake::{rollout, Drive, FrictionLaw, Model, RolloutOptions, Serpentine, SnakeModel, Solver, SquareWaveValves};
+use proptest::test_runner::TestRunner;
+use softsnake::{
+    rollout, Drive, FrictionLaw, Model, RolloutOptions, Serpentine, Simulator, SnakeError, SnakeModel, Solver,
+    SquareWaveValves, Trajectory,
+};
 
 fn model_strategy() -> impl Strategy<Value = SnakeModel> {
     (
@@ -15,7 +32,7 @@ fn model_strategy() -> impl Strategy<Value = SnakeModel> {
         prop_oneof![Just(0.0), 1e-3..0.02f64],
         0.005..0.08f64,
         1e-3..1.0f64,
-        prop_oneof![1e-9..1e-6f64, 1e-6..1e-3f64],
+        prop_oneof![1e-9..1e-6f64, 1e-6..1e-4f64, 1e-4..1e-2f64],
         0.0..2.0f64,
         0.0..2.0f64,
         prop_oneof![1e-6..1e-5f64, 1e-5..1e-2f64],
@@ -39,74 +56,325 @@ fn model_strategy() -> impl Strategy<Value = SnakeModel> {
         })
 }
 
-fn config() -> ProptestConfig {
-    let cases = std::env::var("PROPTEST_CASES")
+/// Cases per property: `PROPTEST_CASES` (default 24) divided by `div` (at least 2).
+fn cases(div: u32) -> u32 {
+    let base: u32 = std::env::var("PROPTEST_CASES")
         .ok()
         .and_then(|v| v.parse().ok())
         .unwrap_or(24);
-    ProptestConfig {
+    (base / div).max(2)
+}
+
+/// Runs `test` on `cases` random values; `test` returns the solver steps it ran and
+/// how many of them were implicit Coulomb steps whose solve could not be certified.
+/// Prints the counts; a failure panics with the shrunk case.
+fn check<S>(name: &str, cases: u32, strategy: S, test: impl Fn(S::Value) -> Result<(u64, u64), TestCaseError>)
+where
+    S: Strategy,
+    S::Value: std::fmt::Debug,
+{
+    let mut runner = TestRunner::new(ProptestConfig {
         cases,
+        failure_persistence: None,
         ..ProptestConfig::default()
+    });
+    let (runs, steps, uncertified) = (Cell::new(0u64), Cell::new(0u64), Cell::new(0u64));
+    let result = runner.run(&strategy, |v| {
+        let (s, u) = test(v)?;
+        runs.set(runs.get() + 1);
+        steps.set(steps.get() + s);
+        uncertified.set(uncertified.get() + u);
+        Ok(())
+    });
+    match result {
+        Ok(()) => println!(
+            "stress {name}: {} cases, {} steps, 0 failures, {} uncertified Coulomb steps",
+            runs.get(),
+            steps.get(),
+            uncertified.get()
+        ),
+        Err(e) => panic!("stress {name}: 1 failure after {} passing cases: {e}", runs.get()),
     }
 }
 
-proptest! {
-    #![proptest_config(config())]
+/// A Serpentine gait with every curvature within the physical limit `2 pi / l2`:
+/// amplitude `a` of the limit, then a bias of `b` times what is left.
+fn gait(spec: &SnakeModel, a: f64, omega: f64, b: f64) -> (Serpentine, f64) {
+    let lim = spec.kappa_limit();
+    let amp = a * lim;
+    let mut g = Serpentine::new(amp, omega);
+    g.bias = vec![b * (1.0 - 1e-12) * (lim - amp); spec.n_links - 1];
+    (g, amp)
+}
 
-    /// The implicit solver stays finite and dissipative at any step up to 50 ms,
-    /// for curvatures up to the physical limit of a segment.
-    #[test]
-    fn implicit_solver_is_finite_and_dissipative(
-        spec in model_strategy(),
-        amp_frac in 0.0..1.0f64,
-        omega in 0.1..12.0f64,
-        bias_frac in -0.3..0.3f64,
-        dt in prop_oneof![1e-4..1e-3f64, 1e-3..5e-2f64],
-    ) {
-        let model = Model::new(spec.clone()).unwrap();
-        let lim = spec.kappa_limit();
-        let mut gait = Serpentine::new(amp_frac * 0.7 * lim, omega);
-        gait.bias = vec![bias_frac * 0.3 * lim; spec.n_links - 1];
-        let duration = (200.0 * dt).clamp(0.05, 2.0);
-        let opts = RolloutOptions { duration, dt, solver: Solver::Implicit, record_dt: duration / 10.0 };
-        let traj = rollout(&model, Drive::Curvature(gait), &opts);
-        let traj = match traj {
-            Ok(t) => t,
-            Err(e) => return Err(TestCaseError::fail(format!("{e}"))),
-        };
-        prop_assert!(traj.com.iter().all(|c| c[0].is_finite() && c[1].is_finite()));
-        prop_assert!(traj.heading.iter().all(|h| h.is_finite()));
-        if traj.contact_uncertified > 0 {
-            eprintln!("uncertified Coulomb steps: {} of {}", traj.contact_uncertified, traj.steps);
-        }
-        prop_assert!(traj.contact_uncertified * 100 <= traj.steps, "{} of {} Coulomb steps uncertified", traj.contact_uncertified, traj.steps);
-        // Bounded energy: friction only removes energy, so the body's motion is
-        // driven by the shape motion alone. Its scale: link angular rates up to
-        // sum_j l2 |kappa_dot_j| <= (N-1) l2 A omega, link speeds up to a body
-        // length times that; a blow-up exceeds this bound (with a margin of 10
-        // for the rotation the shape changes induce) by orders of magnitude.
-        let n = spec.n_links as f64;
-        let rate = 2.0 * (n - 1.0) * spec.l2 * amp_frac * 0.7 * lim * omega;
-        let v_max = spec.body_length() * rate;
-        let ke_bound = 10.0 * 0.5 * n * (spec.mass * v_max * v_max + spec.inertia * rate * rate);
-        let ke_max = traj.kinetic_energy.iter().fold(0.0f64, |a, &b| a.max(b));
-        prop_assert!(ke_max <= 1.0001 * ke_bound + 1e-300, "KE {} above the bound {}", ke_max, ke_bound);
-    }
+fn finite(tr: &Trajectory) -> Result<(), TestCaseError> {
+    prop_assert!(tr.com.iter().all(|c| c[0].is_finite() && c[1].is_finite()));
+    prop_assert!(tr.com_vel.iter().all(|c| c[0].is_finite() && c[1].is_finite()));
+    prop_assert!(tr.heading.iter().chain(&tr.heading_rate).all(|h| h.is_finite()));
+    prop_assert!(tr.links.iter().all(|c| c[0].is_finite() && c[1].is_finite()));
+    Ok(())
+}
 
-    /// The valve-driven snake (actuator dynamics) is finite for any pressure
-    /// and frequency, with both friction laws.
-    #[test]
-    fn valve_gait_is_finite(
-        spec in model_strategy(),
-        f in 0.05..5.0f64,
-        p in 0.0..10.0f64,
-        dt in 1e-3..5e-2f64,
-    ) {
+/// Bounded energy: friction only removes energy, so the body's motion is driven by the
+/// shape motion alone. Its scale: link angular rates up to sum_j l2 |kappa_dot_j| <=
+/// (N-1) l2 A omega, link speeds up to a body length times that; a blow-up exceeds this
+/// bound (with a margin of 10 for the rotation the shape changes induce) by orders of
+/// magnitude.
+fn energy_bounded(spec: &SnakeModel, amp: f64, omega: f64, tr: &Trajectory) -> Result<(), TestCaseError> {
+    let n = spec.n_links as f64;
+    let rate = 2.0 * (n - 1.0) * spec.l2 * amp * omega;
+    let v_max = spec.body_length() * rate;
+    let ke_bound = 10.0 * 0.5 * n * (spec.mass * v_max * v_max + spec.inertia * rate * rate);
+    let ke_max = tr.kinetic_energy.iter().fold(0.0f64, |a, &b| a.max(b));
+    prop_assert!(
+        ke_max <= 1.0001 * ke_bound + 1e-300,
+        "KE {} above the bound {}",
+        ke_max,
+        ke_bound
+    );
+    Ok(())
+}
+
+fn certified(tr: &Trajectory) -> Result<(), TestCaseError> {
+    prop_assert!(
+        tr.contact_uncertified * 100 <= tr.steps,
+        "{} of {} Coulomb steps uncertified",
+        tr.contact_uncertified,
+        tr.steps
+    );
+    Ok(())
+}
+
+fn run(model: &Model, drive: Drive, duration: f64, dt: f64, solver: Solver) -> Result<Trajectory, TestCaseError> {
+    let opts = RolloutOptions {
+        duration,
+        dt,
+        solver,
+        record_dt: duration / 10.0,
+    };
+    rollout(model, drive, &opts).map_err(|e| TestCaseError::fail(format!("{e}")))
+}
+
+/// One implicit rollout of a random curvature gait: finite, certified, dissipative.
+fn implicit_gait_case(
+    spec: &SnakeModel,
+    a: f64,
+    omega: f64,
+    b: f64,
+    dt: f64,
+    duration: f64,
+) -> Result<(u64, u64), TestCaseError> {
+    let model = Model::new(spec.clone()).unwrap();
+    let (g, amp) = gait(spec, a, omega, b);
+    let tr = run(&model, Drive::Curvature(g), duration, dt, Solver::Implicit)?;
+    finite(&tr)?;
+    certified(&tr)?;
+    energy_bounded(spec, amp, omega, &tr)?;
+    Ok((tr.steps, tr.contact_uncertified))
+}
+
+/// The implicit solver stays finite and dissipative at any step up to 50 ms, for
+/// curvatures up to the physical limit of a segment.
+#[test]
+fn implicit_solver_is_finite_and_dissipative() {
+    let strategy = (
+        model_strategy(),
+        0.0..1.0f64,
+        0.1..12.0f64,
+        -1.0..1.0f64,
+        prop_oneof![1e-4..1e-3f64, 1e-3..5e-2f64],
+    );
+    check(
+        "implicit_curvature_gait",
+        cases(1),
+        strategy,
+        |(spec, a, omega, b, dt)| implicit_gait_case(&spec, a, omega, b, dt, (200.0 * dt).clamp(0.05, 2.0)),
+    );
+}
+
+/// Long runs (30-120 s) at steps of 5-50 ms: nothing accumulates into a blow-up.
+#[test]
+fn implicit_solver_long_runs_stay_finite_and_dissipative() {
+    let strategy = (
+        model_strategy(),
+        0.0..1.0f64,
+        0.1..6.0f64,
+        -1.0..1.0f64,
+        5e-3..5e-2f64,
+        30.0..120.0f64,
+    );
+    check(
+        "implicit_long_runs",
+        cases(8),
+        strategy,
+        |(spec, a, omega, b, dt, duration)| implicit_gait_case(&spec, a, omega, b, dt, duration),
+    );
+}
+
+/// The valve-driven snake (actuator dynamics) is finite for any pressure and
+/// frequency, with both friction laws, and its curvatures stay within the actuator's.
+#[test]
+fn valve_gait_is_finite() {
+    let strategy = (model_strategy(), 0.05..5.0f64, 0.0..10.0f64, 1e-3..5e-2f64);
+    check("implicit_valve_gait", cases(1), strategy, |(spec, f, p, dt)| {
         let model = Model::new(spec).unwrap();
-        let opts = RolloutOptions { duration: 2.0, dt, solver: Solver::Implicit, record_dt: 0.5 };
-        let traj = rollout(&model, Drive::SquareWave(SquareWaveValves::new(f, p)), &opts)
-            .map_err(|e| TestCaseError::fail(format!("{e}")))?;
-        prop_assert!(traj.com.iter().all(|c| c[0].is_finite() && c[1].is_finite()));
-        prop_assert!(traj.kappa.iter().all(|k| k.abs() <= model.spec().actuator.kappa_max * 1.0001));
-    }
+        let tr = run(
+            &model,
+            Drive::SquareWave(SquareWaveValves::new(f, p)),
+            2.0,
+            dt,
+            Solver::Implicit,
+        )?;
+        finite(&tr)?;
+        let k_max = model.spec().actuator.kappa_max;
+        prop_assert!(tr.kappa.iter().all(|k| k.abs() <= k_max * 1.0001));
+        Ok((tr.steps, tr.contact_uncertified))
+    });
+}
+
+/// The explicit solvers with the tanh law at any step: they are only conditionally
+/// stable, but a run either stays finite or fails with a typed `NonFinite` error (never
+/// a panic, never NaN in a result); within their stability limit (a step below a fifth
+/// of the friction's relaxation time `eps / (mu g)`) the energy is bounded.
+#[test]
+fn explicit_solvers_stay_finite_or_fail_cleanly() {
+    let strategy = (
+        model_strategy(),
+        0.0..1.0f64,
+        0.1..12.0f64,
+        -1.0..1.0f64,
+        prop_oneof![
+            Just(Solver::Euler),
+            Just(Solver::Rk4),
+            Just(Solver::Dopri5 { rtol: 1e-6, atol: 1e-9 })
+        ],
+        -6.0..-2.0f64,
+    );
+    check(
+        "explicit_solvers",
+        cases(1),
+        strategy,
+        |(mut spec, a, omega, b, solver, log_dt)| {
+            spec.friction = FrictionLaw::Tanh;
+            spec.friction_eps = spec.friction_eps.max(1e-4);
+            let model = Model::new(spec.clone()).unwrap();
+            let (g, amp) = gait(&spec, a, omega, b);
+            let dt = 10f64.powf(log_dt);
+            let duration = (2000.0 * dt).min(0.2);
+            let opts = RolloutOptions {
+                duration,
+                dt,
+                solver,
+                record_dt: duration / 10.0,
+            };
+            match rollout(&model, Drive::Curvature(g), &opts) {
+                Ok(tr) => {
+                    finite(&tr)?;
+                    let relax = spec.friction_eps / (spec.mu_t.max(spec.mu_n).max(1e-3) * spec.gravity);
+                    if matches!(solver, Solver::Dopri5 { .. }) || dt < 0.2 * relax {
+                        energy_bounded(&spec, amp, omega, &tr)?;
+                    }
+                    Ok((tr.steps, tr.contact_uncertified))
+                }
+                Err(SnakeError::NonFinite { .. }) => Ok((0, 0)),
+                Err(e) => Err(TestCaseError::fail(format!("{} dt {dt}: {e}", solver.name()))),
+            }
+        },
+    );
+}
+
+/// Exact stick: a snake of constant shape (random constant curvatures) launched with a
+/// random body velocity under exact Coulomb friction stops within the energy bound's
+/// stopping time, then has exactly zero velocity and does not move again.
+///
+/// Stopping time: with `E = 1/2 (N m |p'|^2 + I psi'^2)` and the friction power at least
+/// `m g mu_min sum_i |v_i| >= g mu_min sqrt(2 m c E)`, `c = m sum|rho|^2 / I`,
+/// `d sqrt(E) / dt <= -g mu_min sqrt(m c / 2)`.
+#[test]
+fn implicit_coulomb_stick_is_exact() {
+    let strategy = (
+        model_strategy(),
+        0.05..2.0f64,
+        0.05..2.0f64,
+        -0.5..0.5f64,
+        (-0.1..0.1f64, -0.1..0.1f64, -3.0..3.0f64),
+        prop_oneof![1e-4..1e-3f64, 1e-3..2e-2f64],
+    );
+    check(
+        "implicit_coulomb_stick",
+        cases(1),
+        strategy,
+        |(mut spec, mu_t, mu_n, b, (vx, vy, w), dt)| {
+            spec.friction = FrictionLaw::Coulomb;
+            spec.mu_t = mu_t;
+            spec.mu_n = mu_n;
+            let model = Model::new(spec.clone()).unwrap();
+            let (g, _) = gait(&spec, 0.0, 1.0, b);
+            let mut sim = Simulator::new(model, Drive::Curvature(g), Solver::Implicit).unwrap();
+            sim.set_velocity([vx, vy], w).unwrap();
+            let (e0, c) = {
+                let o = sim.observe();
+                let rho2: f64 = o.shape.rho.iter().map(|r| r[0] * r[0] + r[1] * r[1]).sum();
+                let n = spec.n_links as f64;
+                let c = spec.mass * rho2 / (n * spec.inertia + spec.mass * rho2);
+                (o.kinetic_energy(), c)
+            };
+            let rate = spec.gravity * mu_t.min(mu_n) * (spec.mass * c / 2.0).sqrt();
+            let t_stop = e0.sqrt() / rate;
+            let n_steps = ((2.0 * t_stop / dt).ceil() as u64 + 20).min(200_000);
+            let mut frozen: Option<Vec<f64>> = None;
+            for k in 1..=n_steps {
+                sim.advance(k as f64 * dt, dt)
+                    .map_err(|e| TestCaseError::fail(format!("{e}")))?;
+                let y = sim.state();
+                if let Some(f) = &frozen {
+                    prop_assert_eq!(&y[..6], &f[..], "stuck at step {}, then moved", k);
+                } else if y[3] == 0.0 && y[4] == 0.0 && y[5] == 0.0 {
+                    frozen = Some(y[..6].to_vec());
+                }
+            }
+            prop_assert!(
+                frozen.is_some(),
+                "not stopped after {} s (bound {} s)",
+                n_steps as f64 * dt,
+                t_stop
+            );
+            Ok((n_steps, sim.uncertified_contact_steps()))
+        },
+    );
+}
+
+/// Known: the exact Coulomb solve (src/contact.rs) leaves most steps of this small,
+/// stiff valve-driven snake uncertified (1328 of 2000 when found by
+/// `valve_gait_is_finite`), and some steps of a curved snake spinning to a stop (found
+/// by `implicit_coulomb_stick_is_exact`; its stick is still exact). The motion stays
+/// finite. Run with `cargo test --test stress -- --ignored`.
+#[test]
+#[ignore = "known: uncertified exact-Coulomb steps (src/contact.rs)"]
+fn coulomb_steps_of_small_stiff_snakes_are_certified() {
+    let spec = SnakeModel {
+        n_links: 3,
+        l1: 0.0,
+        l2: 0.005,
+        mass: 0.7089457198254733,
+        inertia: 1e-9,
+        mu_t: 0.3898784587457221,
+        mu_n: 0.2577772381613626,
+        friction: FrictionLaw::Coulomb,
+        ..SnakeModel::paper_simulation()
+    };
+    let model = Model::new(spec).unwrap();
+    let tr = run(
+        &model,
+        Drive::SquareWave(SquareWaveValves::new(0.05, 3.7648713012698214)),
+        2.0,
+        1e-3,
+        Solver::Implicit,
+    )
+    .unwrap();
+    assert_eq!(
+        tr.contact_uncertified, 0,
+        "{} of {} steps uncertified",
+        tr.contact_uncertified, tr.steps
+    );
 }
