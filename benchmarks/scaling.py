@@ -4,7 +4,7 @@ size and thread count (parallel efficiency).
     python benchmarks/scaling.py [--out benchmarks] [--seconds 1.0]
 
 1. Cost per step (wall time / solver steps of one rollout on one thread, the best of
-   three) for N = 5 to 64 links (paper_simulation with n_links = N, the Eq. 21 gait with
+   five) for N = 5 to 64 links (paper_simulation with n_links = N, the Eq. 21 gait with
    one wave per body), implicit (tanh and exact Coulomb, dt 1 ms) and rk4 (dt 0.1 ms).
    A least-squares fit ``cost = a + b N`` and the exponent of a log-log fit (1: linear).
 2. ``rollout_many``: 64 rollouts of 10 s (the valve gait, implicit, 1 ms) on 1 and 2
@@ -37,7 +37,7 @@ SOLVERS = [("implicit", "tanh", 1e-3), ("implicit", "coulomb", 1e-3), ("rk4", "t
 def cost_per_step(n: int, solver: str, law: str, dt: float, duration: float) -> float:
     model = ss.SnakeModel.paper_simulation().replace(n_links=n, friction=law)
     best = np.inf
-    for _ in range(3):
+    for _ in range(5):
         t0 = time.perf_counter()
         tr = ss.rollout(model, ss.Serpentine(), duration=duration, dt=dt, solver=solver, record_dt=duration)
         best = min(best, (time.perf_counter() - t0) / tr.steps)
@@ -67,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", type=Path, default=Path(__file__).resolve().parent)
     p.add_argument("--seconds", type=float, default=1.0, help="measuring time per BatchEnv cell")
-    p.add_argument("--duration", type=float, default=5.0, help="simulated seconds per N-scaling rollout")
+    p.add_argument("--duration", type=float, default=2.0, help="simulated seconds per N-scaling rollout")
     args = p.parse_args(argv)
     t_start = time.perf_counter()
     load = os.getloadavg()[0]

@@ -10,12 +10,15 @@
    motion with the default solver and step and with the implicit solver at 50 ms, with
    both friction laws: finite, and the kinetic energy never above the first 30 s's
    maximum by more than 1 % (the gait is periodic; friction only dissipates).
-3. The largest stable step per solver (euler, rk4, implicit) and scenario: bisection on
-   log dt in [10 us, 100 ms]. Stable means over 30 s: finite (no ``SimulationError``),
-   energy-bounded (the largest kinetic energy within 50 % of a converged run's) and not
-   chattering (in the first 3 s, recorded every step, the CoM velocity and the heading
-   rate do not flip the sign of their increments on more than 40 % of the steps: a
-   smooth motion flips only at its extrema, a friction chatter on almost every step).
+3. The largest stable step per solver (euler, rk4, implicit) and scenario: a scan up a
+   log grid of dt in [50 us, 100 ms] to the first unstable step, then bisection. Stable
+   means over 30 s: finite (no ``SimulationError``), energy-bounded (the largest kinetic
+   energy, sampled every 0.1 s over 30 s and every step over the first 3 s, within 50 %
+   of the converged motion's sampled alike) and not chattering: in the first 3 s,
+   recorded every step, the CoM velocity and the heading rate flip the sign of their
+   increments on at most 25 % more of the steps than the converged motion sampled at
+   the same interval (a smooth motion flips only at its extrema, a friction chatter on
+   almost every step).
 """
 
 from __future__ import annotations
@@ -38,9 +41,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from work_precision import LAWS, scenarios  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
-DT_LO, DT_HI = 1e-5, 0.1
+DT_LO, DT_HI = 5e-5, 0.1
 CHATTER_WINDOW = 3.0
-CHATTER_FRACTION = 0.4
+CHATTER_FRACTION = 0.25
 ENERGY_FACTOR = 1.5
 
 
@@ -88,20 +91,33 @@ def stable(model, gait, dt: float, solver: str, ke_ref: float, duration: float =
         window = ss.rollout(model, gait, duration=CHATTER_WINDOW, dt=dt, solver=solver, record_dt=dt)
     except ss.SimulationError as e:
         return False, f"non-finite ({str(e)[:40]})"
-    c = chatter_fraction(window)
-    if c > CHATTER_FRACTION:
-        return False, f"chatters ({100 * c:.0f} % of steps)"
+    # the converged motion sampled at the same interval: its energy, and its flips at its own extrema
+    smooth = ss.rollout(model, gait, duration=CHATTER_WINDOW, dt=min(dt, 1e-4), solver="implicit", record_dt=dt)
+    ke_w, ke_s = float(np.max(window.kinetic_energy)), float(np.max(smooth.kinetic_energy))
+    if not ke_w <= ENERGY_FACTOR * ke_s:
+        return False, f"energy {ke_w / ke_s:.2g} x the converged (every step)"
+    c, c_smooth = chatter_fraction(window), chatter_fraction(smooth)
+    if c - c_smooth > CHATTER_FRACTION:
+        return False, f"chatters ({100 * c:.0f} % of steps flip, converged {100 * c_smooth:.0f} %)"
     return True, ""
 
 
 def largest_stable_step(model, gait, solver: str, ke_ref: float, iters: int) -> tuple[float, float, str]:
-    """(largest stable dt found, smallest unstable dt, why that one fails)."""
-    ok, why = stable(model, gait, DT_HI, solver, ke_ref)
-    if ok:
+    """(largest stable dt found, smallest unstable dt, why that one fails): a scan up a
+    log grid to the first unstable step, then bisection between it and the last stable one,
+    so every step below the one reported was found stable."""
+    grid = np.geomspace(DT_LO, DT_HI, 13)
+    lo = 0.0
+    for dt in grid:
+        ok, why = stable(model, gait, float(dt), solver, ke_ref)
+        if not ok:
+            hi, why_hi = float(dt), why
+            break
+        lo = float(dt)
+    else:
         return DT_HI, math.inf, ""
-    lo, hi, why_hi = DT_LO, DT_HI, why
-    if not stable(model, gait, lo, solver, ke_ref)[0]:
-        return 0.0, lo, "unstable at the smallest step searched"
+    if lo == 0.0:
+        return 0.0, hi, why_hi
     for _ in range(iters):
         mid = math.sqrt(lo * hi)
         ok, why = stable(model, gait, mid, solver, ke_ref)
@@ -168,7 +184,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--cases", type=int, default=400, help="PROPTEST_CASES for tests/stress.rs")
     p.add_argument("--long-seconds", type=float, default=600.0)
-    p.add_argument("--iters", type=int, default=7, help="bisection steps (ratio hi/lo = 10^(4/2^iters))")
+    p.add_argument("--iters", type=int, default=4, help="bisection steps after the scan (grid ratio 1.88)")
     p.add_argument("--threads", type=int, default=min(2, os.cpu_count() or 1))
     p.add_argument("--skip-proptest", action="store_true")
     p.add_argument("--skip-long", action="store_true")
@@ -209,7 +225,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.skip_steps:
         t0 = time.perf_counter()
         rows = step_search(args.iters, args.threads)
-        lines += [f"## Largest stable step over 30 s (bisection in [{DT_LO * 1e3:g} ms, {DT_HI * 1e3:g} ms], "
+        lines += [f"## Largest stable step over 30 s (scan and bisection in [{DT_LO * 1e3:g} ms, {DT_HI * 1e3:g} ms], "
                   f"{time.perf_counter() - t0:.0f} s)", "",
                   "| scenario | law | solver | largest stable | smallest unstable | why it fails |",
                   "| --- | --- | --- | ---: | ---: | --- |"]

@@ -405,7 +405,7 @@ def plot(out: dict, path: Path, metric: str, unit_scale: float, unit: str) -> No
     colors = {"tanh 1e-3": "C0", "tanh 1e-4": "C1", "coulomb": "C3"}
     for ax, s in zip(axes.flat, scen):
         series: dict = {}
-        for row in out["sweeps"]:
+        for row in sweep_rows(out):
             run = row["run"]
             e = row["errors"].get(metric)
             if run["scenario"] != s or row["failed"] or e is None:
