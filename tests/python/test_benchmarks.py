@@ -47,12 +47,13 @@ def test_chatter_measure_separates_explicit_chatter_from_smooth_motion():
     implicit = ss.rollout(model, gait, duration=1.0, dt=1e-3, solver="implicit", record_dt=1e-3)
     assert soak.chatter_fraction(smooth) < 0.05
     assert soak.chatter_fraction(implicit) < 0.05
-    assert soak.chatter_fraction(chatter) > soak.CHATTER_FRACTION
+    assert soak.chatter_fraction(chatter) > 0.05 + soak.CHATTER_FRACTION
 
 
-@pytest.mark.parametrize("solver", ["euler", "implicit"])
-def test_stability_criterion(solver):
+@pytest.mark.parametrize(("solver", "dt"), [("euler", 1e-3), ("implicit", 1e-3), ("implicit", 2.5e-2)])
+def test_stability_criterion(solver, dt):
+    # the valve gait at a coarse step flips often at its own extrema: that is not chatter
     model, gait = work_precision.scenarios()["valves"]
     ke_ref = soak.max_ke(model, gait, 1e-4, "implicit", duration=3.0)
-    ok, why = soak.stable(model, gait, 1e-3, solver, ke_ref, duration=3.0)
+    ok, why = soak.stable(model, gait, dt, solver, ke_ref, duration=3.0)
     assert ok == (solver == "implicit"), why
