@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 import softsnake as ss
+from softsnake import fig17
 
 
 def _speed(traj, t0: float) -> float:
@@ -149,12 +150,8 @@ def main(argv: list[str] | None = None) -> int:
     nf, npr = (56, 31) if args.full_sweep else (15, 7)
     freqs = np.linspace(0.16, 1.5, nf)
     pressures = np.linspace(3.125, 5.0, npr)
-    grid = [ss.SquareWaveValves(frequency=f, pressure=pr) for pr in pressures for f in freqs]
-    sweep_dt = 1e-2
-    t0 = time.perf_counter()
-    trajs = ss.rollout_many(model, grid, duration=30.0, dt=sweep_dt, solver="implicit", record_dt=0.5)
-    wall = time.perf_counter() - t0
-    speeds = np.array([_speed(tr, 10.0) * 1e3 for tr in trajs]).reshape(npr, nf)
+    sweep_dt = 5e-3
+    speeds, wall = fig17.sweep(dt=sweep_dt, freqs=freqs, pressures=pressures, model=model)
     fig, ax = plt.subplots(figsize=(7, 4.5))
     levels = np.arange(0.0, speeds.max() + 2.0, 2.0)
     cs = ax.contourf(freqs, pressures, speeds, levels=levels, cmap="jet")

@@ -1,0 +1,70 @@
+"""The paper's Fig. 17 sweep at the step the README names for it (implicit, 5 ms)
+against the converged reference (implicit, 1 ms) at every one of its 1736 grid
+points, and the paper's two observations on it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import softsnake.fig17 as f17
+
+REFERENCE = Path(__file__).resolve().parents[2] / "benchmarks" / "fig17_reference.json"
+SWEEP_DT = 5e-3
+
+
+@pytest.fixture(scope="module")
+def reference() -> dict:
+    return json.loads(REFERENCE.read_text())
+
+
+@pytest.fixture(scope="module")
+def fast_sweep() -> np.ndarray:
+    speeds, _ = f17.sweep(dt=SWEEP_DT)
+    return speeds
+
+
+def test_reference_is_the_current_model(reference):
+    # the stored reference still is what the code computes (three grid points)
+    ref = np.array(reference["speeds_mm_s"])
+    assert ref.shape == (31, 56)
+    np.testing.assert_allclose(reference["freqs_hz"], f17.FREQS)
+    np.testing.assert_allclose(reference["pressures_psi"], f17.PRESSURES)
+    for i, j in [(0, 20), (15, 0), (30, 55)]:
+        s, _ = f17.sweep(dt=reference["dt"], freqs=[f17.FREQS[j]], pressures=[f17.PRESSURES[i]])
+        assert s[0, 0] == pytest.approx(ref[i, j], rel=1e-9), (i, j)
+
+
+def test_every_grid_point_is_within_one_percent(reference, fast_sweep):
+    ref = np.array(reference["speeds_mm_s"])
+    err = np.abs(fast_sweep / ref - 1.0)
+    worst = np.unravel_index(np.argmax(err), err.shape)
+    where = f"{f17.FREQS[worst[1]]:.2f} Hz, {f17.PRESSURES[worst[0]]:.2f} psi"
+    assert err.max() < 0.01, f"{100 * err.max():.2f} % at {where}"
+
+
+def test_the_papers_two_observations(fast_sweep):
+    peak = fast_sweep.max(axis=1)
+    # speed rises with pressure ...
+    assert np.all(np.diff(peak) > 0)
+    # ... then saturates: the gain over the upper third of the pressures is a
+    # fraction of the gain over the lower third
+    gain_low, gain_high = peak[10] - peak[0], peak[30] - peak[20]
+    assert 0 < gain_high < 0.5 * gain_low, (gain_low, gain_high)
+    # at every pressure the fastest frequency is inside the range, not at an end
+    best = np.argmax(fast_sweep, axis=1)
+    assert np.all((best > 0) & (best < len(f17.FREQS) - 1))
+    assert np.all(fast_sweep[np.arange(31), best] > 1.2 * fast_sweep[:, 0])
+    assert np.all(fast_sweep[np.arange(31), best] > 1.2 * fast_sweep[:, -1])
+
+
+def test_speed_is_the_fitted_com_velocity():
+    t = np.linspace(0.0, 30.0, 601)
+    wiggle = 0.003 * np.sin(2 * np.pi * 0.7 * t)
+    com = np.stack([0.02 * t + 0.1 * wiggle, -0.01 * t + wiggle], axis=1)
+    assert f17.com_speed(t, com) == pytest.approx(np.hypot(0.02, 0.01), rel=2e-3)
+    with pytest.raises(ValueError, match="two records"):
+        f17.com_speed(t[:3], com[:3])
