@@ -166,18 +166,15 @@ class SoftSnakeVecEnv(VecEnv):
         terminated = buf.terminated.astype(bool)
         truncated = buf.truncated.astype(bool)
         dones = terminated | truncated
-        terms = buf.terms.tolist()
-        failure = buf.failure.tolist()
-        infos: list[dict[str, Any]] = []
-        for i in range(self.num_envs):
-            info: dict[str, Any] = {
-                "reward_terms": dict(zip(REWARD_TERMS, terms[i])),
-                "numerical_failure": bool(failure[i]),
-                "TimeLimit.truncated": bool(truncated[i] and not terminated[i]),
-            }
-            if dones[i]:
-                info["terminal_observation"] = buf.final_obs[i].copy()
-            infos.append(info)
+        # one list conversion per array, then one dict per environment (SB3's infos)
+        infos: list[dict[str, Any]] = [
+            {"reward_terms": dict(zip(REWARD_TERMS, t)), "numerical_failure": f, "TimeLimit.truncated": tl}
+            for t, f, tl in zip(
+                buf.terms.tolist(), buf.failure.astype(bool).tolist(), (truncated & ~terminated).tolist()
+            )
+        ]
+        for i in np.flatnonzero(dones):
+            infos[i]["terminal_observation"] = buf.final_obs[i].copy()
         if self._tracker is not None:
             for i in range(self.num_envs):
                 if dones[i]:
