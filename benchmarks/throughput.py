@@ -5,8 +5,11 @@ same control period, all in one run.
     python benchmarks/throughput.py [--seconds 2] [--out benchmarks/throughput.md]
 
 Random actions; one control period is 0.05 s of simulated time for both (Swimmer-v5
-with frame_skip = 5, its 0.01 s timestep times 5). Swimmer-v5 runs one environment
-in one process (its usual use, and what a vector of them costs per core).
+with frame_skip = 5, its 0.01 s timestep times 5; softsnake with its default physics,
+one 50 ms implicit step per control period). Swimmer-v5 runs one environment in one
+process (its usual use, and what a vector of them costs per core). The last rows
+step the Stable-Baselines3 VecEnv (`softsnake.sb3.SoftSnakeVecEnv`, the infos
+included): what PPO sees.
 """
 
 from __future__ import annotations
@@ -43,6 +46,21 @@ def softsnake_rate(num_envs: int, num_threads: int | None, seconds: float) -> fl
     return steps * num_envs / (time.perf_counter() - t0)
 
 
+def sb3_rate(num_envs: int, num_threads: int | None, seconds: float) -> float:
+    from softsnake.sb3 import SoftSnakeVecEnv
+
+    env = SoftSnakeVecEnv(num_envs=num_envs, seed=0, num_threads=num_threads)
+    env.reset()
+    rng = np.random.default_rng(0)
+    actions = rng.integers(0, 2, (64, num_envs, env.action_space.shape[0])).astype(np.uint8)
+    steps = 0
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        env.step(actions[steps % 64])
+        steps += 1
+    return steps * num_envs / (time.perf_counter() - t0)
+
+
 def swimmer_rate(seconds: float) -> float | None:
     try:
         import gymnasium as gym
@@ -75,18 +93,23 @@ def main() -> int:
         for threads in [1, 2]:
             if threads > cores:
                 continue
-            rows.append((n, threads, softsnake_rate(n, threads, args.seconds)))
+            rows.append(("softsnake (straight, N = 5)", n, threads, softsnake_rate(n, threads, args.seconds)))
+    for n in [32]:
+        for threads in [1, 2]:
+            if threads <= cores:
+                rows.append(("SoftSnakeVecEnv (SB3, straight)", n, threads, sb3_rate(n, threads, args.seconds)))
     lines = [
-        f"Machine: {platform.processor() or platform.machine()}, {cores} cores; random actions; control period 0.05 s.",
+        f"Machine: {platform.processor() or platform.machine()}, {cores} cores (load average"
+        f" {os.getloadavg()[0]:.1f} at the end); random actions; control period 0.05 s; softsnake physics_dt 0.05 s.",
         "",
         "| env | batch | threads | env-steps/s | per thread | x Swimmer-v5 per core |",
         "| --- | ---: | ---: | ---: | ---: | ---: |",
     ]
     if swim is not None:
         lines.append(f"| Swimmer-v5 (MuJoCo, frame_skip 5) | 1 | 1 | {swim:,.0f} | {swim:,.0f} | 1.0 |")
-    for n, threads, r in rows:
+    for name, n, threads, r in rows:
         ratio = f"{r / threads / swim:.1f}" if swim else "n/a"
-        lines.append(f"| softsnake (straight, N = 5) | {n} | {threads} | {r:,.0f} | {r / threads:,.0f} | {ratio} |")
+        lines.append(f"| {name} | {n} | {threads} | {r:,.0f} | {r / threads:,.0f} | {ratio} |")
     text = "\n".join(lines)
     print(text)
     if args.out:
