@@ -40,7 +40,7 @@ import re
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import yaml
@@ -221,7 +221,15 @@ class _LivePolicy:
         return np.asarray(a, np.uint8)
 
 
-def make_callbacks(out: Path, task: str, hp: dict[str, Any], venv: Any, raw: Any, state: dict[str, Any]):
+def make_callbacks(
+    out: Path,
+    task: str,
+    hp: dict[str, Any],
+    venv: Any,
+    raw: Any,
+    state: dict[str, Any],
+    on_validation: Callable[[dict[str, Any]], None] | None = None,
+):
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback  # noqa: PLC0415
     from stable_baselines3.common.vec_env import VecNormalize  # noqa: PLC0415
 
@@ -313,6 +321,8 @@ def make_callbacks(out: Path, task: str, hp: dict[str, Any], venv: Any, raw: Any
                 if vn is not None:
                     vn.save(str(out / "best_vecnormalize.pkl"))
             state["validation_time"] += time.perf_counter() - t0
+            if on_validation is not None:
+                on_validation(dict(row))
             if self.print_validation:
                 print(
                     f"[validation {self.num_timesteps}] drift {row['drift_deg_per_m']:.2f} deg/m, "
@@ -449,14 +459,27 @@ def train(
     resume: bool = False,
     progress_bar: bool = True,
     verbose: int = 0,
+    overrides: dict[str, Any] | None = None,
+    on_validation: Callable[[dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
-    """Trains (or resumes) and returns the contents of ``run.json``."""
+    """Trains (or resumes) and returns the contents of ``run.json``.
+
+    ``overrides`` replaces config keys (the PPO keywords and softsnake's own, as
+    in the YAML file; ``training.tune`` sets its search space this way) and
+    ``on_validation`` is called with every validation row (``timesteps``,
+    drift, lateral, speed, switches, return, ``score``; lower score is better)
+    as it is measured."""
     import torch  # noqa: PLC0415
     from stable_baselines3 import PPO  # noqa: PLC0415
     from stable_baselines3.common.vec_env import VecNormalize  # noqa: PLC0415
 
     t_all = time.perf_counter()
     env_id, hp = load_config(config)
+    if overrides:
+        unknown = sorted(k for k in overrides if k not in PPO_KEYS + OWN_KEYS)
+        if unknown:
+            raise ValueError(f"overrides: unknown config keys {unknown}; known: {sorted(PPO_KEYS + OWN_KEYS)}")
+        hp.update(overrides)
     task = TASK_OF_ID[env_id]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -512,7 +535,7 @@ def train(
         "best": prev.get("best_validation"),
         "validation_time": 0.0,
     }
-    callbacks = make_callbacks(out, task, hp, venv, raw, state)
+    callbacks = make_callbacks(out, task, hp, venv, raw, state, on_validation)
     remaining = max(0, total - model.num_timesteps)
     t0 = time.perf_counter()
     steps0 = model.num_timesteps
