@@ -11,7 +11,8 @@ python3 -m venv .venv
 # shellcheck disable=SC1091
 . .venv/bin/activate
 python -m pip install -q --upgrade pip
-python -m pip install -q -e ".[test]"
+# the ray extra too: tests/python/test_ray.py fails (it does not skip) without Ray
+python -m pip install -q -e ".[test,ray]"
 
 echo "== formatting and lints"
 cargo fmt --check

@@ -1,0 +1,229 @@
+"""Ray: the distributed sweep equals the same sweep in one process bit for bit, a
+2-trial Tune search of the PPO training writes its tables and a checkpoint that
+the evaluation loads, and RLlib's PPO trains on SoftSnake-v0. The tests start a
+local Ray instance of 2 CPUs themselves and shut it down. Ray is part of the test
+dependencies (``pip install -e .[test,ray]``): without it these tests fail."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import ray
+
+import softsnake as ss
+from softsnake import ray_util, rllib
+from softsnake import sweep as sw
+
+REPO = Path(__file__).resolve().parents[2]
+if str(REPO) not in sys.path:  # `pytest` alone does not put the repository root on the path
+    sys.path.insert(0, str(REPO))
+
+from training import common, tune  # noqa: E402
+
+TINY = """
+SoftSnake-v0:
+  n_envs: 4
+  n_timesteps: 2048
+  policy: MlpPolicy
+  n_steps: 128
+  batch_size: 256
+  n_epochs: 2
+  learning_rate: !!float 3e-4
+  normalize: true
+  env_kwargs:
+    episode_seconds: 5.0
+    overrides: {clock_frequency: 0.675}
+  eval_episodes: 2
+  eval_seconds: 4.0
+"""
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    if ray.is_initialized():
+        ray.shutdown()
+    where = ray_util.init(num_cpus=2, runtime_env=tune.runtime_env())
+    yield where
+    ray.shutdown()
+
+
+# ---------------------------------------------------------------------------------------------
+# the sweep
+
+SETTINGS = sw.Settings(duration=8.0, dt=1e-2, record_dt=0.25, transient=2.0)
+
+
+def small_grid():
+    return sw.grid({"n_links": [3, 5], "pressure": [3.5, 4.5], "frequency": [0.3, 0.6, 0.9]})
+
+
+def test_ray_sweep_equals_one_process_bit_for_bit(local_ray, tmp_path):
+    assert local_ray["local"] and local_ray["cpus"] == 2
+    points = small_grid()
+    one = sw.sweep(points, settings=SETTINGS, chunk_size=len(points), num_threads=1)
+    dist = sw.sweep(points, settings=SETTINGS, chunk_size=5, use_ray=True)
+    assert one.shape == dist.shape == (12, len(sw.METRICS))
+    assert one.view(np.uint64).tolist() == dist.view(np.uint64).tolist()
+    # the tasks really ran on Ray workers, not in this process
+    pids = ray.get([ray.remote(num_cpus=1)(lambda: __import__("os").getpid()).remote() for _ in range(2)])
+    assert __import__("os").getpid() not in pids
+    # the metrics are those of one plain rollout per point
+    model = ss.SnakeModel.paper_simulation().replace(n_links=3)
+    tr = ss.rollout(
+        model,
+        ss.SquareWaveValves(frequency=0.6, pressure=4.5),
+        duration=8.0,
+        dt=1e-2,
+        solver="implicit",
+        record_dt=0.25,
+    )
+    i0 = int(np.searchsorted(tr.t, 2.0))
+    path = np.sum(np.linalg.norm(np.diff(tr.com[i0:], axis=0), axis=1)) / (tr.t[-1] - tr.t[i0]) * 1e3
+    k = points.index({"n_links": 3, "pressure": 4.5, "frequency": 0.6})
+    assert dist[k, 0] == path and dist[k, -1] == 0.0
+    # the design parameter matters, and the speeds are physical (mm/s)
+    assert not np.array_equal(dist[:6, 0], dist[6:, 0])
+    assert np.all((dist[:, 0] > 1.0) & (dist[:, 0] < 200.0))
+    # the table round-trips exactly
+    sw.write_csv(tmp_path / "sweep.csv", points, dist)
+    back_points, back = sw.read_csv(tmp_path / "sweep.csv")
+    assert back_points == points and back.view(np.uint64).tolist() == dist.view(np.uint64).tolist()
+    assert sw.plot_contour(tmp_path / "sweep.png", points, dist).stat().st_size > 1000
+
+
+def test_sweep_cli_on_ray_writes_table_and_plot(local_ray, tmp_path):
+    out = tmp_path / "cli"
+    rc = sw.main(
+        [
+            "--axis",
+            "frequency=0.4:0.8:3",
+            "--axis",
+            "pressure=3.5,4.5",
+            "--duration",
+            "6",
+            "--transient",
+            "2",
+            "--chunk-size",
+            "2",
+            "--ray",
+            "--out",
+            str(out),
+            "--no-plot",
+        ]
+    )
+    assert rc == 0
+    assert ray.is_initialized()  # main connected to the running instance and left it to its owner
+    with open(out / "sweep.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) == 6 and set(sw.METRICS) <= set(rows[0])
+    info = json.loads((out / "sweep.json").read_text())
+    assert info["points"] == 6 and info["ray"]["cpus"] == 2 and info["failed"] == 0
+
+
+def test_sweep_rejects_bad_input():
+    with pytest.raises(ValueError, match="unknown sweep parameter 'wheel_radius'"):
+        sw.grid({"wheel_radius": [1.0]})
+    with pytest.raises(ValueError, match="chunk size"):
+        sw.chunk([{}], 0)
+    with pytest.raises(ValueError, match="transient"):
+        sw.Settings(duration=5.0, transient=6.0)
+    with pytest.raises(ValueError, match="scale"):
+        sw.fig17_axes(0)
+    axes = sw.fig17_axes(10)
+    assert len(axes["frequency"]) == 551 and len(axes["pressure"]) == 301
+    assert np.allclose(axes["frequency"][::10], np.linspace(0.16, 1.5, 56))
+    with pytest.raises(ValueError, match="num_cpus"):
+        ray_util.init(num_cpus=0)
+
+
+# ---------------------------------------------------------------------------------------------
+# Tune
+
+
+def test_tune_two_trials_table_and_best_checkpoint(local_ray, tmp_path):
+    cfg = tmp_path / "tiny.yaml"
+    cfg.write_text(TINY)
+    out = tmp_path / "tune"
+    s = tune.run_tune(cfg, out, seeds=2, space={"net": [16]}, timesteps=2048, validations=2, verbose=0)
+    assert s["trials"] == 2 and s["seeds"] == [0, 4] and s["ray"]["cpus"] == 2
+    with open(out / "trials.csv") as f:
+        trials = list(csv.DictReader(f))
+    assert sorted(int(t["seed"]) for t in trials) == [0, 4]
+    scores = [float(t["best_score"]) for t in trials]
+    assert all(math.isfinite(x) for x in scores) and scores[0] != scores[1]  # two seeds, two results
+    assert float(s["best_trial"]["best_score"]) == min(scores)
+    table = (out / "results.md").read_text()
+    assert "| 1 | net=16 | 2 |" in table
+    for f in ("configs.csv", "learning_curves.png", "seeds.png", "tune.json"):
+        assert (out / f).is_file(), f
+    # the best trial's checkpoint, where training.evaluate loads it
+    best = out / "best"
+    for f in ("model.zip", "vecnormalize.pkl", "run.json"):
+        assert (best / f).is_file(), f
+    run = json.loads((best / "run.json").read_text())
+    assert run["config"]["seed"] == int(s["best_trial"]["seed"])
+    assert run["config"]["env_threads"] == 1 and run["config"]["torch_threads"] == 1  # the trial's 1 CPU
+    assert run["config"]["policy_kwargs"]["net_arch"] == {"pi": [16, 16], "vf": [16, 16]}
+    assert run["env_steps"] >= 2048
+    policy = common.SB3Policy(best / "model.zip")
+    assert policy.vecnormalize is not None and policy.env_kwargs["overrides"] == {"clock_frequency": 0.675}
+    a = policy(np.zeros((3, 25), np.float32), 0.0)
+    assert a.shape == (3, 8) and set(np.unique(a)) <= {0, 1}
+
+
+def test_tune_rejects_bad_search_keys():
+    with pytest.raises(ValueError, match="unknown search key 'gamma'"):
+        tune.param_space([0], {"gamma": [0.99]}, 0)
+    over = tune.trial_overrides(
+        {"seed": 3, "n_steps": 125, "net": 32}, {"n_envs": 32, "n_steps": 250, "batch_size": 2000}
+    )
+    assert over["batch_size"] == 1000 and over["seed"] == 3  # 4 minibatches per rollout, as the base config
+
+
+# ---------------------------------------------------------------------------------------------
+# RLlib
+
+
+def test_rllib_env_creator():
+    env = rllib.env_creator({"env_id": "SoftSnake-v0", "episode_seconds": 2.0})
+    assert isinstance(env.action_space, gym.spaces.MultiDiscrete) and env.action_space.nvec.tolist() == [2] * 8
+    obs, _ = env.reset(seed=0)
+    obs, r, term, trunc, info = env.step(env.action_space.sample())
+    assert obs.shape == (25,) and math.isfinite(r) and "reward_terms" in info
+    gait = rllib.env_creator({"env_id": "SoftSnakeGait-v0"})
+    assert isinstance(gait.action_space, gym.spaces.Box)  # not wrapped
+    with pytest.raises(ValueError, match="env_id must be one of"):
+        rllib.env_creator({"env_id": "Snake-v9"})
+
+
+def test_rllib_ppo_takes_training_iterations(local_ray):
+    from ray.rllib.algorithms.ppo import PPOConfig
+
+    assert "SoftSnake-v0" in rllib.register()
+    config = (
+        PPOConfig()
+        .environment("SoftSnake-v0", env_config={"episode_seconds": 2.0})
+        .env_runners(num_env_runners=0, rollout_fragment_length=64)
+        .training(train_batch_size_per_learner=128, minibatch_size=64, num_epochs=1, lr=3e-4)
+        .rl_module(model_config={"fcnet_hiddens": [16, 16]})
+        .debugging(seed=0)
+    )
+    algo = config.build_algo()
+    try:
+        steps = []
+        for _ in range(2):
+            result = algo.train()
+            steps.append(result["env_runners"]["num_env_steps_sampled_lifetime"])
+            learner = result["learners"]["default_policy"]
+            assert math.isfinite(learner["total_loss"])
+        assert steps[0] >= 128 and steps[1] >= steps[0] + 128
+        assert result["env_runners"]["num_episodes_lifetime"] >= 1  # 2 s episodes of 40 steps ended
+    finally:
+        algo.stop()
