@@ -35,18 +35,20 @@ def init(
     where: ``{"address": ..., "local": bool, "cpus": total CPUs of the cluster}``.
 
     ``address``: ``"ray://host:10001"`` (Ray Client), ``"host:6379"`` or
-    ``"auto"`` (a cluster this machine is part of); ``None`` reads
-    ``RAY_ADDRESS`` and, if that is unset, starts a local instance.
+    ``"auto"`` (the cluster this machine is part of); ``None`` reads
+    ``RAY_ADDRESS`` and, if that is unset, starts a new local instance.
     ``num_cpus`` only applies to a local instance (a cluster has its own)."""
     ray = require_ray()
     if num_cpus is not None and (not isinstance(num_cpus, int) or num_cpus < 1):
         raise ValueError(f"num_cpus must be a positive integer, got {num_cpus!r}")
     address = address or os.environ.get("RAY_ADDRESS") or None
     if not ray.is_initialized():
-        kw: dict[str, Any] = {"runtime_env": runtime_env, "include_dashboard": False, **kwargs}
+        kw: dict[str, Any] = {"runtime_env": runtime_env, **kwargs}
         if address is None:
-            kw["num_cpus"] = num_cpus
-        ray.init(address=address, **kw)
+            # a new local instance ("local": never a cluster that `ray start` left
+            # on this machine; that one is address "auto"), without a dashboard
+            kw.update(num_cpus=num_cpus, include_dashboard=False)
+        ray.init(address=address or "local", **kw)
     ctx = ray.get_runtime_context()
     return {
         "address": address or "local",
