@@ -198,7 +198,8 @@ def sweep(
     (``use_ray=False``: one ``run_chunk`` per chunk on ``num_threads`` threads) or
     as one Ray task per chunk with ``cpus_per_task`` CPUs (and as many threads),
     on the Ray instance this process is connected to (:func:`softsnake.ray_util.init`
-    connects, or starts a local one). The result is the same bit for bit."""
+    connects, or starts a local one); ``num_threads`` there overrides the threads per
+    task. The result is the same bit for bit."""
     settings = settings or Settings()
     if not points:
         raise ValueError("points must not be empty")
@@ -215,7 +216,8 @@ def sweep(
         ray_util.init()
     task = ray.remote(num_cpus=cpus_per_task)(run_chunk)
     mj, st = ray.put(model_json), ray.put(settings)
-    refs = [task.remote(c, mj, st, cpus_per_task) for c in chunks]
+    threads = num_threads or cpus_per_task
+    refs = [task.remote(c, mj, st, threads) for c in chunks]
     return np.concatenate(ray.get(refs))
 
 
@@ -323,7 +325,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--address", default=None, help="Ray cluster address (default: RAY_ADDRESS, else local Ray)")
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of a local Ray instance")
     p.add_argument("--cpus-per-task", type=int, default=1)
-    p.add_argument("--threads", type=int, default=None, help="rollout threads without --ray (default: all cores)")
+    p.add_argument(
+        "--threads", type=int, default=None, help="rollout threads (default: all cores; with --ray: --cpus-per-task)"
+    )
     p.add_argument("--out", type=Path, default=Path("runs/sweep"))
     p.add_argument("--no-plot", action="store_true")
     args = p.parse_args(argv)
