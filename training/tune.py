@@ -87,11 +87,15 @@ def trial_overrides(config: dict[str, Any], hp: dict[str, Any]) -> dict[str, Any
     return over
 
 
-def _validation_schedule(timesteps: int, rollout: int, validations: int) -> int:
-    """``eval_freq``: ``validations`` validations, the last after the final rollout."""
+def validation_schedule(timesteps: int, rollout: int, validations: int) -> tuple[int, int]:
+    """``(eval_freq, timesteps)``: ``validations`` evenly spaced validations, the
+    last one at the final rollout (``timesteps`` rounded up to whole intervals
+    of ``rollout`` = n_steps x n_envs steps)."""
+    if validations < 1:
+        raise ValueError(f"validations must be >= 1, got {validations}")
     rollouts = max(1, math.ceil(timesteps / rollout))
-    per = max(1, rollouts // max(1, validations))
-    return per * rollout
+    per = math.ceil(rollouts / validations)
+    return per * rollout, per * validations * rollout
 
 
 def trainable(config: dict[str, Any], config_yaml: str, timesteps: int, validations: int) -> None:
@@ -116,7 +120,7 @@ def trainable(config: dict[str, Any], config_yaml: str, timesteps: int, validati
     over["env_threads"] = cpus
     over["torch_threads"] = 1
     n_envs = int(hp.get("n_envs", 16))
-    over["eval_freq"] = _validation_schedule(int(timesteps), over["n_steps"] * n_envs, int(validations))
+    over["eval_freq"], steps = validation_schedule(int(timesteps), over["n_steps"] * n_envs, int(validations))
     over["checkpoint_freq"] = 0
     best: dict[str, Any] = {}
 
@@ -127,7 +131,7 @@ def trainable(config: dict[str, Any], config_yaml: str, timesteps: int, validati
         tune.report({**row, "best_score": best["score"], "cpus": cpus})
 
     run = train_mod.train(
-        cfg_path, out, timesteps=int(timesteps), overrides=over, on_validation=on_validation, progress_bar=False
+        cfg_path, out, timesteps=steps, overrides=over, on_validation=on_validation, progress_bar=False
     )
     if not best:
         raise RuntimeError("the trial ran no validation; raise timesteps or validations")
@@ -238,14 +242,7 @@ def run_tune(
     grid = tuner.fit()
     if grid.num_errors:
         raise RuntimeError(f"{grid.num_errors} trial(s) failed: {[str(e)[:400] for e in grid.errors]}")
-    trials = []
-    curves = []
-    for r in grid:
-        cfg = {k: r.config[k] for k in ("seed",) + SPACE_KEYS if k in r.config}
-        trials.append({**cfg, **{k: r.metrics[k] for k in TRIAL_METRICS}, "trial": Path(r.path).name})
-        df = r.metrics_dataframe
-        df = df[df["done_training"] != True] if "done_training" in df else df  # noqa: E712
-        curves.append((cfg, df["timesteps"].to_numpy(), df["score"].to_numpy()))
+    trials, curves = collect(grid)
     best = grid.get_best_result(metric="best_score", mode="min", scope="last")
     best_dir = out / "best"
     if best_dir.exists():
@@ -272,6 +269,19 @@ def run_tune(
     }
     (out / "tune.json").write_text(json.dumps(summary, indent=2, default=str) + "\n")
     return summary
+
+
+def collect(grid: Any) -> tuple[list[dict[str, Any]], list[tuple]]:
+    """Per trial of a Tune ``ResultGrid``: its config and final metrics, and its
+    validation curve ``(config, timesteps, drift, speed)``."""
+    trials, curves = [], []
+    for r in grid:
+        cfg = {k: r.config[k] for k in ("seed",) + SPACE_KEYS if k in r.config}
+        trials.append({**cfg, **{k: r.metrics[k] for k in TRIAL_METRICS}, "trial": Path(r.path).name})
+        df = r.metrics_dataframe
+        df = df[df["done_training"] != True] if "done_training" in df else df  # noqa: E712
+        curves.append((cfg, df["timesteps"].to_numpy(), df["drift_deg_per_m"].to_numpy(), df["speed_mm_s"].to_numpy()))
+    return trials, curves
 
 
 def _config_key(t: dict[str, Any]) -> tuple:
@@ -350,17 +360,22 @@ def plot_results(out: Path, curves: list, trials: list[dict[str, Any]], configs:
 
     labels = [_cfg_label(c["config"]) for c in configs]
     colour = {lab: f"C{i % 10}" for i, lab in enumerate(labels)}
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     seen = set()
-    for cfg, ts, score in curves:
+    for cfg, ts, drift, speed in curves:
         lab = _cfg_label({k: v for k, v in cfg.items() if k != "seed"})
-        ax.plot(ts, score, "o-", ms=3, color=colour[lab], alpha=0.8, label=None if lab in seen else lab)
+        kw = {"color": colour[lab], "alpha": 0.8, "ms": 3}
+        axes[0].plot(ts, drift, "o-", label=None if lab in seen else lab, **kw)
+        axes[1].plot(ts, speed, "o-", **kw)
         seen.add(lab)
-    ax.set_xlabel("environment steps")
-    ax.set_ylabel("validation score (lower is better)")
-    ax.set_title(f"{len(curves)} trials, one line per seed")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7)
+    axes[0].set_yscale("log")
+    axes[0].set_ylabel("heading drift (deg/m)")
+    axes[1].set_ylabel("speed (mm/s)")
+    for ax in axes:
+        ax.set_xlabel("environment steps")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7)
+    fig.suptitle(f"validation snakes, {len(curves)} trials (one line per seed)")
     fig.tight_layout()
     fig.savefig(out / "learning_curves.png", dpi=90)
     plt.close(fig)

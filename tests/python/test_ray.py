@@ -185,6 +185,10 @@ def test_tune_rejects_bad_search_keys():
         {"seed": 3, "n_steps": 125, "net": 32}, {"n_envs": 32, "n_steps": 250, "batch_size": 2000}
     )
     assert over["batch_size"] == 1000 and over["seed"] == 3  # 4 minibatches per rollout, as the base config
+    # 4 validations of 240k steps in rollouts of 8000: every 8 rollouts, 256k steps in all
+    assert tune.validation_schedule(240_000, 8000, 4) == (64_000, 256_000)
+    with pytest.raises(ValueError, match="validations"):
+        tune.validation_schedule(1000, 100, 0)
 
 
 # ---------------------------------------------------------------------------------------------
