@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import itertools
 import json
 import math
@@ -77,6 +78,7 @@ class Settings:
 # grids
 
 
+@functools.lru_cache(maxsize=1)
 def _model_fields() -> tuple[str, ...]:
     return tuple(k for k, v in SnakeModel.paper_simulation().to_dict().items() if not isinstance(v, list))
 
@@ -276,10 +278,12 @@ def plot_contour(
     sel = [i for i, p in enumerate(points) if all(p.get(k) == v for k, v in rest.items())]
     xs = sorted({points[i][x] for i in sel})
     ys = sorted({points[i][y] for i in sel})
+    xi = {v: k for k, v in enumerate(xs)}
+    yi = {v: k for k, v in enumerate(ys)}
     z = np.full((len(ys), len(xs)), np.nan)
     col = METRICS.index(metric)
     for i in sel:
-        z[ys.index(points[i][y]), xs.index(points[i][x])] = metrics[i, col]
+        z[yi[points[i][y]], xi[points[i][x]]] = metrics[i, col]
     fig, ax = plt.subplots(figsize=(7, 4.5))
     if len(xs) > 1 and len(ys) > 1:
         cs = ax.contourf(xs, ys, z, levels=20, cmap="jet")
