@@ -393,4 +393,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    # run the importable module's main, so that Ray pickles this module's functions
+    # by reference (workers import softsnake.sweep) rather than as parts of __main__
+    from softsnake.sweep import main as _main
+
+    raise SystemExit(_main())

@@ -9,6 +9,8 @@ from __future__ import annotations
 import csv
 import json
 import math
+import os
+import subprocess
 import sys
 from pathlib import Path
 
@@ -98,33 +100,24 @@ def test_ray_sweep_equals_one_process_bit_for_bit(local_ray, tmp_path):
     assert sw.plot_contour(tmp_path / "sweep.png", points, dist).stat().st_size > 1000
 
 
-def test_sweep_cli_on_ray_writes_table_and_plot(local_ray, tmp_path):
+def test_sweep_cli_on_ray_address_writes_table(local_ray, tmp_path):
+    # the command line in another process, sent to this Ray instance by RAY_ADDRESS
+    # as to a cluster
     out = tmp_path / "cli"
-    rc = sw.main(
-        [
-            "--axis",
-            "frequency=0.4:0.8:3",
-            "--axis",
-            "pressure=3.5,4.5",
-            "--duration",
-            "6",
-            "--transient",
-            "2",
-            "--chunk-size",
-            "2",
-            "--ray",
-            "--out",
-            str(out),
-            "--no-plot",
-        ]
-    )
-    assert rc == 0
-    assert ray.is_initialized()  # main connected to the running instance and left it to its owner
+    cmd = [sys.executable, "-m", "softsnake.sweep", "--axis", "frequency=0.4:0.8:3", "--axis", "pressure=3.5,4.5"]
+    cmd += ["--duration", "6", "--transient", "2", "--chunk-size", "2", "--ray", "--out", str(out)]
+    env = {**os.environ, "RAY_ADDRESS": ray.get_runtime_context().gcs_address}
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=180, env=env)
+    assert res.returncode == 0, res.stderr[-3000:]
     with open(out / "sweep.csv") as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 6 and set(sw.METRICS) <= set(rows[0])
     info = json.loads((out / "sweep.json").read_text())
-    assert info["points"] == 6 and info["ray"]["cpus"] == 2 and info["failed"] == 0
+    assert info["points"] == 6 and info["ray"]["cpus"] == 2 and not info["ray"]["local"] and info["failed"] == 0
+    assert (out / "sweep.png").stat().st_size > 1000
+    points, metrics = sw.read_csv(out / "sweep.csv")
+    again = sw.sweep(points, settings=sw.Settings(duration=6.0, transient=2.0), chunk_size=6)
+    assert again.view(np.uint64).tolist() == metrics.view(np.uint64).tolist()
 
 
 def test_sweep_rejects_bad_input():
