@@ -85,8 +85,9 @@ fn bench_rollout(c: &mut Criterion) {
 }
 
 /// What a scene's optional features cost: 64 snakes, one thread, one control
-/// period (10 implicit steps) per iteration, against the core alone (64
-/// simulators advanced with the same valves, no observations or rewards).
+/// period (the default scene's physics steps) per iteration, against the core
+/// alone (64 simulators advanced with the same valves and steps, no observations
+/// or rewards).
 fn bench_scene_cost(c: &mut Criterion) {
     use softsnake::batch::{Actions, Batch, StepOutputs};
     use softsnake::scene::Scene;
@@ -99,13 +100,16 @@ fn bench_scene_cost(c: &mut Criterion) {
         .map(|_| Simulator::new(model.clone(), Drive::HeldValves { pressure: 3.75 }, Solver::Implicit).unwrap())
         .collect();
     let vf: Vec<f64> = valves.iter().map(|&v| f64::from(v)).collect();
+    let default_scene = Scene::default();
+    let substeps = default_scene.substeps();
+    let h = default_scene.control_period / substeps as f64;
     g.bench_function("core_alone", |b| {
         b.iter(|| {
             for (i, s) in sims.iter_mut().enumerate() {
                 s.set_valves(&vf[i * 8..(i + 1) * 8]).unwrap();
                 let t = s.t();
-                for k in 1..=10 {
-                    s.advance(t + 0.005 * k as f64, 0.005).unwrap();
+                for k in 1..=substeps {
+                    s.advance(t + h * k as f64, h).unwrap();
                 }
             }
             black_box(sims[0].state()[0])
