@@ -8,8 +8,8 @@ size and thread count (parallel efficiency).
    one wave per body), implicit (tanh and exact Coulomb, dt 1 ms) and rk4 (dt 0.1 ms).
    A least-squares fit ``cost = a + b N`` and the exponent of a log-log fit (1: linear).
 2. ``rollout_many``: 64 rollouts of 10 s (the valve gait, implicit, 1 ms) on 1 and 2
-   threads, and ``softsnake._core.BatchEnv`` (the environment core: ten 5 ms implicit
-   steps per control period) against batch size on 1 and 2 threads. Parallel
+   threads, and ``softsnake._core.BatchEnv`` (the environment core: one 50 ms implicit
+   step per control period) against batch size on 1 and 2 threads. Parallel
    efficiency = rate on 2 threads / (2 x rate on 1 thread).
 """
 
@@ -104,7 +104,7 @@ def main(argv: list[str] | None = None) -> int:
     lines += ["", "## Batches: rollout_many and the environment core", "",
               f"`rollout_many`, 64 valve-gait rollouts of 10 s (implicit, 1 ms): {rm[1]:,.0f} simulated s per s on "
               f"1 thread, {rm[2]:,.0f} on 2 (parallel efficiency {100 * rm[2] / (2 * rm[1]):.0f} %).", "",
-              "`BatchEnv` (the straight scene: ten 5 ms implicit steps per 0.05 s control period, random valves):", "",
+              "`BatchEnv` (the straight scene: one 50 ms implicit step per 0.05 s control period, random valves):", "",
               "| batch | env-steps/s, 1 thread | 2 threads | parallel efficiency |", "| ---: | ---: | ---: | ---: |"]
     for r in out["batch"]:
         lines.append(f"| {r['num_envs']} | {r['rate1']:,.0f} | {r['rate2']:,.0f} | {100 * r['efficiency']:.0f} % |")
