@@ -293,7 +293,7 @@ pub fn actuator_rates(
         let asym = model.seg_asym[j];
         let dp = (1.0 + asym) * pr - (1.0 - asym) * pl;
         let ddp = (1.0 + asym) * dpr - (1.0 - asym) * dpl;
-        let th = (dp * inv_psat).tanh();
+        let th = crate::friction::tanh_fast(dp * inv_psat);
         let gain = model.seg_gain[j];
         let kss = gain * a.kappa_max * th + model.seg_offset[j];
         let dkss = gain * a.kappa_max * inv_psat * (1.0 - th * th);
@@ -311,24 +311,57 @@ pub fn actuator_rates(
 /// pressures exactly (they are linear), the curvature with an exponential
 /// integrator that is stable for every `h`. Used by the implicit solver.
 pub fn actuator_step_exponential(model: &Model, act: &mut [f64], valves: &[f64], pressure: f64, h: f64) {
-    let a = &model.spec().actuator;
-    for j in 0..model.n_segments() {
-        let e1 = (-h / model.seg_tau1[j]).exp();
-        let pl_inf = pressure * valves[2 * j];
-        let pr_inf = pressure * valves[2 * j + 1];
-        let pl = pl_inf + (act[3 * j] - pl_inf) * e1;
-        let pr = pr_inf + (act[3 * j + 1] - pr_inf) * e1;
-        let asym = model.seg_asym[j];
-        // kappa_ss at the mean pressure difference over the step (exact for the
-        // linear pressure part, second order for the saturation).
-        let pl_mid = 0.5 * (act[3 * j] + pl);
-        let pr_mid = 0.5 * (act[3 * j + 1] + pr);
-        let dp = (1.0 + asym) * pr_mid - (1.0 - asym) * pl_mid;
-        let kss = model.seg_gain[j] * a.kappa_sat(dp) + model.seg_offset[j];
-        let e2 = (-h / model.seg_tau2[j]).exp();
-        act[3 * j] = pl;
-        act[3 * j + 1] = pr;
-        act[3 * j + 2] = kss + (act[3 * j + 2] - kss) * e2;
+    let mut decay = ActuatorDecay::default();
+    decay.step(model, act, valves, pressure, h);
+}
+
+/// The per-segment decay factors `exp(-h / tau1)`, `exp(-h / tau2)` of the
+/// exponential actuator step for the last step size `h`, kept while `h` repeats
+/// (the steps of a smooth stretch are equal): [`ActuatorDecay::step`] is
+/// [`actuator_step_exponential`] without its `2 (N-1)` exponentials per step.
+#[derive(Debug, Clone, Default)]
+pub struct ActuatorDecay {
+    h: f64,
+    e1: Vec<f64>,
+    e2: Vec<f64>,
+}
+
+impl ActuatorDecay {
+    /// Forgets the factors (the model's time constants changed).
+    pub fn invalidate(&mut self) {
+        self.e1.clear();
+    }
+
+    /// [`actuator_step_exponential`] with the factors of `h` cached.
+    pub fn step(&mut self, model: &Model, act: &mut [f64], valves: &[f64], pressure: f64, h: f64) {
+        let n_seg = model.n_segments();
+        if self.e1.len() != n_seg || self.h != h {
+            self.h = h;
+            self.e1.clear();
+            self.e2.clear();
+            for j in 0..n_seg {
+                self.e1.push((-h / model.seg_tau1[j]).exp());
+                self.e2.push((-h / model.seg_tau2[j]).exp());
+            }
+        }
+        let a = &model.spec().actuator;
+        for j in 0..n_seg {
+            let e1 = self.e1[j];
+            let pl_inf = pressure * valves[2 * j];
+            let pr_inf = pressure * valves[2 * j + 1];
+            let pl = pl_inf + (act[3 * j] - pl_inf) * e1;
+            let pr = pr_inf + (act[3 * j + 1] - pr_inf) * e1;
+            let asym = model.seg_asym[j];
+            // kappa_ss at the mean pressure difference over the step (exact for the
+            // linear pressure part, second order for the saturation).
+            let pl_mid = 0.5 * (act[3 * j] + pl);
+            let pr_mid = 0.5 * (act[3 * j + 1] + pr);
+            let dp = (1.0 + asym) * pr_mid - (1.0 - asym) * pl_mid;
+            let kss = model.seg_gain[j] * a.kappa_sat(dp) + model.seg_offset[j];
+            act[3 * j] = pl;
+            act[3 * j + 1] = pr;
+            act[3 * j + 2] = kss + (act[3 * j + 2] - kss) * self.e2[j];
+        }
     }
 }
 

@@ -135,6 +135,7 @@ pub struct ImplicitWorkspace {
     c: Vec<f64>,
     beta: Vec<f64>,
     qp: contact::Workspace,
+    newton: NewtonScratch,
     /// Result of the last exact Coulomb solve: true when certified.
     pub last_exact: bool,
     /// Number of steps whose Coulomb solve could not be certified exact.
@@ -149,6 +150,7 @@ impl ImplicitWorkspace {
             c: vec![0.0; 2 * n],
             beta: vec![0.0; 2 * n],
             qp: contact::Workspace::new(2 * n),
+            newton: NewtonScratch::default(),
             last_exact: true,
             uncertified: 0,
         }
@@ -217,10 +219,44 @@ pub fn implicit_velocity<G: FrictionField>(
                 [f64::NAN; 3]
             }
         },
-        FrictionLaw::Tanh => smooth_velocity_solve(m, w_star, &ws.g, &ws.c, &ws.beta, sp.friction_eps, w_warm),
+        FrictionLaw::Tanh => smooth_velocity_solve(
+            m,
+            w_star,
+            &ws.g,
+            &ws.c,
+            &ws.beta,
+            sp.friction_eps,
+            w_warm,
+            &mut ws.newton,
+        ),
     };
     (w, (ls, inertia))
 }
+
+/// Buffers of [`smooth_velocity_solve`], one entry per friction term: the tanh
+/// values at the current and at a trial point, the arguments, their changes along
+/// a Newton step.
+#[derive(Debug, Clone, Default)]
+pub struct NewtonScratch {
+    th: [Vec<f64>; 2],
+    x: Vec<f64>,
+    d: Vec<f64>,
+}
+
+impl NewtonScratch {
+    fn resize(&mut self, k: usize) {
+        if self.x.len() < k {
+            let [t0, t1] = &mut self.th;
+            for v in [t0, t1, &mut self.x, &mut self.d] {
+                v.resize(k, 0.0);
+            }
+        }
+    }
+}
+
+/// Predicted size of the next Newton step (the largest change of a tanh argument,
+/// in units of `eps`) under which [`smooth_velocity_solve`] stops.
+pub const NEWTON_ARG_TOL: f64 = 1e-6;
 
 /// Fraction of the starting slope at which the line search of
 /// [`smooth_velocity_solve`] accepts a step length.
@@ -239,7 +275,9 @@ pub const LINE_TOL: f64 = 0.1;
 /// steps), never from function
 /// values: near rest the decrease of the objective is below its round-off while
 /// the gradient is still accurate. Stops when the gradient is at the round-off
-/// of its own terms.
+/// of its own terms, or once quadratic convergence predicts the next step below
+/// [`NEWTON_ARG_TOL`].
+#[allow(clippy::too_many_arguments)]
 pub fn smooth_velocity_solve(
     m: [f64; 3],
     w_star: [f64; 3],
@@ -248,9 +286,9 @@ pub fn smooth_velocity_solve(
     beta: &[f64],
     eps: f64,
     w0: [f64; 3],
+    scratch: &mut NewtonScratch,
 ) -> [f64; 3] {
-    const CAP: usize = 2 * crate::params::MAX_LINKS;
-    let kk = g.len().min(CAP);
+    let kk = g.len();
     let (g, c, beta) = (&g[..kk], &c[..kk], &beta[..kk]);
     let inv_eps = 1.0 / eps;
     // the round-off scale of the gradient's friction part does not depend on w
@@ -264,24 +302,25 @@ pub fn smooth_velocity_solve(
     // per term: the tanh argument x_k = (g_k . w + c_k) / eps at w and its tanh;
     // along a Newton direction dw the argument is x_k - t d_k with d_k = g_k . dw / eps
     // two tanh buffers: the current point's and a trial point's, swapped by index
-    let mut th_bufs = [[0.0; CAP]; 2];
+    scratch.resize(kk);
+    let NewtonScratch { th: th_bufs, x, d } = scratch;
+    let (x, d) = (&mut x[..kk], &mut d[..kk]);
     let mut cur = 0;
-    let mut x = [0.0; CAP];
-    let mut d = [0.0; CAP];
-    let args_at = |w: &[f64; 3], x: &mut [f64; CAP], th: &mut [f64; CAP]| {
-        for (k, (gk, &ck)) in g.iter().zip(c).enumerate() {
-            x[k] = (gk[0] * w[0] + gk[1] * w[1] + gk[2] * w[2] + ck) * inv_eps;
-            th[k] = tanh_fast(x[k]);
+    let args_at = |w: &[f64; 3], x: &mut [f64], th: &mut [f64]| {
+        for (((xk, tk), gk), &ck) in x.iter_mut().zip(th.iter_mut()).zip(g).zip(c) {
+            *xk = (gk[0] * w[0] + gk[1] * w[1] + gk[2] * w[2] + ck) * inv_eps;
+            *tk = tanh_fast(*xk);
         }
     };
-    args_at(&w, &mut x, &mut th_bufs[0]);
+    args_at(&w, x, &mut th_bufs[0]);
+    let mut prev_step: Option<f64> = None;
     for _ in 0..60 {
         let (th, th_trial) = {
-            let [b0, b1] = &mut th_bufs;
+            let [b0, b1] = th_bufs;
             if cur == 0 {
-                (&*b0, b1)
+                (&b0[..kk], &mut b1[..kk])
             } else {
-                (&*b1, b0)
+                (&b1[..kk], &mut b0[..kk])
             }
         };
         let mut grad = [0.0; 3];
@@ -290,12 +329,12 @@ pub fn smooth_velocity_solve(
         }
         // Hessian M + sum_k beta_k / eps (1 - tanh_k^2) g_k g_k^T, its lower triangle
         let mut h = [m[0], 0.0, m[1], 0.0, 0.0, m[2]];
-        for (k, (gk, &bk)) in g.iter().zip(beta).enumerate() {
-            let f = bk * th[k];
+        for ((gk, &bk), &tk) in g.iter().zip(beta).zip(th) {
+            let f = bk * tk;
             grad[0] += f * gk[0];
             grad[1] += f * gk[1];
             grad[2] += f * gk[2];
-            let curv = bk * inv_eps * (1.0 - th[k] * th[k]);
+            let curv = bk * inv_eps * (1.0 - tk * tk);
             h[0] += curv * gk[0] * gk[0];
             h[1] += curv * gk[1] * gk[0];
             h[2] += curv * gk[1] * gk[1];
@@ -319,14 +358,14 @@ pub fn smooth_velocity_solve(
             q0 += m[a] * (w[a] - w_star[a]) * dw[a];
             q1 += m[a] * dw[a] * dw[a];
         }
-        for (k, gk) in g.iter().enumerate() {
-            d[k] = (gk[0] * dw[0] + gk[1] * dw[1] + gk[2] * dw[2]) * inv_eps;
+        for (dk, gk) in d.iter_mut().zip(g) {
+            *dk = (gk[0] * dw[0] + gk[1] * dw[1] + gk[2] * dw[2]) * inv_eps;
         }
-        let slope_at = |t: f64, th_t: &mut [f64; CAP]| -> f64 {
+        let slope_at = |t: f64, th_t: &mut [f64]| -> f64 {
             let mut s = q0 - t * q1;
-            for k in 0..kk {
-                th_t[k] = tanh_fast(x[k] - t * d[k]);
-                s += beta[k] * th_t[k] * d[k] * eps;
+            for (((tt, &xk), &dk), &bk) in th_t.iter_mut().zip(x.iter()).zip(d.iter()).zip(beta) {
+                *tt = tanh_fast(xk - t * dk);
+                s += bk * *tt * dk * eps;
             }
             s
         };
@@ -363,12 +402,32 @@ pub fn smooth_velocity_solve(
         let new_w = [w[0] - t * dw[0], w[1] - t * dw[1], w[2] - t * dw[2]];
         let small = (0..3).all(|a| (new_w[a] - w[a]).abs() <= 1e-15 * new_w[a].abs() + 1e-300);
         w = new_w;
-        for k in 0..kk {
-            x[k] -= t * d[k];
+        let mut step = 0.0f64;
+        for (xk, &dk) in x.iter_mut().zip(d.iter()) {
+            *xk -= t * dk;
+            step = step.max(dk.abs());
         }
         cur = 1 - cur;
         if small {
             break;
+        }
+        // Quadratic convergence: after full steps of sizes s_prev, s (the largest
+        // change of a tanh argument, i.e. of a wheel velocity in units of eps) the
+        // next would be about s^3 / s_prev^2 (s^2 after the first step). Once that
+        // is below NEWTON_ARG_TOL the iterate is final: its velocities are exact to
+        // NEWTON_ARG_TOL * eps and its friction forces to that fraction of their
+        // bound, and the tanh values of the accepted point are already in `th`.
+        if t == 1.0 {
+            let next = match prev_step {
+                Some(sp) if sp > 0.0 => step * (step / sp) * (step / sp),
+                _ => step * step,
+            };
+            if next <= NEWTON_ARG_TOL {
+                break;
+            }
+            prev_step = Some(step);
+        } else {
+            prev_step = None;
         }
     }
     w

@@ -28,11 +28,26 @@ pub fn sinc_jet(x: f64) -> (f64, f64, f64) {
         (s, d1, d2)
     } else {
         let (sn, cs) = x.sin_cos();
-        let s = sn / x;
-        let d1 = (x * cs - sn) / (x * x);
-        let d2 = ((2.0 - x * x) * sn - 2.0 * x * cs) / (x * x * x);
-        (s, d1, d2)
+        sinc_jet_closed(x, sn, cs)
     }
+}
+
+/// [`sinc_jet`] given `sin x`, `cos x`.
+#[inline]
+fn sinc_jet_sc(x: f64, sn: f64, cs: f64) -> (f64, f64, f64) {
+    if x.abs() < SINC_SERIES_BELOW {
+        sinc_jet(x)
+    } else {
+        sinc_jet_closed(x, sn, cs)
+    }
+}
+
+#[inline]
+fn sinc_jet_closed(x: f64, sn: f64, cs: f64) -> (f64, f64, f64) {
+    let s = sn / x;
+    let d1 = (x * cs - sn) / (x * x);
+    let d2 = ((2.0 - x * x) * sn - 2.0 * x * cs) / (x * x * x);
+    (s, d1, d2)
 }
 
 /// Buffers of one snake's shape at one instant, preallocated for N links.
@@ -54,6 +69,8 @@ pub struct Shape {
     pub theta0_ddot: Vec<f64>,
     /// Unit tangents `u(theta_i)` (tail to head).
     pub tangent: Vec<Vec2>,
+    /// `(cos x_i, sin x_i)` of each segment's half angle `x_i = l2 kappa_i / 2`.
+    half: Vec<Vec2>,
     /// Link centres relative to the CoM, `rho_i = r_i - p`, m.
     pub rho: Vec<Vec2>,
     /// `d rho_i / dt`, m/s.
@@ -79,6 +96,7 @@ impl Shape {
             theta_dot: vec![0.0; n],
             theta0_ddot: vec![0.0; n],
             tangent: vec![[0.0; 2]; n],
+            half: vec![[0.0; 2]; n.saturating_sub(1)],
             rho: vec![[0.0; 2]; n],
             rho_dot: vec![[0.0; 2]; n],
             rho0_ddot: vec![[0.0; 2]; n],
@@ -150,8 +168,19 @@ impl Shape {
             self.theta[i] = psi + self.s[i] - ms;
             self.theta_dot[i] = psi_dot + self.s_dot[i] - msd;
             self.theta0_ddot[i] = if accel { self.s_ddot[i] - msdd } else { 0.0 };
-            let (sn, cs) = self.theta[i].sin_cos();
-            self.tangent[i] = [cs, sn];
+        }
+        // Link directions from the head's: theta_{i+1} = theta_i - 2 x_i with the
+        // half angle x_i = l2 kappa_i / 2 of segment i, so u_{i+1} is u_i turned by
+        // -2 x_i, and the chord direction u((theta_i + theta_{i+1}) / 2) is u_i turned
+        // by -x_i (Eq. 3): one sin_cos per segment, shared with the sinc of the chord.
+        let (sn, cs) = self.theta[0].sin_cos();
+        self.tangent[0] = [cs, sn];
+        for (i, (half, &k)) in self.half.iter_mut().zip(kappa).enumerate() {
+            let (sx, cx) = (0.5 * l2 * k).sin_cos();
+            *half = [cx, sx];
+            let (c2, s2) = (1.0 - 2.0 * sx * sx, 2.0 * sx * cx);
+            let u = self.tangent[i];
+            self.tangent[i + 1] = [u[0] * c2 + u[1] * s2, u[1] * c2 - u[0] * s2];
         }
         // Chain recursion from the head: r_{i+1} = r_i - l1 u_i - c_i - l1 u_{i+1}
         // (Eq. 3 with the sinc chord), differentiated twice.
@@ -167,12 +196,12 @@ impl Shape {
         for i in 0..n - 1 {
             let x = 0.5 * l2 * kappa[i];
             let xd = 0.5 * l2 * kappa_dot[i];
-            let phi = 0.5 * (self.theta[i] + self.theta[i + 1]);
             let phid = 0.5 * (self.theta_dot[i] + self.theta_dot[i + 1]);
-            let (sn, cs) = phi.sin_cos();
-            let uc = [cs, sn];
+            let [cx, sx] = self.half[i];
+            let u = self.tangent[i];
+            let uc = [u[0] * cx + u[1] * sx, u[1] * cx - u[0] * sx];
             let uc_p = perp(uc);
-            let (sc, sc1, sc2) = sinc_jet(x);
+            let (sc, sc1, sc2) = sinc_jet_sc(x, sx, cx);
             // chord c and its rate
             let mut dq = [-l2 * sc * uc[0], -l2 * sc * uc[1]];
             let a = l2 * sc1 * xd;

@@ -3,7 +3,7 @@
 //! [`rollout`] records a trajectory.
 
 use crate::actuator::{
-    actuator_rates, actuator_step_exponential, Serpentine, SquareWaveValves, ValveSchedule, ACT_STATE_PER_SEGMENT,
+    actuator_rates, ActuatorDecay, Serpentine, SquareWaveValves, ValveSchedule, ACT_STATE_PER_SEGMENT,
 };
 use crate::dynamics::{
     angular_momentum, angular_momentum_parts, body_rhs, idx, implicit_velocity, kinetic_energy, ImplicitWorkspace,
@@ -101,6 +101,7 @@ pub struct Simulator {
     rhs: Rhs,
     ode: OdeBuffers,
     implicit: ImplicitWorkspace,
+    decay: ActuatorDecay,
     history: ImplicitHistory,
     dscratch: Vec<f64>,
     steps: u64,
@@ -155,6 +156,7 @@ impl Simulator {
             },
             ode: OdeBuffers::new(dim),
             implicit: ImplicitWorkspace::new(n),
+            decay: ActuatorDecay::default(),
             history: ImplicitHistory::default(),
             dscratch: vec![0.0; dim],
             steps: 0,
@@ -188,6 +190,7 @@ impl Simulator {
         }
         self.drive.validate(&model)?;
         self.model = model;
+        self.decay.invalidate();
         self.reset();
         Ok(())
     }
@@ -281,15 +284,16 @@ impl Simulator {
 
     /// Integrates to `t_end` with steps of at most `h_max` (s), never stepping
     /// across a valve switch of the square-wave gait or of a valve schedule.
-    /// Fixed-step solvers split each smooth stretch into equal steps.
+    /// Fixed-step solvers split each smooth stretch into equal steps; the implicit
+    /// solver's steps also grow by at most [`STEP_GROWTH`] from one step to the next,
+    /// so that a step cut short at a switch or at `t_end` never restarts its
+    /// two-step formula. Events closer together than [`EVENT_TOL`] (a switch that
+    /// equals `t_end` up to round-off) are one event: no step shorter than that.
     pub fn advance(&mut self, t_end: f64, h_max: f64) -> Result<()> {
         check_positive("dt", h_max)?;
-        while self.t < t_end - 1e-12 * (1.0 + t_end.abs()) {
-            let stretch_end = match &self.drive {
-                Drive::SquareWave(g) => g.next_switch(self.model.n_links(), self.t).min(t_end),
-                Drive::Schedule(s) => s.next_switch(self.t).min(t_end),
-                _ => t_end,
-            };
+        let tiny = event_tol(t_end, h_max);
+        while self.t < t_end - tiny {
+            let stretch_end = self.next_event(t_end, tiny);
             let mid = 0.5 * (self.t + stretch_end);
             match &self.drive {
                 Drive::SquareWave(g) => {
@@ -302,13 +306,32 @@ impl Simulator {
                 }
                 _ => {}
             }
-            self.advance_smooth(stretch_end, h_max)?;
+            self.advance_smooth(stretch_end, h_max, tiny)?;
         }
         self.t = t_end;
         Ok(())
     }
 
-    fn advance_smooth(&mut self, t_end: f64, h_max: f64) -> Result<()> {
+    /// End of the smooth stretch that starts at the current time: the next valve
+    /// switch more than `tiny` ahead, or `t_end` when that is within `tiny` of it.
+    fn next_event(&self, t_end: f64, tiny: f64) -> f64 {
+        let next = |t: f64| match &self.drive {
+            Drive::SquareWave(g) => g.next_switch(self.model.n_links(), t),
+            Drive::Schedule(s) => s.next_switch(t),
+            _ => f64::INFINITY,
+        };
+        let mut s = next(self.t);
+        while s - self.t <= tiny {
+            s = next(s);
+        }
+        if s >= t_end - tiny {
+            t_end
+        } else {
+            s
+        }
+    }
+
+    fn advance_smooth(&mut self, t_end: f64, h_max: f64, tiny: f64) -> Result<()> {
         let span = t_end - self.t;
         if span <= 0.0 {
             self.t = t_end;
@@ -324,10 +347,37 @@ impl Simulator {
             return self.check_finite();
         }
         let n_steps = ((span / h_max) * (1.0 - 1e-12)).ceil().max(1.0) as u64;
-        let h = span / n_steps as f64;
+        let h_even = span / n_steps as f64;
         let t0 = self.t;
-        for s in 0..n_steps {
-            let t = t0 + s as f64 * h;
+        let mut s = 0u64;
+        // implicit: equal steps of what is left once the growth limit no longer binds
+        let mut h_equal = None;
+        loop {
+            let t = self.t;
+            // explicit solvers: equal steps; implicit: equal steps of what is left, but
+            // at most STEP_GROWTH times the previous step
+            let mut h = if self.solver.is_explicit() {
+                h_even
+            } else if let Some(he) = h_equal {
+                he
+            } else {
+                let left = t_end - t;
+                let h_left = left / ((left / h_max) * (1.0 - 1e-12)).ceil().max(1.0);
+                if self.history.count > 0 && h_left > STEP_GROWTH * self.history.h {
+                    STEP_GROWTH * self.history.h
+                } else {
+                    h_equal = Some(h_left);
+                    h_left
+                }
+            };
+            let last = if self.solver.is_explicit() {
+                s + 1 == n_steps
+            } else {
+                t_end - (t + h) <= tiny
+            };
+            if last {
+                h = t_end - t;
+            }
             let mut f = |t: f64, y: &[f64], dy: &mut [f64]| rhs.eval(model, drive, t, y, dy);
             match self.solver {
                 Solver::Euler => euler_step(&mut f, &mut self.ode, t, &mut self.y, h),
@@ -337,6 +387,7 @@ impl Simulator {
                     drive,
                     rhs,
                     &mut self.implicit,
+                    &mut self.decay,
                     &mut self.history,
                     &mut self.dscratch,
                     t,
@@ -345,10 +396,13 @@ impl Simulator {
                 ),
             }
             self.steps += 1;
-            self.t = if s + 1 == n_steps {
+            s += 1;
+            self.t = if last {
                 t_end
+            } else if self.solver.is_explicit() {
+                t0 + s as f64 * h_even
             } else {
-                t0 + (s + 1) as f64 * h
+                t + h
             };
             if !self.y.iter().all(|v| v.is_finite()) {
                 return Err(SnakeError::NonFinite {
@@ -356,8 +410,10 @@ impl Simulator {
                     step: self.steps,
                 });
             }
+            if last {
+                return Ok(());
+            }
         }
-        Ok(())
     }
 
     fn check_finite(&self) -> Result<()> {
@@ -438,6 +494,19 @@ impl Observation<'_> {
 /// always fine, a larger one restarts with backward Euler.
 pub const BDF2_MAX_RATIO: f64 = 2.0;
 
+/// Largest ratio of one implicit step to the one before when [`Simulator::advance`]
+/// chooses them (below [`BDF2_MAX_RATIO`]: the step after one cut short at an event
+/// keeps the two-step formula).
+pub const STEP_GROWTH: f64 = 1.9;
+
+/// Events (valve switches, the end of an `advance`) closer than this are one event, s:
+/// `1e-9 (1 + |t|)`, at most `1e-3` of the step.
+pub const EVENT_TOL: f64 = 1e-9;
+
+fn event_tol(t: f64, h_max: f64) -> f64 {
+    (EVENT_TOL * (1.0 + t.abs())).min(1e-3 * h_max)
+}
+
 /// The previous step of the implicit solver, for its two-step (BDF2) formula.
 #[derive(Debug, Clone, Copy, Default)]
 struct ImplicitHistory {
@@ -471,6 +540,7 @@ fn implicit_step(
     drive: &Drive,
     rhs: &mut Rhs,
     ws: &mut ImplicitWorkspace,
+    decay: &mut ActuatorDecay,
     hist: &mut ImplicitHistory,
     scratch: &mut [f64],
     t: f64,
@@ -495,7 +565,7 @@ fn implicit_step(
     let psi_n = y[idx::PSI];
     // actuators to t_{n+1} (stable exponential step), then the shape there
     if drive.has_actuators() {
-        actuator_step_exponential(model, &mut y[idx::BODY..], &rhs.valves, rhs.pressure, h);
+        decay.step(model, &mut y[idx::BODY..], &rhs.valves, rhs.pressure, h);
     }
     rhs.jets(model, drive, t + h, y, scratch);
     // step ratio w = h_n / h_{n-1}; within the limit the history carries on
@@ -702,7 +772,7 @@ pub fn rollout_models(
 }
 
 /// A fresh thread pool of `num_threads` (None: all cores) for a batch of rollouts.
-fn rollout_pool(num_threads: Option<usize>) -> Result<rayon::ThreadPool> {
+pub(crate) fn rollout_pool(num_threads: Option<usize>) -> Result<rayon::ThreadPool> {
     if let Some(t) = num_threads {
         if !(1..=1024).contains(&t) {
             return Err(SnakeError::invalid("num_threads", t, "an integer in [1, 1024] or None"));
