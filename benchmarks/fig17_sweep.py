@@ -1,14 +1,14 @@
-"""The paper's Fig. 17 sweep: CoM speed of the square-wave valve gait over 56
-frequencies x 31 pressures (1736 rollouts of 30 s in one batch), its wall time
-and its error against a converged reference, for several solver steps; a contour
-plot with 2 mm/s levels as in the paper.
+"""The paper's Fig. 17 sweep: steady CoM speed of the square-wave valve gait over
+56 frequencies x 31 pressures (1736 gaits in one batch), its wall time and its
+error against a converged reference, for several solver steps and both methods
+of :mod:`softsnake.fig17`; a contour plot with 2 mm/s levels as in the paper.
 
     python benchmarks/fig17_sweep.py                       # table, plot, benchmarks/fig17_sweep.md
     python benchmarks/fig17_sweep.py --make-reference      # recompute the 1 ms reference (minutes)
 
-The reference (``benchmarks/fig17_reference.json``, implicit solver at 1 ms) is
-what ``tests/python/test_fig17.py`` checks the default sweep step against at
-every grid point.
+The reference (``benchmarks/fig17_reference.json``: 30 s rollouts from rest,
+implicit solver at 1 ms, the speed over the last whole period) is what
+``tests/python/test_fig17.py`` checks the default sweep against at every grid point.
 """
 
 from __future__ import annotations
@@ -29,13 +29,13 @@ REFERENCE = HERE / "fig17_reference.json"
 
 
 def make_reference(dt: float, path: Path) -> dict:
-    speeds, wall = f17.sweep(dt=dt)
+    speeds, wall = f17.sweep(dt=dt, method="rollout")
     ref = {
         "solver": "implicit",
         "dt": dt,
+        "method": "rollout",
         "duration_s": f17.DURATION,
-        "t_settle_s": f17.T_SETTLE,
-        "record_dt_s": f17.RECORD_DT,
+        "speed": "CoM displacement over the last whole gait period that ends by duration_s, over the period",
         "model": "paper_simulation",
         "version": ss.__version__,
         "freqs_hz": f17.FREQS.tolist(),
@@ -76,45 +76,58 @@ def plot(speeds: np.ndarray, path: Path, title: str) -> None:
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--dt", type=float, action="append", help="solver steps to time (repeatable; default 20, 10, 5 ms)")
+    p.add_argument("--dt", type=float, action="append", help="solver steps to time (repeatable; default 10, 5, 2.5 ms)")
     p.add_argument("--make-reference", action="store_true", help="recompute the reference first")
     p.add_argument("--reference-dt", type=float, default=1e-3)
+    p.add_argument("--no-rollout", action="store_true", help="skip the 30 s rollouts (the brute-force method) at 5 ms")
     p.add_argument("--out", type=Path, default=HERE / "fig17_sweep.md")
     p.add_argument("--plot", type=Path, default=HERE / "fig17_sweep.png")
     args = p.parse_args()
     ref = make_reference(args.reference_dt, REFERENCE) if args.make_reference else load_reference()
     ref_speeds = np.array(ref["speeds_mm_s"])
-    dts = args.dt or [0.02, 0.01, 0.005]
+    dts = args.dt or [0.01, 0.005, 0.0025]
     rows = []
     default_speeds = None
-    for dt in dts:
-        speeds, wall = f17.sweep(dt=dt)
+
+    def row(method: str, dt: float, threads: int | None, speeds: np.ndarray, wall: float, info: dict | None) -> None:
         err = np.abs(speeds / ref_speeds - 1.0)
         k = np.unravel_index(np.argmax(err), err.shape)
-        rows.append((dt, wall, err.max(), np.quantile(err, 0.99), err.mean(), f17.FREQS[k[1]], f17.PRESSURES[k[0]]))
-        if abs(dt - 0.005) < 1e-12:
+        steps = f"{info['steps'].sum() / 1e6:.2f}M" if info else "-"
+        sim = f"{info['duration'].mean():.1f}" if info else f"{f17.DURATION:.0f}"
+        rows.append(
+            f"| {method} | {dt * 1e3:g} | {threads or os.cpu_count()} | {wall:.2f} | {sim} | {steps} |"
+            f" {100 * err.max():.2f} % | {100 * np.quantile(err, 0.99):.2f} % | {100 * err.mean():.3f} % |"
+            f" {f17.FREQS[k[1]]:.2f} Hz, {f17.PRESSURES[k[0]]:.2f} psi |"
+        )
+
+    for dt in dts:
+        speeds, wall, info = f17.periodic_sweep(dt=dt)
+        row("periodic", dt, None, speeds, wall, info)
+        if abs(dt - f17.DEFAULT_DT) < 1e-12:
             default_speeds = speeds
+            speeds1, wall1, info1 = f17.periodic_sweep(dt=dt, num_threads=1)
+            row("periodic", dt, 1, speeds1, wall1, info1)
+    if not args.no_rollout:
+        speeds, wall = f17.sweep(dt=f17.DEFAULT_DT, method="rollout")
+        row("rollout", f17.DEFAULT_DT, None, speeds, wall, None)
     if default_speeds is None:
         default_speeds = ref_speeds
     best = f17.optimal_frequencies(default_speeds)
     peak = default_speeds.max(axis=1)
     lines = [
         f"Machine: {platform.machine()}, {os.cpu_count()} cores (load average {os.getloadavg()[0]:.1f} at the end);"
-        f" 56 x 31 = 1736 rollouts of {f17.DURATION:.0f} s, square-wave valve gait, paper_simulation model,"
-        f" implicit solver, one `rollout_many` batch on all cores. Error: relative, against the reference"
-        f" (implicit, {ref['dt'] * 1e3:g} ms; `benchmarks/fig17_reference.json`).",
+        f" 56 x 31 = 1736 gaits, square-wave valve gait, paper_simulation model, implicit solver, one batch."
+        f" Methods (softsnake.fig17): periodic = simulate whole periods from rest until the body-frame state"
+        f" repeats to tol = {f17.TOL:g}; rollout = 30 s from rest. Speed: CoM displacement over one whole"
+        f" period of the steady motion / period. Error: relative, against the reference"
+        f" (30 s rollouts at {ref['dt'] * 1e3:g} ms; `benchmarks/fig17_reference.json`).",
         "",
-        "| step (ms) | wall time (s) | max error | 99th percentile | mean error | worst point |",
-        "| ---: | ---: | ---: | ---: | ---: | --- |",
-    ]
-    for dt, wall, emax, e99, emean, fw, pw in rows:
-        lines.append(
-            f"| {dt * 1e3:g} | {wall:.2f} | {100 * emax:.2f} % | {100 * e99:.2f} % | {100 * emean:.3f} % |"
-            f" {fw:.2f} Hz, {pw:.2f} psi |"
-        )
-    lines += [
+        "| method | step (ms) | threads | wall time (s) | simulated s per gait | steps |"
+        " max error | 99th percentile | mean error | worst point |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- |",
+        *rows,
         "",
-        "The paper's two observations, on the 5 ms sweep:",
+        f"The paper's two observations, on the {f17.DEFAULT_DT * 1e3:g} ms sweep:",
         "",
         "- speed rises with pressure, then saturates: the fastest speed at "
         + ", ".join(f"{f17.PRESSURES[i]:.2f} psi {peak[i]:.1f} mm/s" for i in (0, 10, 20, 30)),
@@ -126,7 +139,8 @@ def main() -> int:
     text = "\n".join(lines)
     print(text)
     args.out.write_text(text + "\n")
-    plot(default_speeds, args.plot, "Fig. 17: square-wave valve gait, 56 x 31 grid (implicit, 5 ms)")
+    title = f"Fig. 17: square-wave valve gait, 56 x 31 grid (implicit, {f17.DEFAULT_DT * 1e3:g} ms)"
+    plot(default_speeds, args.plot, title)
     print(f"wrote {args.out} and {args.plot}")
     return 0
 

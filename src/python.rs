@@ -728,6 +728,23 @@ fn rollout_many(
     atol: f64,
     num_threads: Option<usize>,
 ) -> PyResult<Vec<Trajectory>> {
+    let (core_model, drives) = model_and_drives(model, gaits)?;
+    let opts = options(duration, dt, solver, record_dt, rtol, atol)?;
+    let results = py
+        .detach(move || crate::sim::rollout_many(&core_model, drives, &opts, num_threads))
+        .map_err(to_py)?;
+    results
+        .into_iter()
+        .enumerate()
+        .map(|(i, r)| match r {
+            Ok(tr) => traj_to_py(py, tr),
+            Err(e) => Err(item_err(py, &format!("gaits[{i}]"), e)),
+        })
+        .collect()
+}
+
+/// The core model and one drive per gait of a batch call (`model`, `gaits`).
+fn model_and_drives(model: &Bound<'_, PyAny>, gaits: &Bound<'_, PyAny>) -> PyResult<(Model, Vec<Drive>)> {
     let model: PyRef<'_, SnakeModel> = model
         .extract()
         .map_err(|_| PyTypeError::new_err(format!("model must be a SnakeModel, got {}", type_name(model))))?;
@@ -740,19 +757,68 @@ fn rollout_many(
         .enumerate()
         .map(|(i, g)| to_drive(&model, &format!("gaits[{i}]"), g))
         .collect::<PyResult<Vec<_>>>()?;
-    let opts = options(duration, dt, solver, record_dt, rtol, atol)?;
-    let core_model = model.model.clone();
+    Ok((model.model.clone(), drives))
+}
+
+/// The periodic steady state of many periodic gaits of one model, in parallel
+/// (a thread pool of `num_threads`, None: all cores; GIL released): each gait is
+/// simulated from rest period by period until its state in the body frame (CoM
+/// velocity, heading rate, chamber pressures, curvatures) repeats to the relative
+/// tolerance `tol`, at most `max_duration` seconds. Returns a dict of numpy arrays
+/// (one row per gait): `speed` (m/s, CoM displacement over the last period / T),
+/// `period` (s), `displacement` and `displacement_body` (m, B x 2, world frame and
+/// the body frame at the period's start), `rotation` (rad per period),
+/// `duration` (s simulated), `converged` (bool), `residual` (the last period's
+/// relative state change), `steps`. Bit-identical to one gait at a time.
+#[pyfunction]
+#[pyo3(signature = (model, gaits, dt=5e-3, solver="implicit", tol=1e-7, max_duration=60.0, rtol=1e-6, atol=1e-9, num_threads=None))]
+#[allow(clippy::too_many_arguments)]
+fn periodic_many<'py>(
+    py: Python<'py>,
+    model: &Bound<'py, PyAny>,
+    gaits: &Bound<'py, PyAny>,
+    dt: f64,
+    solver: &str,
+    tol: f64,
+    max_duration: f64,
+    rtol: f64,
+    atol: f64,
+    num_threads: Option<usize>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (core_model, drives) = model_and_drives(model, gaits)?;
+    let opts = crate::periodic::PeriodicOptions {
+        dt,
+        solver: Solver::parse(solver, rtol, atol).map_err(to_py)?,
+        tol,
+        max_duration,
+    };
     let results = py
-        .detach(move || crate::sim::rollout_many(&core_model, drives, &opts, num_threads))
+        .detach(move || crate::periodic::periodic_many(&core_model, drives, &opts, num_threads))
         .map_err(to_py)?;
-    results
-        .into_iter()
-        .enumerate()
-        .map(|(i, r)| match r {
-            Ok(tr) => traj_to_py(py, tr),
-            Err(e) => Err(item_err(py, &format!("gaits[{i}]"), e)),
-        })
-        .collect()
+    let b = results.len();
+    let mut rows = Vec::with_capacity(b);
+    for (i, r) in results.into_iter().enumerate() {
+        rows.push(r.map_err(|e| item_err(py, &format!("gaits[{i}]"), e))?);
+    }
+    let col = |f: &dyn Fn(&crate::periodic::PeriodicGait) -> f64| rows.iter().map(f).collect::<Vec<f64>>();
+    let d = PyDict::new(py);
+    d.set_item("speed", arr(py, col(&|g| g.speed), &[b])?)?;
+    d.set_item("period", arr(py, col(&|g| g.period), &[b])?)?;
+    let flat = |f: &dyn Fn(&crate::periodic::PeriodicGait) -> [f64; 2]| rows.iter().flat_map(f).collect::<Vec<f64>>();
+    d.set_item("displacement", arr(py, flat(&|g| g.displacement), &[b, 2])?)?;
+    d.set_item("displacement_body", arr(py, flat(&|g| g.displacement_body), &[b, 2])?)?;
+    d.set_item("rotation", arr(py, col(&|g| g.rotation), &[b])?)?;
+    d.set_item("duration", arr(py, col(&|g| g.duration), &[b])?)?;
+    d.set_item(
+        "converged",
+        PyArray1::from_vec(py, rows.iter().map(|g| g.converged).collect::<Vec<bool>>()),
+    )?;
+    d.set_item("residual", arr(py, col(&|g| g.residual), &[b])?)?;
+    d.set_item(
+        "steps",
+        PyArray1::from_vec(py, rows.iter().map(|g| g.steps).collect::<Vec<u64>>()),
+    )?;
+    Ok(d)
 }
 
 /// Simulates one snake from rest (the gait's shape at t = 0, CoM at the origin,
@@ -1011,6 +1077,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<crate::python_batch::BatchEnv>()?;
     m.add_function(wrap_pyfunction!(rollout, m)?)?;
     m.add_function(wrap_pyfunction!(rollout_many, m)?)?;
+    m.add_function(wrap_pyfunction!(periodic_many, m)?)?;
     m.add_function(wrap_pyfunction!(body_outline, m)?)?;
     m.add_function(wrap_pyfunction!(rollout_models, m)?)?;
     m.add_function(wrap_pyfunction!(segment_curvatures, m)?)?;

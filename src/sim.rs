@@ -284,32 +284,86 @@ impl Simulator {
 
     /// Integrates to `t_end` with steps of at most `h_max` (s), never stepping
     /// across a valve switch of the square-wave gait or of a valve schedule.
-    /// Fixed-step solvers split each smooth stretch into equal steps; the implicit
-    /// solver's steps also grow by at most [`STEP_GROWTH`] from one step to the next,
-    /// so that a step cut short at a switch or at `t_end` never restarts its
-    /// two-step formula. Events closer together than [`EVENT_TOL`] (a switch that
-    /// equals `t_end` up to round-off) are one event: no step shorter than that.
+    /// Fixed-step solvers split each smooth stretch into equal steps. Events closer
+    /// together than [`EVENT_TOL`] (a switch that equals `t_end` up to round-off)
+    /// are one event: a step of round-off length would restart the implicit
+    /// solver's two-step formula (its step ratio is out of range after it).
     pub fn advance(&mut self, t_end: f64, h_max: f64) -> Result<()> {
         check_positive("dt", h_max)?;
         let tiny = event_tol(t_end, h_max);
         while self.t < t_end - tiny {
             let stretch_end = self.next_event(t_end, tiny);
-            let mid = 0.5 * (self.t + stretch_end);
-            match &self.drive {
-                Drive::SquareWave(g) => {
-                    g.valves_at(self.model.n_links(), mid, &mut self.rhs.valves);
-                    self.ode.invalidate();
-                }
-                Drive::Schedule(s) => {
-                    self.rhs.pressure = s.valves_at(mid, &mut self.rhs.valves);
-                    self.ode.invalidate();
-                }
-                _ => {}
-            }
-            self.advance_smooth(stretch_end, h_max, tiny)?;
+            self.set_stretch_valves(0.5 * (self.t + stretch_end));
+            self.advance_smooth(stretch_end, h_max)?;
         }
         self.t = t_end;
         Ok(())
+    }
+
+    /// Advances only the actuator states (chamber pressures and curvatures, which
+    /// the body does not act back on) to `t_end`, with exactly the steps the implicit
+    /// solver's [`Simulator::advance`] takes; the body state stays as it is. Finds
+    /// the actuators' periodic orbit cheaply ([`crate::periodic`]).
+    pub fn advance_actuators(&mut self, t_end: f64, h_max: f64) -> Result<()> {
+        check_positive("dt", h_max)?;
+        let tiny = event_tol(t_end, h_max);
+        while self.t < t_end - tiny {
+            let stretch_end = self.next_event(t_end, tiny);
+            self.set_stretch_valves(0.5 * (self.t + stretch_end));
+            let (n_steps, h) = stretch_split(stretch_end - self.t, h_max);
+            if self.drive.has_actuators() {
+                for _ in 0..n_steps {
+                    let act = &mut self.y[idx::BODY..];
+                    self.decay
+                        .step(&self.model, act, &self.rhs.valves, self.rhs.pressure, h);
+                }
+            }
+            self.t = stretch_end;
+        }
+        self.t = t_end;
+        self.ode.invalidate();
+        self.history = ImplicitHistory::default();
+        self.check_finite()
+    }
+
+    /// The actuator states, `[p_left (psi), p_right (psi), kappa (1/m)]` per segment
+    /// (empty for a prescribed-curvature drive).
+    pub fn actuator_state(&self) -> &[f64] {
+        &self.y[idx::BODY..]
+    }
+
+    /// Overwrites the actuator states (layout of [`Simulator::actuator_state`]).
+    pub fn set_actuator_state(&mut self, act: &[f64]) -> Result<()> {
+        let n = self.y.len() - idx::BODY;
+        if act.len() != n {
+            return Err(SnakeError::invalid(
+                "actuator state",
+                format!("{} values", act.len()),
+                format!("{n} values: [p_left, p_right, kappa] per segment"),
+            ));
+        }
+        for (i, &v) in act.iter().enumerate() {
+            crate::error::check_finite(&format!("actuator state[{i}]"), v)?;
+        }
+        self.y[idx::BODY..].copy_from_slice(act);
+        self.ode.invalidate();
+        self.history = ImplicitHistory::default();
+        Ok(())
+    }
+
+    /// The valves of the smooth stretch that contains time `mid`.
+    fn set_stretch_valves(&mut self, mid: f64) {
+        match &self.drive {
+            Drive::SquareWave(g) => {
+                g.valves_at(self.model.n_links(), mid, &mut self.rhs.valves);
+                self.ode.invalidate();
+            }
+            Drive::Schedule(s) => {
+                self.rhs.pressure = s.valves_at(mid, &mut self.rhs.valves);
+                self.ode.invalidate();
+            }
+            _ => {}
+        }
     }
 
     /// End of the smooth stretch that starts at the current time: the next valve
@@ -331,7 +385,7 @@ impl Simulator {
         }
     }
 
-    fn advance_smooth(&mut self, t_end: f64, h_max: f64, tiny: f64) -> Result<()> {
+    fn advance_smooth(&mut self, t_end: f64, h_max: f64) -> Result<()> {
         let span = t_end - self.t;
         if span <= 0.0 {
             self.t = t_end;
@@ -346,38 +400,10 @@ impl Simulator {
             self.t = t_end;
             return self.check_finite();
         }
-        let n_steps = ((span / h_max) * (1.0 - 1e-12)).ceil().max(1.0) as u64;
-        let h_even = span / n_steps as f64;
+        let (n_steps, h) = stretch_split(span, h_max);
         let t0 = self.t;
-        let mut s = 0u64;
-        // implicit: equal steps of what is left once the growth limit no longer binds
-        let mut h_equal = None;
-        loop {
-            let t = self.t;
-            // explicit solvers: equal steps; implicit: equal steps of what is left, but
-            // at most STEP_GROWTH times the previous step
-            let mut h = if self.solver.is_explicit() {
-                h_even
-            } else if let Some(he) = h_equal {
-                he
-            } else {
-                let left = t_end - t;
-                let h_left = left / ((left / h_max) * (1.0 - 1e-12)).ceil().max(1.0);
-                if self.history.count > 0 && h_left > STEP_GROWTH * self.history.h {
-                    STEP_GROWTH * self.history.h
-                } else {
-                    h_equal = Some(h_left);
-                    h_left
-                }
-            };
-            let last = if self.solver.is_explicit() {
-                s + 1 == n_steps
-            } else {
-                t_end - (t + h) <= tiny
-            };
-            if last {
-                h = t_end - t;
-            }
+        for s in 0..n_steps {
+            let t = t0 + s as f64 * h;
             let mut f = |t: f64, y: &[f64], dy: &mut [f64]| rhs.eval(model, drive, t, y, dy);
             match self.solver {
                 Solver::Euler => euler_step(&mut f, &mut self.ode, t, &mut self.y, h),
@@ -396,13 +422,10 @@ impl Simulator {
                 ),
             }
             self.steps += 1;
-            s += 1;
-            self.t = if last {
+            self.t = if s + 1 == n_steps {
                 t_end
-            } else if self.solver.is_explicit() {
-                t0 + s as f64 * h_even
             } else {
-                t + h
+                t0 + (s + 1) as f64 * h
             };
             if !self.y.iter().all(|v| v.is_finite()) {
                 return Err(SnakeError::NonFinite {
@@ -410,10 +433,8 @@ impl Simulator {
                     step: self.steps,
                 });
             }
-            if last {
-                return Ok(());
-            }
         }
+        Ok(())
     }
 
     fn check_finite(&self) -> Result<()> {
@@ -494,14 +515,15 @@ impl Observation<'_> {
 /// always fine, a larger one restarts with backward Euler.
 pub const BDF2_MAX_RATIO: f64 = 2.0;
 
-/// Largest ratio of one implicit step to the one before when [`Simulator::advance`]
-/// chooses them (below [`BDF2_MAX_RATIO`]: the step after one cut short at an event
-/// keeps the two-step formula).
-pub const STEP_GROWTH: f64 = 1.9;
-
 /// Events (valve switches, the end of an `advance`) closer than this are one event, s:
 /// `1e-9 (1 + |t|)`, at most `1e-3` of the step.
 pub const EVENT_TOL: f64 = 1e-9;
+
+/// Number and size of the equal steps of at most `h_max` that cover `span`.
+fn stretch_split(span: f64, h_max: f64) -> (u64, f64) {
+    let n = ((span / h_max) * (1.0 - 1e-12)).ceil().max(1.0) as u64;
+    (n, span / n as f64)
+}
 
 fn event_tol(t: f64, h_max: f64) -> f64 {
     (EVENT_TOL * (1.0 + t.abs())).min(1e-3 * h_max)

@@ -237,6 +237,20 @@ def rollout_many(
     num_threads: int | None = None,
 ) -> list[Trajectory]: ...
 
+def periodic_many(
+    model: SnakeModel,
+    gaits: Sequence[Serpentine | SquareWaveValves],
+    dt: float = 5e-3,
+    solver: Literal["euler", "rk4", "dopri5", "implicit"] = "implicit",
+    tol: float = 1e-7,
+    max_duration: float = 60.0,
+    rtol: float = 1e-6,
+    atol: float = 1e-9,
+    num_threads: int | None = None,
+) -> dict[str, npt.NDArray[Any]]:
+    """Periodic steady state of each gait: speed (m/s), period, displacement (B x 2),
+    displacement_body, rotation, duration, converged, residual, steps."""
+
 def rollout_models(
     models: Sequence[SnakeModel],
     gait: Serpentine | SquareWaveValves | ValveSchedule,

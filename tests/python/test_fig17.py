@@ -1,6 +1,6 @@
-"""The paper's Fig. 17 sweep at the step the README names for it (implicit, 5 ms)
-against the converged reference (implicit, 1 ms) at every one of its 1736 grid
-points, and the paper's two observations on it."""
+"""The paper's Fig. 17 sweep as the README names it (the periodic method, implicit
+solver at 5 ms) against the converged reference (30 s rollouts at 1 ms) at every
+one of its 1736 grid points, and the paper's two observations on it."""
 
 from __future__ import annotations
 
@@ -13,7 +13,6 @@ import pytest
 import softsnake.fig17 as f17
 
 REFERENCE = Path(__file__).resolve().parents[2] / "benchmarks" / "fig17_reference.json"
-SWEEP_DT = 5e-3
 
 
 @pytest.fixture(scope="module")
@@ -23,7 +22,7 @@ def reference() -> dict:
 
 @pytest.fixture(scope="module")
 def fast_sweep() -> np.ndarray:
-    speeds, _ = f17.sweep(dt=SWEEP_DT)
+    speeds, _ = f17.sweep()
     return speeds
 
 
@@ -33,9 +32,20 @@ def test_reference_is_the_current_model(reference):
     assert ref.shape == (31, 56)
     np.testing.assert_allclose(reference["freqs_hz"], f17.FREQS)
     np.testing.assert_allclose(reference["pressures_psi"], f17.PRESSURES)
+    assert reference["method"] == "rollout" and reference["duration_s"] == f17.DURATION
     for i, j in [(0, 20), (15, 0), (30, 55)]:
-        s, _ = f17.sweep(dt=reference["dt"], freqs=[f17.FREQS[j]], pressures=[f17.PRESSURES[i]])
+        s, _ = f17.sweep(dt=reference["dt"], freqs=[f17.FREQS[j]], pressures=[f17.PRESSURES[i]], method="rollout")
         assert s[0, 0] == pytest.approx(ref[i, j], rel=1e-9), (i, j)
+
+
+def test_periodic_method_equals_long_rollouts_at_the_same_step():
+    # stopping once the motion repeats changes the speed by about 4 tol
+    freqs, pressures = f17.FREQS[::11], f17.PRESSURES[::15]
+    fast, _, info = f17.periodic_sweep(freqs=freqs, pressures=pressures)
+    slow, _ = f17.sweep(freqs=freqs, pressures=pressures, method="rollout")
+    np.testing.assert_allclose(fast, slow, rtol=10 * f17.TOL)
+    assert info["converged"].all() and info["duration"].max() < f17.DURATION
+    assert fast.shape == info["steps"].shape == (3, 6)
 
 
 def test_every_grid_point_is_within_one_percent(reference, fast_sweep):
@@ -61,10 +71,28 @@ def test_the_papers_two_observations(fast_sweep):
     assert np.all(fast_sweep[np.arange(31), best] > 1.2 * fast_sweep[:, -1])
 
 
-def test_speed_is_the_fitted_com_velocity():
+def test_speed_measures():
     t = np.linspace(0.0, 30.0, 601)
     wiggle = 0.003 * np.sin(2 * np.pi * 0.7 * t)
     com = np.stack([0.02 * t + 0.1 * wiggle, -0.01 * t + wiggle], axis=1)
-    assert f17.com_speed(t, com) == pytest.approx(np.hypot(0.02, 0.01), rel=2e-3)
+    assert f17.com_speed(t, com, t0=10.0) == pytest.approx(np.hypot(0.02, 0.01), rel=2e-3)
     with pytest.raises(ValueError, match="two records"):
-        f17.com_speed(t[:3], com[:3])
+        f17.com_speed(t[:3], com[:3], t0=10.0)
+    # records one period apart: the wiggle cancels exactly
+    period = 1 / 0.7
+    tp = np.arange(10) * period
+    comp = np.stack([0.02 * tp + 0.0003, -0.01 * tp + 0.003], axis=1)
+    assert f17.period_speed(comp, period) == pytest.approx(np.hypot(0.02, 0.01), rel=1e-12)
+    with pytest.raises(ValueError, match="two records"):
+        f17.period_speed(comp[:1], period)
+
+
+def test_bad_arguments_are_named():
+    with pytest.raises(ValueError, match="method"):
+        f17.sweep(freqs=[0.7], pressures=[4.0], method="fast")
+    with pytest.raises(ValueError, match="two periods"):
+        f17.sweep(freqs=[0.16], pressures=[4.0], method="rollout", duration=10.0)
+    with pytest.raises(RuntimeError, match="did not settle"):
+        f17.periodic_sweep(freqs=[0.7], pressures=[4.0], max_duration=1.6)
+    with pytest.raises(ValueError, match="tol"):
+        f17.periodic_sweep(freqs=[0.7], pressures=[4.0], tol=0.0)

@@ -189,3 +189,28 @@ def test_rollout_many_equals_one_at_a_time_for_any_thread_count():
         ss.rollout_many(m, [gaits[0], "gait"], duration=1.0)
     with pytest.raises(ValueError, match="num_threads"):
         ss.rollout_many(m, gaits, duration=1.0, num_threads=0)
+
+
+def test_periodic_many_returns_the_steady_motion_and_names_bad_input():
+    m = ss.SnakeModel.paper_simulation()
+    gaits = [ss.SquareWaveValves(frequency=f, pressure=4.0) for f in (0.5, 0.9)] + [ss.Serpentine()]
+    out = ss.periodic_many(m, gaits, dt=5e-3, tol=1e-9)
+    assert out["speed"].shape == (3,) and out["displacement"].shape == (3, 2)
+    assert out["converged"].dtype == bool and out["converged"].all()
+    assert np.all(out["duration"] < 10.0)
+    np.testing.assert_allclose(out["speed"] * out["period"], np.hypot(*out["displacement"].T), rtol=1e-12)
+    # the same speed as a long rollout's last whole period
+    period = 1 / 0.9
+    tr = ss.rollout(m, gaits[1], duration=20 * period, dt=5e-3, record_dt=period)
+    assert out["speed"][1] == pytest.approx(np.hypot(*(tr.com[-1] - tr.com[-2])) / period, rel=1e-6)
+    with pytest.raises(TypeError, match="model"):
+        ss.periodic_many("paper", gaits)
+    with pytest.raises(TypeError, match="gaits"):
+        ss.periodic_many(m, 3)
+    with pytest.raises(ValueError, match="tol"):
+        ss.periodic_many(m, gaits, tol=0.0)
+    with pytest.raises(ValueError, match="max_duration"):
+        ss.periodic_many(m, gaits, max_duration=0.5)
+    schedule = ss.ValveSchedule(times=[0.0, 1.0], valves=[[1, 0] * 4, [0, 1] * 4])
+    with pytest.raises(ValueError, match="periodic"):
+        ss.periodic_many(m, [schedule])
