@@ -307,6 +307,20 @@ pub fn actuator_rates(
     }
 }
 
+/// The curvatures and their rates of [`actuator_rates`] alone (no state rates, no
+/// curvature accelerations): what the implicit step and the observations need.
+pub fn actuator_curvatures(model: &Model, act: &[f64], k: &mut [f64], kd: &mut [f64]) {
+    let a = &model.spec().actuator;
+    for j in 0..model.n_segments() {
+        let (pl, pr, kap) = (act[3 * j], act[3 * j + 1], act[3 * j + 2]);
+        let asym = model.seg_asym[j];
+        let dp = (1.0 + asym) * pr - (1.0 - asym) * pl;
+        let kss = model.seg_gain[j] * a.kappa_sat(dp) + model.seg_offset[j];
+        k[j] = kap;
+        kd[j] = (kss - kap) / model.seg_tau2[j];
+    }
+}
+
 /// Advances the actuator states by `h` (s) with valves held: the chamber
 /// pressures exactly (they are linear), the curvature with an exponential
 /// integrator that is stable for every `h`. Used by the implicit solver.

@@ -22,10 +22,9 @@ use rayon::prelude::*;
 
 use crate::dynamics::idx;
 use crate::error::{Result, SnakeError};
-use crate::geometry::wrap_pi;
 use crate::integrators::Solver;
 use crate::params::{Model, SnakeModel};
-use crate::scene::{ActionMode, Scene, TaskKind, OBS_GROUPS};
+use crate::scene::{obs_group, ActionMode, Scene, TaskKind, OBS_GROUPS};
 use crate::sim::{Drive, Simulator};
 use crate::task::{TaskState, REWARD_TERMS};
 
@@ -780,48 +779,49 @@ impl Ctx {
                 0.0
             }
         };
-        let o = env.sim.observe();
+        let o = env.sim.observe_state();
         let mut k = 0;
         let mut put = |out: &mut [f32], v: f64| {
             out[k] = v as f32;
             k += 1;
         };
         for &g in &self.groups {
-            match OBS_GROUPS[g] {
-                "kappa" => {
+            match g {
+                obs_group::KAPPA => {
                     let sd = noise.map_or(0.0, |n| n.kappa);
                     for j in 0..n_seg {
                         put(out, o.kappa[j] + gauss(sd));
                     }
                 }
-                "kappa_dot" => {
+                obs_group::KAPPA_DOT => {
                     let sd = noise.map_or(0.0, |n| n.kappa_dot);
                     for j in 0..n_seg {
                         put(out, o.kappa_dot[j] + gauss(sd));
                     }
                 }
-                "velocity" => {
+                obs_group::VELOCITY => {
                     let sd = noise.map_or(0.0, |n| n.velocity);
                     let (s, c) = o.heading.sin_cos();
                     let v = o.com_vel;
                     put(out, c * v[0] + s * v[1] + gauss(sd));
                     put(out, -s * v[0] + c * v[1] + gauss(sd));
                 }
-                "heading_rate" => {
+                obs_group::HEADING_RATE => {
                     let sd = noise.map_or(0.0, |n| n.heading_rate);
                     put(out, o.heading_rate + gauss(sd));
                 }
-                "heading_error" => {
+                obs_group::HEADING_ERROR => {
                     let sd = noise.map_or(0.0, |n| n.heading);
-                    let e = wrap_pi(task.heading_error + gauss(sd));
-                    put(out, e.sin());
-                    put(out, e.cos());
+                    // sin and cos are periodic: no wrapping to (-pi, pi]
+                    let (se, ce) = (task.heading_error + gauss(sd)).sin_cos();
+                    put(out, se);
+                    put(out, ce);
                 }
-                "lateral_offset" => {
+                obs_group::LATERAL_OFFSET => {
                     let sd = noise.map_or(0.0, |n| n.position);
                     put(out, task.lateral_offset + gauss(sd));
                 }
-                "goal_distance" => {
+                obs_group::GOAL_DISTANCE => {
                     let sd = noise.map_or(0.0, |n| n.position);
                     let d = if kind == TaskKind::Goal {
                         task.goal_distance + gauss(sd)
@@ -830,15 +830,15 @@ impl Ctx {
                     };
                     put(out, d);
                 }
-                "valves" => {
+                obs_group::VALVES => {
                     for &v in &env.valves {
                         put(out, v);
                     }
                 }
-                "clock" => {
-                    let a = 2.0 * std::f64::consts::PI * clock_phase;
-                    put(out, a.sin());
-                    put(out, a.cos());
+                obs_group::CLOCK => {
+                    let (sa, ca) = (std::f64::consts::TAU * clock_phase.fract()).sin_cos();
+                    put(out, sa);
+                    put(out, ca);
                 }
                 _ => unreachable!(),
             }

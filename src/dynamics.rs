@@ -241,6 +241,8 @@ pub struct NewtonScratch {
     th: [Vec<f64>; 2],
     x: Vec<f64>,
     d: Vec<f64>,
+    /// Sign changes along a Newton step: (step length, drop of the limit slope).
+    breaks: Vec<(f64, f64)>,
 }
 
 impl NewtonScratch {
@@ -250,6 +252,7 @@ impl NewtonScratch {
             for v in [t0, t1, &mut self.x, &mut self.d] {
                 v.resize(k, 0.0);
             }
+            self.breaks.reserve(k);
         }
     }
 }
@@ -260,7 +263,7 @@ pub const NEWTON_ARG_TOL: f64 = 1e-6;
 
 /// Fraction of the starting slope at which the line search of
 /// [`smooth_velocity_solve`] accepts a step length.
-pub const LINE_TOL: f64 = 0.1;
+pub const LINE_TOL: f64 = 0.4;
 
 /// Newton's method on the smooth, strictly convex velocity problem of the
 /// `tanh` law,
@@ -268,15 +271,17 @@ pub const LINE_TOL: f64 = 0.1;
 /// whose optimality condition is the momentum balance with `tanh` friction at the
 /// new velocity.
 ///
-/// The step length comes from the directional derivative (a safeguarded
-/// Illinois root search of `grad(w - t dw) . dw` on (0, 1], stopped once the slope
-/// is down to [`LINE_TOL`] of its start: the curvature condition of a strong Wolfe
-/// line search; an exact search costs twice the evaluations for no fewer Newton
-/// steps), never from function
-/// values: near rest the decrease of the objective is below its round-off while
-/// the gradient is still accurate. Stops when the gradient is at the round-off
-/// of its own terms, or once quadratic convergence predicts the next step below
-/// [`NEWTON_ARG_TOL`].
+/// The step length comes from the directional derivative `grad(w - t dw) . dw`
+/// on (0, 1], never from function values (near rest the decrease of the
+/// objective is below its round-off while the gradient is still accurate): a
+/// root search that starts at the root of the eps -> 0 limit of that slope when
+/// the step is long (a full Newton step from a start where most terms are
+/// saturated overshoots many times over), else at 1, then takes safeguarded
+/// Newton steps on the slope (Illinois steps when those leave the bracket), and
+/// stops once the slope is down to [`LINE_TOL`] of its start: the curvature
+/// condition of a strong Wolfe line search. Stops when the gradient is at the
+/// round-off of its own terms, or once quadratic convergence predicts the next
+/// step below [`NEWTON_ARG_TOL`].
 #[allow(clippy::too_many_arguments)]
 pub fn smooth_velocity_solve(
     m: [f64; 3],
@@ -303,7 +308,12 @@ pub fn smooth_velocity_solve(
     // along a Newton direction dw the argument is x_k - t d_k with d_k = g_k . dw / eps
     // two tanh buffers: the current point's and a trial point's, swapped by index
     scratch.resize(kk);
-    let NewtonScratch { th: th_bufs, x, d } = scratch;
+    let NewtonScratch {
+        th: th_bufs,
+        x,
+        d,
+        breaks,
+    } = scratch;
     let (x, d) = (&mut x[..kk], &mut d[..kk]);
     let mut cur = 0;
     let args_at = |w: &[f64; 3], x: &mut [f64], th: &mut [f64]| {
@@ -361,43 +371,66 @@ pub fn smooth_velocity_solve(
         for (dk, gk) in d.iter_mut().zip(g) {
             *dk = (gk[0] * dw[0] + gk[1] * dw[1] + gk[2] * dw[2]) * inv_eps;
         }
-        let slope_at = |t: f64, th_t: &mut [f64]| -> f64 {
+        // the slope and its derivative in t, -dw^T H(w - t dw) dw (negative)
+        let slope_at = |t: f64, th_t: &mut [f64]| -> (f64, f64) {
             let mut s = q0 - t * q1;
+            let mut ds = -q1;
             for (((tt, &xk), &dk), &bk) in th_t.iter_mut().zip(x.iter()).zip(d.iter()).zip(beta) {
-                *tt = tanh_fast(xk - t * dk);
-                s += bk * *tt * dk * eps;
+                let th = tanh_fast(xk - t * dk);
+                *tt = th;
+                let f = bk * eps * dk;
+                s += f * th;
+                ds -= f * dk * (1.0 - th * th);
             }
-            s
+            (s, ds)
         };
-        // step length: near the root of the (decreasing) slope on (0, 1], or 1; the
-        // tanh values of the last evaluation are those of the accepted point
-        let mut t = 1.0;
-        let s1 = slope_at(1.0, th_trial);
-        if s1 < -LINE_TOL * s0 {
-            let (mut lo, mut hi, mut slo, mut shi) = (0.0, 1.0, s0, s1);
-            let mut side = 0i32;
-            for _ in 0..30 {
-                t = (lo * shi - hi * slo) / (shi - slo);
-                let st = slope_at(t, th_trial);
-                if st.abs() <= LINE_TOL * s0 {
-                    break;
-                }
-                if st > 0.0 {
-                    lo = t;
-                    slo = st;
-                    if side == 1 {
-                        shi *= 0.5;
-                    }
-                    side = 1;
-                } else {
-                    hi = t;
-                    shi = st;
-                    if side == -1 {
-                        slo *= 0.5;
-                    }
-                    side = -1;
-                }
+        // Step length: near the root of the (decreasing) slope on (0, 1], or 1. The
+        // first trial is the root of the slope of the eps -> 0 limit (tanh -> sign):
+        // piecewise linear with a drop at each term's sign change, and far from the
+        // solution, where most terms are saturated, close to the smooth root (a full
+        // step overshoots it many times over); 1 when that limit has no root in (0, 1).
+        // Then Newton on the slope inside the bracket, else an Illinois step. The
+        // tanh values of the last evaluation are those of the accepted point.
+        // (Only for a step that moves some term's argument by more than 1, i.e. a
+        // wheel velocity by more than eps: closer in, the full step is the one.)
+        let far = d.iter().any(|dk| dk.abs() > 3.0);
+        let mut t = if far {
+            sign_limit_root(q0, q1, x, d, beta, eps, breaks).unwrap_or(1.0)
+        } else {
+            1.0
+        };
+        let (mut lo, mut slo) = (0.0, s0);
+        let (mut hi, mut shi) = (1.0, f64::NAN);
+        let mut side = 0i32;
+        for _ in 0..30 {
+            let (st, dst) = slope_at(t, th_trial);
+            if st.abs() <= LINE_TOL * s0 || (t == 1.0 && st > 0.0) {
+                break;
             }
+            if st > 0.0 {
+                lo = t;
+                slo = st;
+                if side == 1 {
+                    shi *= 0.5;
+                }
+                side = 1;
+            } else {
+                hi = t;
+                shi = st;
+                if side == -1 {
+                    slo *= 0.5;
+                }
+                side = -1;
+            }
+            let tn = t - st / dst;
+            t = if tn > lo && tn < hi {
+                tn
+            } else if shi.is_nan() {
+                // no point with a negative slope yet: the full step
+                1.0
+            } else {
+                (lo * shi - hi * slo) / (shi - slo)
+            };
         }
         let new_w = [w[0] - t * dw[0], w[1] - t * dw[1], w[2] - t * dw[2]];
         let small = (0..3).all(|a| (new_w[a] - w[a]).abs() <= 1e-15 * new_w[a].abs() + 1e-300);
@@ -431,6 +464,50 @@ pub fn smooth_velocity_solve(
         }
     }
     w
+}
+
+/// The root in (0, 1) of the line-search slope of [`smooth_velocity_solve`] in
+/// the limit eps -> 0, `S(t) = q0 - t q1 + sum_k beta_k eps d_k sgn(x_k - t d_k)`:
+/// decreasing, linear between the terms' sign changes `t_k = x_k / d_k`, where it
+/// drops by `2 beta_k eps |d_k|`. None when it has no root in (0, 1).
+fn sign_limit_root(
+    q0: f64,
+    q1: f64,
+    x: &[f64],
+    d: &[f64],
+    beta: &[f64],
+    eps: f64,
+    breaks: &mut Vec<(f64, f64)>,
+) -> Option<f64> {
+    breaks.clear();
+    let mut s = q0;
+    for ((&xk, &dk), &bk) in x.iter().zip(d).zip(beta) {
+        let w = bk * eps * dk;
+        let sign0 = if xk != 0.0 { xk.signum() } else { -dk.signum() };
+        s += w * sign0;
+        let tk = xk / dk;
+        if tk > 0.0 && tk < 1.0 {
+            breaks.push((tk, 2.0 * w.abs()));
+        }
+    }
+    if !(s > 0.0 && q1 > 0.0) {
+        return None;
+    }
+    breaks.sort_unstable_by(|a, b| a.0.total_cmp(&b.0));
+    let mut t0 = 0.0;
+    for &(tk, drop) in breaks.iter() {
+        let before = s - q1 * (tk - t0);
+        if before <= 0.0 {
+            return Some(t0 + s / q1);
+        }
+        s = before - drop;
+        if s <= 0.0 {
+            return Some(tk);
+        }
+        t0 = tk;
+    }
+    let t = t0 + s / q1;
+    (t < 1.0).then_some(t)
 }
 
 /// Solves `A x = b` for a symmetric positive definite 3x3 `A` by Cholesky.

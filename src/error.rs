@@ -84,6 +84,13 @@ pub(crate) fn check_finite(field: &str, value: f64) -> Result<()> {
 }
 
 /// Checks a per-segment list: empty (nominal) or exactly `n_seg` finite values.
+/// Runs `check` on list item `i` of `field`, naming it `field[i]` in the error;
+/// the name is only formatted when the check fails (validation runs at every
+/// randomised episode reset).
+pub(crate) fn check_indexed(field: &str, i: usize, check: impl Fn(&str) -> Result<()>) -> Result<()> {
+    check("").or_else(|_| check(&format!("{field}[{i}]")))
+}
+
 pub(crate) fn check_per_segment(field: &str, list: &[f64], n_seg: usize) -> Result<()> {
     if !list.is_empty() && list.len() != n_seg {
         return Err(SnakeError::invalid(
@@ -93,7 +100,7 @@ pub(crate) fn check_per_segment(field: &str, list: &[f64], n_seg: usize) -> Resu
         ));
     }
     for (i, &v) in list.iter().enumerate() {
-        check_finite(&format!("{field}[{i}]"), v)?;
+        check_indexed(field, i, |f| check_finite(f, v))?;
     }
     Ok(())
 }

@@ -36,19 +36,23 @@ pub fn tanh_dissipation(mg: f64, mu_t: f64, mu_n: f64, inv_eps: f64, u: Vec2, v:
 
 /// `tanh(x)` to within 2 ulp of 1 absolutely and 1e-15 relatively, about twice as
 /// fast as the C library's (which goes through `expm1`): an odd Taylor polynomial
-/// for `|x| < 1/16` (truncation below 2e-17 relative), `(1 - e) / (1 + e)` with
+/// for `|x| < 1/8` (truncation below 1e-17 relative), `(1 - e) / (1 + e)` with
 /// `e = exp(-2|x|)` up to 19.1, where `tanh` is 1 to the last bit. The Newton
 /// solve of the implicit step ([`crate::dynamics::smooth_velocity_solve`]) calls it
 /// a few hundred times per step; its gradients only need this absolute accuracy.
 #[inline(always)]
 pub fn tanh_fast(x: f64) -> f64 {
     let a = x.abs();
-    if a < 0.0625 {
-        // tanh x = x - x^3/3 + 2x^5/15 - 17x^7/315 + 62x^9/2835 - 1382x^11/155925 + ...
+    if a < 0.125 {
+        // tanh x = x - x^3/3 + 2x^5/15 - 17x^7/315 + 62x^9/2835 - 1382x^11/155925
+        //          + 21844x^13/6081075 - 929569x^15/638512875 + ...
         let z = x * x;
         let p = 1.0
             + z * (-1.0 / 3.0
-                + z * (2.0 / 15.0 + z * (-17.0 / 315.0 + z * (62.0 / 2835.0 + z * (-1382.0 / 155925.0)))));
+                + z * (2.0 / 15.0
+                    + z * (-17.0 / 315.0
+                        + z * (62.0 / 2835.0
+                            + z * (-1382.0 / 155925.0 + z * (21844.0 / 6081075.0 + z * (-929569.0 / 638512875.0)))))));
         x * p
     } else if a < 19.1 {
         let e = exp_nonpositive(-2.0 * a);
@@ -60,37 +64,96 @@ pub fn tanh_fast(x: f64) -> f64 {
     }
 }
 
-/// `exp(y)` for `-1000 < y <= 0` to 2 ulp, inlined (the C library's is a call
-/// through an errno wrapper, a third of [`tanh_fast`]'s cost): `y = k ln 2 + r`,
-/// `|r| <= ln 2 / 2` (Cody-Waite with fdlibm's split of ln 2), `exp(r)` by its
-/// Taylor polynomial to degree 13 (truncation below 2e-16), times `2^k`.
+/// `exp(y)` for `-708 < y <= 0` to 2 ulp, inlined (the C library's is a call
+/// through an errno wrapper): `y = (64 m + j) ln 2 / 64 + r` with `|r| <= ln 2 / 128`
+/// (Cody-Waite with a split of `ln 2 / 64` whose high part times any `64 m + j` in
+/// range is exact), `exp(y) = 2^m 2^(j/64) exp(r)`, `2^(j/64)` from a table (the
+/// correctly rounded values), `exp(r)` by its Taylor polynomial to degree 5
+/// (truncation below 4e-17).
 #[inline(always)]
 fn exp_nonpositive(y: f64) -> f64 {
-    const LN2_HI: f64 = 0.693_147_180_369_123_8; // 0x3fe62e42fee00000: k LN2_HI is exact
-    const LN2_LO: f64 = 1.908_214_929_270_587_7e-10; // 0x3dea39ef35793c76
+    const INV_STEP: f64 = 92.33248261689366; // 64 / ln 2
+    const STEP_HI: f64 = 0.010830424695086549; // ln 2 / 64, 32 significant bits
+    const STEP_LO: f64 = 1.162596423439437e-12; // ln 2 / 64 - STEP_HI
     const ROUND: f64 = 6_755_399_441_055_744.0; // 1.5 * 2^52: adding it rounds to an integer
-    let k = (y * std::f64::consts::LOG2_E + ROUND) - ROUND;
-    let r = (y - k * LN2_HI) - k * LN2_LO;
-    let mut p = 1.0 / 6_227_020_800.0; // 1/13!
-    for inv_fact in [
-        1.0 / 479_001_600.0,
-        1.0 / 39_916_800.0,
-        1.0 / 3_628_800.0,
-        1.0 / 362_880.0,
-        1.0 / 40_320.0,
-        1.0 / 5_040.0,
-        1.0 / 720.0,
-        1.0 / 120.0,
-        1.0 / 24.0,
-        1.0 / 6.0,
-        0.5,
-        1.0,
-        1.0,
-    ] {
-        p = p * r + inv_fact;
-    }
-    p * f64::from_bits(((k as i64 + 1023) as u64) << 52)
+    let z = y * INV_STEP + ROUND;
+    let kf = z - ROUND;
+    let r = (y - kf * STEP_HI) - kf * STEP_LO;
+    // the integer kf, read off the low bits of z (z = 1.5 2^52 + kf has an ulp of 1)
+    let k = (z.to_bits() as i64).wrapping_sub(ROUND.to_bits() as i64);
+    let (m, j) = (k >> 6, (k & 63) as usize);
+    let p = 1.0 + r * (1.0 + r * (0.5 + r * (1.0 / 6.0 + r * (1.0 / 24.0 + r * (1.0 / 120.0)))));
+    EXP2_SIXTY_FOURTHS[j] * p * f64::from_bits(((m + 1023) as u64) << 52)
 }
+
+/// `2^(j/64)`, j = 0..63, correctly rounded.
+#[allow(clippy::excessive_precision)]
+const EXP2_SIXTY_FOURTHS: [f64; 64] = [
+    1.0,
+    1.0108892860517005,
+    1.0218971486541166,
+    1.0330248790212284,
+    1.0442737824274138,
+    1.0556451783605572,
+    1.0671404006768237,
+    1.0787607977571199,
+    1.0905077326652577,
+    1.102382583307841,
+    1.1143867425958924,
+    1.1265216186082418,
+    1.1387886347566916,
+    1.1511892299529827,
+    1.1637248587775775,
+    1.1763969916502812,
+    1.189207115002721,
+    1.202156731452703,
+    1.215247359980469,
+    1.22848053610687,
+    1.241857812073484,
+    1.255380757024691,
+    1.2690509571917332,
+    1.2828700160787783,
+    1.2968395546510096,
+    1.3109612115247644,
+    1.3252366431597413,
+    1.339667524053303,
+    1.3542555469368927,
+    1.3690024229745905,
+    1.383909881963832,
+    1.3989796725383112,
+    std::f64::consts::SQRT_2,
+    1.42961333839197,
+    1.4451808069770467,
+    1.460917794180647,
+    1.4768261459394993,
+    1.4929077282912648,
+    1.5091644275934228,
+    1.5255981507445384,
+    1.5422108254079407,
+    1.559004400237837,
+    1.5759808451078865,
+    1.593142151342267,
+    1.6104903319492543,
+    1.6280274218573478,
+    1.645755478153965,
+    1.6636765803267364,
+    1.681792830507429,
+    1.7001063537185235,
+    1.718619298122478,
+    1.7373338352737062,
+    1.7562521603732995,
+    1.7753764925265212,
+    1.7947090750031072,
+    1.8142521755003989,
+    1.8340080864093424,
+    1.8539791250833855,
+    1.8741676341103,
+    1.8945759815869656,
+    1.9152065613971474,
+    1.9360617934922943,
+    1.9571441241754002,
+    1.978456026387951,
+];
 
 /// `log cosh(x)` without overflow: `|x| + log1p(exp(-2|x|)) - log 2`.
 #[inline]
@@ -127,9 +190,9 @@ mod tests {
         let mut worst_rel = 0.0f64;
         let mut xs: Vec<f64> = (0..200_001).map(|i| -25.0 + 2.5e-4 * i as f64).collect();
         xs.extend([
-            0.0, -0.0, 1e-300, 1e-12, 0.0625, -0.0625, 0.0624999, 19.1, 19.0999, 50.0, 1e6,
+            0.0, -0.0, 1e-300, 1e-12, 0.125, -0.125, 0.1249999, 19.1, 19.0999, 50.0, 1e6,
         ]);
-        xs.extend((1..60).map(|k| 0.0625 * 0.8f64.powi(k)));
+        xs.extend((1..60).map(|k| 0.125 * 0.8f64.powi(k)));
         for x in xs {
             let (a, b) = (tanh_fast(x), x.tanh());
             worst_abs = worst_abs.max((a - b).abs());

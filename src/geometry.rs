@@ -65,7 +65,8 @@ pub struct Shape {
     pub theta: Vec<f64>,
     /// Link angular rates, rad/s.
     pub theta_dot: Vec<f64>,
-    /// Link angular accelerations with `psi_ddot = 0`, rad/s^2.
+    /// Link angular accelerations with `psi_ddot = 0`, rad/s^2 (filled only by a
+    /// [`Shape::compute`] with `accel = true`).
     pub theta0_ddot: Vec<f64>,
     /// Unit tangents `u(theta_i)` (tail to head).
     pub tangent: Vec<Vec2>,
@@ -75,7 +76,8 @@ pub struct Shape {
     pub rho: Vec<Vec2>,
     /// `d rho_i / dt`, m/s.
     pub rho_dot: Vec<Vec2>,
-    /// `d^2 rho_i / dt^2` with `psi_ddot = 0`, m/s^2.
+    /// `d^2 rho_i / dt^2` with `psi_ddot = 0`, m/s^2 (filled only by a
+    /// [`Shape::compute`] with `accel = true`).
     pub rho0_ddot: Vec<Vec2>,
 }
 
@@ -125,16 +127,17 @@ impl Shape {
         kappa_ddot: &[f64],
         accel: bool,
     ) {
-        if l1 > 0.0 {
-            self.compute_impl::<true>(l1, l2, psi, psi_dot, kappa, kappa_dot, kappa_ddot, accel);
-        } else {
-            self.compute_impl::<false>(0.0, l2, psi, psi_dot, kappa, kappa_dot, kappa_ddot, accel);
+        match (l1 > 0.0, accel) {
+            (true, true) => self.compute_impl::<true, true>(l1, l2, psi, psi_dot, kappa, kappa_dot, kappa_ddot),
+            (true, false) => self.compute_impl::<true, false>(l1, l2, psi, psi_dot, kappa, kappa_dot, kappa_ddot),
+            (false, true) => self.compute_impl::<false, true>(0.0, l2, psi, psi_dot, kappa, kappa_dot, kappa_ddot),
+            (false, false) => self.compute_impl::<false, false>(0.0, l2, psi, psi_dot, kappa, kappa_dot, kappa_ddot),
         }
     }
 
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn compute_impl<const COMPLETE: bool>(
+    fn compute_impl<const COMPLETE: bool, const ACCEL: bool>(
         &mut self,
         l1: f64,
         l2: f64,
@@ -143,8 +146,8 @@ impl Shape {
         kappa: &[f64],
         kappa_dot: &[f64],
         kappa_ddot: &[f64],
-        accel: bool,
     ) {
+        let accel = ACCEL;
         let n = self.n;
         debug_assert_eq!(kappa.len(), n - 1);
         let inv_n = 1.0 / n as f64;
@@ -167,7 +170,9 @@ impl Shape {
         for i in 0..n {
             self.theta[i] = psi + self.s[i] - ms;
             self.theta_dot[i] = psi_dot + self.s_dot[i] - msd;
-            self.theta0_ddot[i] = if accel { self.s_ddot[i] - msdd } else { 0.0 };
+            if accel {
+                self.theta0_ddot[i] = self.s_ddot[i] - msdd;
+            }
         }
         // Link directions from the head's: theta_{i+1} = theta_i - 2 x_i with the
         // half angle x_i = l2 kappa_i / 2 of segment i, so u_{i+1} is u_i turned by
@@ -239,7 +244,9 @@ impl Shape {
             }
             self.rho[i + 1] = q;
             self.rho_dot[i + 1] = qd;
-            self.rho0_ddot[i + 1] = qdd;
+            if accel {
+                self.rho0_ddot[i + 1] = qdd;
+            }
         }
         // Relative to the CoM (Eq. 2: equal masses, p = mean r_i).
         let mq = [sq[0] * inv_n, sq[1] * inv_n];
@@ -249,7 +256,9 @@ impl Shape {
             for k in 0..2 {
                 self.rho[i][k] -= mq[k];
                 self.rho_dot[i][k] -= mqd[k];
-                self.rho0_ddot[i][k] -= mqdd[k];
+                if accel {
+                    self.rho0_ddot[i][k] -= mqdd[k];
+                }
             }
         }
     }

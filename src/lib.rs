@@ -48,4 +48,6 @@ pub use error::{Result, SnakeError};
 pub use integrators::Solver;
 pub use params::{ActuatorParams, FrictionLaw, Model, SegmentVariation, SnakeModel};
 pub use periodic::{periodic_gait, periodic_many, PeriodicGait, PeriodicOptions};
-pub use sim::{rollout, rollout_many, rollout_models, Drive, RolloutOptions, Simulator, Trajectory};
+pub use sim::{
+    rollout, rollout_many, rollout_models, Drive, Observation, RolloutOptions, Simulator, StateObservation, Trajectory,
+};

@@ -7,7 +7,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{check_nonneg, check_per_segment, check_positive, check_range, Result, SnakeError};
+use crate::error::{check_indexed, check_nonneg, check_per_segment, check_positive, check_range, Result, SnakeError};
 
 /// Largest number of links a model may have.
 pub const MAX_LINKS: usize = 64;
@@ -294,26 +294,26 @@ impl SnakeModel {
             ));
         }
         for (i, &k) in self.link_friction_scale.iter().enumerate() {
-            check_range(&format!("link_friction_scale[{i}]"), k, 0.0, 10.0)?;
+            check_indexed("link_friction_scale", i, |f| check_range(f, k, 0.0, 10.0))?;
         }
         check_range("tail_drag", self.tail_drag, 0.0, 1e3)?;
         let lim = self.kappa_limit();
         for (i, &g) in s.gain.iter().enumerate() {
-            check_range(&format!("segments.gain[{i}]"), g, 0.0, 10.0)?;
+            check_indexed("segments.gain", i, |f| check_range(f, g, 0.0, 10.0))?;
         }
         for (i, &b) in s.offset.iter().enumerate() {
-            check_range(&format!("segments.offset[{i}]"), b, -lim, lim)?;
+            check_indexed("segments.offset", i, |f| check_range(f, b, -lim, lim))?;
         }
         for (i, &k) in s.tau1_scale.iter().enumerate() {
-            check_positive(&format!("segments.tau1_scale[{i}]"), k)?;
-            check_range(&format!("segments.tau1_scale[{i}]"), k, 0.0, 100.0)?;
+            check_indexed("segments.tau1_scale", i, |f| check_positive(f, k))?;
+            check_indexed("segments.tau1_scale", i, |f| check_range(f, k, 0.0, 100.0))?;
         }
         for (i, &k) in s.tau2_scale.iter().enumerate() {
-            check_positive(&format!("segments.tau2_scale[{i}]"), k)?;
-            check_range(&format!("segments.tau2_scale[{i}]"), k, 0.0, 100.0)?;
+            check_indexed("segments.tau2_scale", i, |f| check_positive(f, k))?;
+            check_indexed("segments.tau2_scale", i, |f| check_range(f, k, 0.0, 100.0))?;
         }
         for (i, &k) in s.asymmetry.iter().enumerate() {
-            check_range(&format!("segments.asymmetry[{i}]"), k, -0.99, 0.99)?;
+            check_indexed("segments.asymmetry", i, |f| check_range(f, k, -0.99, 0.99))?;
         }
         Ok(())
     }

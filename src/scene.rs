@@ -190,6 +190,19 @@ impl Default for GaitActionConfig {
     }
 }
 
+/// Indices into [`OBS_GROUPS`] (the step loop matches these, not the names).
+pub mod obs_group {
+    pub const KAPPA: usize = 0;
+    pub const KAPPA_DOT: usize = 1;
+    pub const VELOCITY: usize = 2;
+    pub const HEADING_RATE: usize = 3;
+    pub const HEADING_ERROR: usize = 4;
+    pub const LATERAL_OFFSET: usize = 5;
+    pub const GOAL_DISTANCE: usize = 6;
+    pub const VALVES: usize = 7;
+    pub const CLOCK: usize = 8;
+}
+
 /// Observation groups, in the order they appear in the observation vector.
 pub const OBS_GROUPS: [&str; 9] = [
     "kappa",
@@ -441,6 +454,24 @@ impl Scene {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn group_indices_name_their_groups() {
+        use obs_group::*;
+        for (i, name) in [
+            (KAPPA, "kappa"),
+            (KAPPA_DOT, "kappa_dot"),
+            (VELOCITY, "velocity"),
+            (HEADING_RATE, "heading_rate"),
+            (HEADING_ERROR, "heading_error"),
+            (LATERAL_OFFSET, "lateral_offset"),
+            (GOAL_DISTANCE, "goal_distance"),
+            (VALVES, "valves"),
+            (CLOCK, "clock"),
+        ] {
+            assert_eq!(OBS_GROUPS[i], name);
+        }
+    }
 
     #[test]
     fn empty_scene_is_the_default_and_round_trips() {

@@ -3,7 +3,8 @@
 //! [`rollout`] records a trajectory.
 
 use crate::actuator::{
-    actuator_rates, ActuatorDecay, Serpentine, SquareWaveValves, ValveSchedule, ACT_STATE_PER_SEGMENT,
+    actuator_curvatures, actuator_rates, ActuatorDecay, Serpentine, SquareWaveValves, ValveSchedule,
+    ACT_STATE_PER_SEGMENT,
 };
 use crate::dynamics::{
     angular_momentum, angular_momentum_parts, body_rhs, idx, implicit_velocity, kinetic_energy, ImplicitWorkspace,
@@ -77,6 +78,14 @@ impl Rhs {
         }
     }
 
+    /// Curvatures and their rates only (`kdd` is left as it is).
+    fn curvature_jets(&mut self, model: &Model, drive: &Drive, t: f64, y: &[f64]) {
+        match drive {
+            Drive::Curvature(g) => g.eval(model.n_links(), t, &mut self.k, &mut self.kd, &mut self.kdd),
+            _ => actuator_curvatures(model, &y[idx::BODY..], &mut self.k, &mut self.kd),
+        }
+    }
+
     #[inline]
     fn eval(&mut self, model: &Model, drive: &Drive, t: f64, y: &[f64], dy: &mut [f64]) {
         self.jets(model, drive, t, y, dy);
@@ -104,6 +113,11 @@ pub struct Simulator {
     decay: ActuatorDecay,
     history: ImplicitHistory,
     dscratch: Vec<f64>,
+    /// The valves before a stretch's, to tell a switch.
+    valve_scratch: Vec<f64>,
+    /// `rhs.k`, `rhs.kd` hold the curvature jets of the current state (the
+    /// implicit step leaves those of its end point there).
+    jets_current: bool,
     steps: u64,
 }
 
@@ -159,6 +173,8 @@ impl Simulator {
             decay: ActuatorDecay::default(),
             history: ImplicitHistory::default(),
             dscratch: vec![0.0; dim],
+            valve_scratch: vec![0.0; 2 * n_seg],
+            jets_current: false,
             steps: 0,
         })
     }
@@ -176,6 +192,7 @@ impl Simulator {
         self.rhs.valves.iter_mut().for_each(|v| *v = 0.0);
         self.ode.reset();
         self.history = ImplicitHistory::default();
+        self.jets_current = false;
         self.steps = 0;
     }
 
@@ -228,6 +245,7 @@ impl Simulator {
     pub fn poke_state(&mut self, i: usize, value: f64) {
         self.y[i] = value;
         self.history = ImplicitHistory::default();
+        self.jets_current = false;
     }
 
     /// Sets the valves without checking (the caller guarantees 2(N-1) values in [0, 1]).
@@ -236,6 +254,7 @@ impl Simulator {
         if self.rhs.valves != valves {
             self.rhs.valves.copy_from_slice(valves);
             self.ode.invalidate();
+            self.history.switched = true;
         }
     }
 
@@ -277,8 +296,11 @@ impl Simulator {
         for (i, &v) in valves.iter().enumerate() {
             check_range(&format!("valves[{i}]"), v, 0.0, 1.0)?;
         }
-        self.rhs.valves.copy_from_slice(valves);
-        self.ode.invalidate();
+        if self.rhs.valves != valves {
+            self.rhs.valves.copy_from_slice(valves);
+            self.ode.invalidate();
+            self.history.switched = true;
+        }
         Ok(())
     }
 
@@ -323,6 +345,7 @@ impl Simulator {
         self.t = t_end;
         self.ode.invalidate();
         self.history = ImplicitHistory::default();
+        self.jets_current = false;
         self.check_finite()
     }
 
@@ -348,21 +371,22 @@ impl Simulator {
         self.y[idx::BODY..].copy_from_slice(act);
         self.ode.invalidate();
         self.history = ImplicitHistory::default();
+        self.jets_current = false;
         Ok(())
     }
 
     /// The valves of the smooth stretch that contains time `mid`.
     fn set_stretch_valves(&mut self, mid: f64) {
+        let pressure = self.rhs.pressure;
+        self.valve_scratch.copy_from_slice(&self.rhs.valves);
         match &self.drive {
-            Drive::SquareWave(g) => {
-                g.valves_at(self.model.n_links(), mid, &mut self.rhs.valves);
-                self.ode.invalidate();
-            }
-            Drive::Schedule(s) => {
-                self.rhs.pressure = s.valves_at(mid, &mut self.rhs.valves);
-                self.ode.invalidate();
-            }
-            _ => {}
+            Drive::SquareWave(g) => g.valves_at(self.model.n_links(), mid, &mut self.rhs.valves),
+            Drive::Schedule(s) => self.rhs.pressure = s.valves_at(mid, &mut self.rhs.valves),
+            _ => return,
+        }
+        self.ode.invalidate();
+        if self.rhs.valves != self.valve_scratch || self.rhs.pressure != pressure {
+            self.history.switched = true;
         }
     }
 
@@ -396,6 +420,7 @@ impl Simulator {
         let rhs = &mut self.rhs;
         if let Solver::Dopri5 { rtol, atol } = self.solver {
             let mut f = |t: f64, y: &[f64], dy: &mut [f64]| rhs.eval(model, drive, t, y, dy);
+            self.jets_current = false;
             dopri5_integrate(&mut f, &mut self.ode, self.t, t_end, &mut self.y, h_max, rtol, atol)?;
             self.t = t_end;
             return self.check_finite();
@@ -415,13 +440,13 @@ impl Simulator {
                     &mut self.implicit,
                     &mut self.decay,
                     &mut self.history,
-                    &mut self.dscratch,
                     t,
                     &mut self.y,
                     h,
                 ),
             }
             self.steps += 1;
+            self.jets_current = !self.solver.is_explicit();
             self.t = if s + 1 == n_steps {
                 t_end
             } else {
@@ -448,6 +473,28 @@ impl Simulator {
         }
     }
 
+    /// [`Simulator::observe`] without the link geometry (no shape evaluation):
+    /// CoM, heading, their rates, curvatures and curvature rates, all an
+    /// environment's observation vector reads.
+    pub fn observe_state(&mut self) -> StateObservation<'_> {
+        if !self.jets_current {
+            self.rhs.curvature_jets(&self.model, &self.drive, self.t, &self.y);
+            self.jets_current = true;
+        }
+        self.state_view()
+    }
+
+    fn state_view(&self) -> StateObservation<'_> {
+        StateObservation {
+            com: [self.y[idx::PX], self.y[idx::PY]],
+            com_vel: [self.y[idx::VX], self.y[idx::VY]],
+            heading: self.y[idx::PSI],
+            heading_rate: self.y[idx::PSI_DOT],
+            kappa: &self.rhs.k,
+            kappa_dot: &self.rhs.kd,
+        }
+    }
+
     /// Current curvatures (1/m), their rates, and the shape (link angles, centres
     /// relative to the CoM, their velocities) into the internal buffers; returns
     /// them for reading.
@@ -466,21 +513,17 @@ impl Simulator {
             false,
         );
         Observation {
-            com: [self.y[idx::PX], self.y[idx::PY]],
-            com_vel: [self.y[idx::VX], self.y[idx::VY]],
-            heading: self.y[idx::PSI],
-            heading_rate: self.y[idx::PSI_DOT],
-            kappa: &self.rhs.k,
-            kappa_dot: &self.rhs.kd,
+            state: self.state_view(),
             shape: &self.rhs.shape,
-            model,
+            model: &self.model,
         }
     }
 }
 
-/// A read-only view of the snake at the current time.
+/// A read-only view of the snake's state at the current time
+/// ([`Simulator::observe_state`]).
 #[derive(Debug)]
-pub struct Observation<'a> {
+pub struct StateObservation<'a> {
     /// CoM, m.
     pub com: Vec2,
     /// CoM velocity, m/s.
@@ -493,9 +536,24 @@ pub struct Observation<'a> {
     pub kappa: &'a [f64],
     /// Segment curvature rates, 1/(m s).
     pub kappa_dot: &'a [f64],
+}
+
+/// A read-only view of the snake at the current time, with its shape
+/// ([`Simulator::observe`]); the state's fields through `Deref`.
+#[derive(Debug)]
+pub struct Observation<'a> {
+    /// CoM, heading, their rates, curvatures and their rates.
+    pub state: StateObservation<'a>,
     /// Link angles and centres relative to the CoM.
     pub shape: &'a Shape,
     model: &'a Model,
+}
+
+impl<'a> std::ops::Deref for Observation<'a> {
+    type Target = StateObservation<'a>;
+    fn deref(&self) -> &Self::Target {
+        &self.state
+    }
 }
 
 impl Observation<'_> {
@@ -544,6 +602,9 @@ struct ImplicitHistory {
     /// else touched the state): saves the shape evaluation at t_n.
     parts: Option<(f64, f64)>,
     l: f64,
+    /// The valves changed since the previous step: its velocity trend does not
+    /// carry over, and the solve starts from the frictionless prediction instead.
+    switched: bool,
 }
 
 /// One implicit step (MODEL.md section 5) of size `h` from `t`: BDF2 (second
@@ -564,7 +625,6 @@ fn implicit_step(
     ws: &mut ImplicitWorkspace,
     decay: &mut ActuatorDecay,
     hist: &mut ImplicitHistory,
-    scratch: &mut [f64],
     t: f64,
     y: &mut [f64],
     h: f64,
@@ -575,7 +635,7 @@ fn implicit_step(
     let (ls, inertia) = match hist.parts {
         Some(parts) => parts,
         None => {
-            rhs.jets(model, drive, t, y, scratch);
+            rhs.curvature_jets(model, drive, t, y);
             rhs.shape
                 .compute(sp.l1, sp.l2, y[idx::PSI], 0.0, &rhs.k, &rhs.kd, &rhs.kdd, false);
             angular_momentum_parts(model, &rhs.shape)
@@ -589,7 +649,7 @@ fn implicit_step(
     if drive.has_actuators() {
         decay.step(model, &mut y[idx::BODY..], &rhs.valves, rhs.pressure, h);
     }
-    rhs.jets(model, drive, t + h, y, scratch);
+    rhs.curvature_jets(model, drive, t + h, y);
     // step ratio w = h_n / h_{n-1}; within the limit the history carries on
     let ratio = if hist.count > 0 { h / hist.h } else { f64::NAN };
     let same_h = ratio <= BDF2_MAX_RATIO;
@@ -612,7 +672,9 @@ fn implicit_step(
     rhs.shape
         .compute(sp.l1, sp.l2, psi_pred, 0.0, &rhs.k, &rhs.kd, &rhs.kdd, false);
     // start the solve from the velocity extrapolated linearly from the last two
-    let w_warm = if same_h {
+    let w_warm = if hist.switched {
+        [f64::NAN; 3]
+    } else if same_h {
         [
             v_n[0] + ratio * (v_n[0] - hist.v[0]),
             v_n[1] + ratio * (v_n[1] - hist.v[1]),
@@ -634,6 +696,7 @@ fn implicit_step(
         psi_dot: psi_dot_n,
         parts: Some(parts),
         l: l_n,
+        switched: false,
     };
     // Positions: the trapezoidal rule once BDF2 runs (second order, and a body
     // that sticks stops dead: no creep from the two-step history), the right

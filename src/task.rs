@@ -77,7 +77,8 @@ impl TaskState {
     /// Heading error, lateral offset and goal distance at CoM `p`, heading `psi`.
     pub fn view(&self, kind: TaskKind, p: Vec2, psi: f64) -> TargetView {
         let rel = [p[0] - self.origin[0], p[1] - self.origin[1]];
-        let line = [self.target_heading.cos(), self.target_heading.sin()];
+        let (sin_t, cos_t) = self.target_heading.sin_cos();
+        let line = [cos_t, sin_t];
         let lateral_offset = -line[1] * rel[0] + line[0] * rel[1];
         match kind {
             TaskKind::Goal => {
