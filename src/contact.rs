@@ -60,6 +60,25 @@
 //!    LP with `rank ≤ 3` equality rows is solved by a bounded-variable phase-1 simplex
 //!    (Bland's rule, finite), warm-started from the smoothed multipliers. A passing check *is*
 //!    a KKT certificate; the final numbers are recomputed in the caller's coordinates.
+//!
+//!    What the final check certifies, with `own_k = Σ_i |g_ki w_i| + |c_k|` (the round-off
+//!    scale of evaluating `z_k`) and `τ` = [`CERTIFICATE_TOLERANCE`]: stationarity and the
+//!    multiplier boxes to `τ` relative to the force scale; every sticking term
+//!    `|z_k| ≤ r_k + τ own_k`; every slipping term `−σ_k z_k ≤ r_k + τ (own_k + soft_k)`.
+//!    Here `r_k` is the round-off that the basis stick equations pass on to term `k`: they
+//!    fix `w` along their span only to their own round-off `s_i = own_{B_i}`, which moves
+//!    `w` by at most `δw = diag(M^{-1/2}) |Qᵀ| |L⁻¹| (s/|a_B|)` (`|·|` entrywise), so
+//!    `r_k = 16 ε min(|g_k|·δw, |a_k| |M^{1/2} w|, own_k + |a_k| Σ_i s_i/|a_{B_i}|)`: the
+//!    propagated round-off, never more than the normwise round-off of `z_k` in the mass
+//!    metric nor than the round-off of all the equations involved without amplification by
+//!    the basis' conditioning. `r_k` is some units of `ε` of the velocity scale, far below
+//!    `τ`, so the certificate is the exact KKT system up to relative round-off; it matters
+//!    only where `own_k` is itself round-off of other velocities. That is the case for a
+//!    small, stiff snake (`J`, `l2` tiny: friction dominates inertia, the step is nearly the
+//!    quasi-static balance) whose middle link sits at rest at the centre of mass: its two
+//!    sticking rows have no lever arm (`g_kψ = 0`) and `c_k = 0`, so `own_k = |g_k||w|` is
+//!    just the round-off left in `(vx, vy)` by the rotation rows; no backward-stable solve
+//!    makes `|z_k| ≤ τ own_k` there, and without `r_k` most such steps went uncertified.
 //! 4. **Repair / fallback.** On failure the offending term is moved (slip → stick when its
 //!    sign flipped; stick → slip when its multiplier left the box, or — when the LP proves
 //!    infeasibility — the term pushing hardest along the LP's separating direction) and the
@@ -107,6 +126,10 @@ const LP_TOL: f64 = 1e-13;
 const RC_TOL: f64 = 1e-12;
 /// Relative pivot tolerance of the simplex ratio test.
 const PIV_TOL: f64 = 1e-11;
+/// Units of round-off allowed for the error that the basis stick equations pass on to the
+/// other terms (`r_k` of the certificate: a few dot products and one triangular solve per
+/// refinement step).
+const ROUNDOFF_GROWTH: f64 = 16.0;
 
 const STICK: u8 = 0;
 const SLIP_POS: u8 = 1;
@@ -210,10 +233,13 @@ impl std::error::Error for SolveError {}
 /// * `box_violation = max_stick (|λ_k| − β_k)₊ |M^{-1/2} g_k| / (|M^{1/2} w*| + Σ β_k
 ///   |M^{-1/2} g_k|)`, measured *before* the multipliers were clamped into their boxes (the
 ///   returned ones satisfy `|λ_k| ≤ β_k` exactly),
-/// * `stick_gap = max_stick |z_k| / (Σ_i |g_ki w_i| + |c_k|)`: relative to the round-off
-///   scale of evaluating `z_k = g_k·w + c_k` itself, so sticking really means `z_k = 0` to
-///   round-off in the caller's coordinates,
-/// * `slip_sign_violation = max_slip (−σ_k z_k)₊ / (Σ_i |g_ki w_i| + |c_k| + |M^{-1/2} g_k|·s_k)`
+/// * `stick_gap = max_stick (|z_k| − r_k)₊ / (Σ_i |g_ki w_i| + |c_k|)`: relative to the
+///   round-off scale of evaluating `z_k = g_k·w + c_k` itself, so sticking really means
+///   `z_k = 0` to round-off in the caller's coordinates; `r_k` (a few units of `ε` of the
+///   velocity scale) is the round-off that the independent sticking equations pass on to
+///   term `k` through `w` (module documentation, "Certificate"; `r_k = 0` for an
+///   uncertified fallback),
+/// * `slip_sign_violation = max_slip (−σ_k z_k − r_k)₊ / (Σ_i |g_ki w_i| + |c_k| + |M^{-1/2} g_k|·s_k)`
 ///   with `s_k = 10⁻¹³ p_k R`: `R` is the magnitude of the friction forces that balance in
 ///   the directions not fixed by the sticking equations (where `w` is only determined to
 ///   `ε R`) and `p_k` the part of term `k`'s normal along those directions (`s_k = F` for an
@@ -1294,6 +1320,43 @@ impl Workspace {
         w
     }
 
+    /// Componentwise bound on how far the round-off of the basis stick equations of the last
+    /// polish can move `w`, in the caller's coordinates.
+    ///
+    /// The basis rows fix `w` along their span through `N_B = L Q` (scaled coordinates):
+    /// `δu = Qᵀ L⁻¹ δd_B`, `δw_l = δu_l / √m_l`. Each basis equation `z_{B_i} = 0` holds only
+    /// to its round-off scale `s_i = Σ_l |g_{B_i l} w_l| + |c_{B_i}|` (`basis_scale`), i.e.
+    /// `|δd_{B_i}| ≤ s_i / |a_{B_i}|`, so `|δw| ≤ diag(1/√m) |Qᵀ| |L⁻¹| (s / |a_B|)`. Taken
+    /// entrywise, with the computed factors, this also covers what the finite orthogonality
+    /// of the computed `Q` lets one row's round-off leak into the others (the sticking rows
+    /// of a link at rest at the centre of mass, whose own scale `|g_k||w|` is itself only
+    /// round-off; see "Certificate" in the module documentation).
+    fn basis_error(&self, rank: usize, basis_scale: &[f64; 3], sm: &[f64; 3]) -> [f64; 3] {
+        let StickBasis { q, l: lm, rows, .. } = &self.basis;
+        // t = |L⁻¹| v with v_i = s_i / |a_{B_i}|; L⁻¹ by forward substitution, column by column.
+        let mut t = [0.0; 3];
+        for col in 0..rank {
+            let mut x = [0.0; 3];
+            for i in col..rank {
+                let mut acc = if i == col { 1.0 } else { 0.0 };
+                for l in col..i {
+                    acc -= lm[i][l] * x[l];
+                }
+                x[i] = acc / lm[i][i];
+            }
+            let v = basis_scale[col] / self.anorm[rows[col]];
+            for i in col..rank {
+                t[i] += x[i].abs() * v;
+            }
+        }
+        let mut e = [0.0; 3];
+        for (l, el) in e.iter_mut().enumerate() {
+            let s: f64 = (0..rank).map(|r| q[r][l].abs() * t[r]).sum();
+            *el = s / sm[l];
+        }
+        e
+    }
+
     /// Objective in scaled coordinates, `½|u − u*|² + Σ b_j |d_j(u)|` (up to a constant).
     fn objective_scaled(&self, u: &[f64; 3], us: &[f64; 3]) -> f64 {
         let du = [u[0] - us[0], u[1] - us[1], u[2] - us[2]];
@@ -1367,38 +1430,66 @@ impl Workspace {
             + norm(&[w[0] * sm[0], w[1] * sm[1], w[2] * sm[2]])
             + bsum;
         let stationarity_residual = norm(&[res[0] / sm[0], res[1] / sm[1], res[2] / sm[2]]) / fscale;
+        // Round-off that the basis stick equations (which fix `w` along their span) pass on
+        // to every term, an absolute amount subtracted from `|z_k|` before the comparison
+        // with the term's own round-off scale `Σ_l |g_kl w_l| + |c_k|`:
+        // `r_k = ROUNDOFF_GROWTH ε min(Σ_l |g_kl| δw_l, |a_k| |M^{1/2} w|, own_k + |a_k| Σ_i s_i/|a_{B_i}|)`
+        // with `δw` from `basis_error` per unit round-off `s_i` of the basis rows. The first
+        // bound is the propagation itself, the second the normwise round-off scale of `z_k`
+        // in the mass metric, the third the round-off of all the equations involved *without*
+        // amplification by the conditioning of the stick basis (so that families of nearly
+        // parallel stick rows gain nothing). It matters only where a term's own scale is
+        // itself at round-off level (the sticking rows of a link at rest at the centre of
+        // mass, or a slipping term whose velocity is the round-off of the others).
+        let mut basis_scale = [0.0; 3];
+        let mut basis_sum = 0.0;
+        let rank = if certified_box.is_some() { self.basis.rank } else { 0 };
+        for (i, sb) in basis_scale.iter_mut().enumerate().take(rank) {
+            let j = self.basis.rows[i];
+            let k = self.idx[j];
+            *sb = (g[k][0] * w[0]).abs() + (g[k][1] * w[1]).abs() + (g[k][2] * w[2]).abs() + c[k].abs();
+            basis_sum += *sb / self.anorm[j];
+        }
+        let werr = self.basis_error(rank, &basis_scale, sm);
+        let unorm = norm(&[w[0] * sm[0], w[1] * sm[1], w[2] * sm[2]]);
+        let inherited = |j: usize, gk: &[f64; 3], own: f64| -> f64 {
+            if rank == 0 {
+                return 0.0;
+            }
+            let prop = gk[0].abs() * werr[0] + gk[1].abs() * werr[1] + gk[2].abs() * werr[2];
+            let an = self.anorm[j];
+            ROUNDOFF_GROWTH * f64::EPSILON * prop.min(an * unorm).min(own + an * basis_sum)
+        };
         let mut stick_gap = 0.0f64;
         let mut slip_sign_violation = 0.0f64;
         for j in 0..self.active {
             let k = self.idx[j];
             let z = dot(&g[k], &w) + c[k];
-            match self.cls[j] {
-                STICK => {
-                    if z != 0.0 {
-                        let zscale =
-                            (g[k][0] * w[0]).abs() + (g[k][1] * w[1]).abs() + (g[k][2] * w[2]).abs() + c[k].abs();
-                        stick_gap = stick_gap.max(z.abs() / zscale.max(f64::MIN_POSITIVE));
-                    }
-                }
-                cl => {
-                    // Round-off scale of z_k plus the soft-direction error of w (see polish);
-                    // without a certificate the latter is bounded by the force scale.
-                    let signed = if cl == SLIP_POS { -z } else { z };
-                    if signed <= 0.0 {
-                        continue;
-                    }
-                    let soft = if certified_box.is_some() {
-                        SOFT_TOL * perp_outside(&self.dir[j], &self.basis.q, self.basis.rank) * self.rabs
-                    } else {
-                        fscale
-                    };
-                    let zscale = (g[k][0] * w[0]).abs()
-                        + (g[k][1] * w[1]).abs()
-                        + (g[k][2] * w[2]).abs()
-                        + c[k].abs()
-                        + self.anorm[j] * soft;
-                    slip_sign_violation = slip_sign_violation.max(signed / zscale.max(f64::MIN_POSITIVE));
-                }
+            let signed = match self.cls[j] {
+                STICK => z.abs(),
+                SLIP_POS => -z,
+                _ => z,
+            };
+            if signed <= 0.0 {
+                continue;
+            }
+            let own = (g[k][0] * w[0]).abs() + (g[k][1] * w[1]).abs() + (g[k][2] * w[2]).abs() + c[k].abs();
+            let excess = signed - inherited(j, &g[k], own);
+            if excess <= 0.0 {
+                continue;
+            }
+            if self.cls[j] == STICK {
+                stick_gap = stick_gap.max(excess / own.max(f64::MIN_POSITIVE));
+            } else {
+                // Plus the soft-direction error of w (see polish); without a certificate it
+                // is bounded by the force scale.
+                let soft = if certified_box.is_some() {
+                    SOFT_TOL * perp_outside(&self.dir[j], &self.basis.q, self.basis.rank) * self.rabs
+                } else {
+                    fscale
+                };
+                let zscale = own + self.anorm[j] * soft;
+                slip_sign_violation = slip_sign_violation.max(excess / zscale.max(f64::MIN_POSITIVE));
             }
         }
         let box_violation = certified_box.unwrap_or(0.0);
