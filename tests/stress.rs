@@ -11,8 +11,9 @@
 //! the shape motion alone can carry) and the implicit solver's Coulomb stick is exact
 //! (a snake that stops has exactly zero velocity and does not creep). Exact-Coulomb
 //! steps whose solve carries no KKT certificate are counted; under a prescribed
-//! curvature gait at most 1 % of the steps may lack one (asserted), and the known
-//! cases of many uncertified steps are collected in the ignored test at the end.
+//! curvature gait at most 1 % of the steps may lack one (asserted), and small, stiff
+//! valve-driven snakes (where friction dominates inertia and a link can sit at rest at
+//! the centre of mass) must certify every step (asserted at the end).
 //!
 //! Each property prints `stress NAME: C cases, S steps, 0 failures, U uncertified
 //! Coulomb steps`.
@@ -344,13 +345,12 @@ fn implicit_coulomb_stick_is_exact() {
     );
 }
 
-/// Known: the exact Coulomb solve (src/contact.rs) leaves most steps of this small,
-/// stiff valve-driven snake uncertified (1328 of 2000 when found by
-/// `valve_gait_is_finite`), and some steps of a curved snake spinning to a stop (found
-/// by `implicit_coulomb_stick_is_exact`; its stick is still exact). The motion stays
-/// finite. Run with `cargo test --test stress -- --ignored`.
+/// A small, stiff valve-driven snake (3 links of 5 mm, J = 1e-9 kg m^2) spins over its
+/// middle link, which sits at rest at the centre of mass: its sticking rows have no
+/// lever arm and no shape velocity, so their own round-off scale is only the round-off of
+/// the rotation rows. Every step certifies (1328 of 2000 did not when the certificate
+/// held such rows to their own scale alone).
 #[test]
-#[ignore = "known: uncertified exact-Coulomb steps (src/contact.rs)"]
 fn coulomb_steps_of_small_stiff_snakes_are_certified() {
     let spec = SnakeModel {
         n_links: 3,
@@ -376,5 +376,58 @@ fn coulomb_steps_of_small_stiff_snakes_are_certified() {
         tr.contact_uncertified, 0,
         "{} of {} steps uncertified",
         tr.contact_uncertified, tr.steps
+    );
+}
+
+/// Small, stiff snakes under valve gaits (N 2-8, l2 2-10 mm, J 1e-10 to 1e-7 kg m^2,
+/// friction factors 0-2, exact Coulomb): the quasi-static regime where friction
+/// dominates inertia. Every implicit step's solve carries a KKT certificate.
+#[test]
+fn coulomb_steps_of_small_stiff_valve_snakes_are_all_certified() {
+    let strategy = (
+        2usize..=8,
+        prop_oneof![Just(0.0), 1e-3..0.02f64],
+        0.002..0.010f64,
+        1e-3..1.0f64,
+        -10.0..-7.0f64,
+        0.0..2.0f64,
+        0.0..2.0f64,
+        (0.05..5.0f64, 0.0..10.0f64),
+        prop_oneof![5e-4..1e-3f64, 1e-3..2e-2f64],
+    );
+    check(
+        "small_stiff_valve_snakes",
+        cases(1) * 16,
+        strategy,
+        |(n, l1, l2, mass, log_j, mu_t, mu_n, (f, p), dt)| {
+            let spec = SnakeModel {
+                n_links: n,
+                l1,
+                l2,
+                mass,
+                inertia: 10f64.powf(log_j),
+                mu_t,
+                mu_n,
+                friction: FrictionLaw::Coulomb,
+                ..SnakeModel::paper_simulation()
+            };
+            let model = Model::new(spec).unwrap();
+            let tr = run(
+                &model,
+                Drive::SquareWave(SquareWaveValves::new(f, p)),
+                2.0,
+                dt,
+                Solver::Implicit,
+            )?;
+            finite(&tr)?;
+            prop_assert_eq!(
+                tr.contact_uncertified,
+                0,
+                "{} of {} steps uncertified",
+                tr.contact_uncertified,
+                tr.steps
+            );
+            Ok((tr.steps, tr.contact_uncertified))
+        },
     );
 }
