@@ -1450,12 +1450,14 @@ impl Workspace {
             *sb = (g[k][0] * w[0]).abs() + (g[k][1] * w[1]).abs() + (g[k][2] * w[2]).abs() + c[k].abs();
             basis_sum += *sb / self.anorm[j];
         }
-        let werr = self.basis_error(rank, &basis_scale, sm);
         let unorm = norm(&[w[0] * sm[0], w[1] * sm[1], w[2] * sm[2]]);
-        let inherited = |j: usize, gk: &[f64; 3], own: f64| -> f64 {
+        // Formed only when a term can raise a reported maximum (r_k only lowers it).
+        let mut werr: Option<[f64; 3]> = None;
+        let mut inherited = |j: usize, gk: &[f64; 3], own: f64| -> f64 {
             if rank == 0 {
                 return 0.0;
             }
+            let werr = *werr.get_or_insert_with(|| self.basis_error(rank, &basis_scale, sm));
             let prop = gk[0].abs() * werr[0] + gk[1].abs() * werr[1] + gk[2].abs() * werr[2];
             let an = self.anorm[j];
             ROUNDOFF_GROWTH * f64::EPSILON * prop.min(an * unorm).min(own + an * basis_sum)
@@ -1474,12 +1476,12 @@ impl Workspace {
                 continue;
             }
             let own = (g[k][0] * w[0]).abs() + (g[k][1] * w[1]).abs() + (g[k][2] * w[2]).abs() + c[k].abs();
-            let excess = signed - inherited(j, &g[k], own);
-            if excess <= 0.0 {
-                continue;
-            }
             if self.cls[j] == STICK {
-                stick_gap = stick_gap.max(excess / own.max(f64::MIN_POSITIVE));
+                let scale = own.max(f64::MIN_POSITIVE);
+                if signed / scale > stick_gap {
+                    let excess = signed - inherited(j, &g[k], own);
+                    stick_gap = stick_gap.max(excess / scale);
+                }
             } else {
                 // Plus the soft-direction error of w (see polish); without a certificate it
                 // is bounded by the force scale.
@@ -1488,8 +1490,11 @@ impl Workspace {
                 } else {
                     fscale
                 };
-                let zscale = own + self.anorm[j] * soft;
-                slip_sign_violation = slip_sign_violation.max(excess / zscale.max(f64::MIN_POSITIVE));
+                let scale = (own + self.anorm[j] * soft).max(f64::MIN_POSITIVE);
+                if signed / scale > slip_sign_violation {
+                    let excess = signed - inherited(j, &g[k], own);
+                    slip_sign_violation = slip_sign_violation.max(excess / scale);
+                }
             }
         }
         let box_violation = certified_box.unwrap_or(0.0);
