@@ -35,7 +35,8 @@ def test_reference_is_the_current_model(reference):
     assert reference["method"] == "rollout" and reference["duration_s"] == f17.DURATION
     for i, j in [(0, 20), (15, 0), (30, 55)]:
         s, _ = f17.sweep(dt=reference["dt"], freqs=[f17.FREQS[j]], pressures=[f17.PRESSURES[i]], method="rollout")
-        assert s[0, 0] == pytest.approx(ref[i, j], rel=1e-9), (i, j)
+        # to the Newton solve's tolerance (a changed model or step moves it far more)
+        assert s[0, 0] == pytest.approx(ref[i, j], rel=1e-6), (i, j)
 
 
 def test_periodic_method_equals_long_rollouts_at_the_same_step():
