@@ -167,8 +167,9 @@ def main(argv: list[str] | None = None) -> int:
     lines += [
         "## Fig. 17: CoM speed over frequency and pressure",
         "",
-        f"- {nf} x {npr} rollouts of 30 s in one parallel batch (`rollout_many`, implicit,"
-        f" dt = {sweep_dt * 1e3:.0f} ms): wall time {wall:.2f} s",
+        f"- {nf} x {npr} gaits in one parallel batch, each simulated until its motion repeats over a"
+        f" period (`periodic_many`, implicit, dt = {sweep_dt * 1e3:.0f} ms): wall time {wall:.2f} s;"
+        " speed = CoM displacement over one period of the steady motion / period",
         "- optimal frequency at each pressure: "
         + ", ".join(f"{pr:.2f} psi: {freqs[i]:.2f} Hz ({speeds[k, i]:.1f} mm/s)"
                     for k, (pr, i) in enumerate(zip(pressures, best))),
