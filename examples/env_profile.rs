@@ -1,5 +1,8 @@
 //! Steps a batch of environments with pseudo-random valve actions, for profiling
 //! (`valgrind --tool=callgrind target/release/examples/env_profile 64 200 0.005`).
+//! With `ACTIONS=FILE` the valve actions come from FILE instead: raw bytes (0/1),
+//! `n` x 2(N-1) per step, replayed cyclically (e.g. a trained policy's actions,
+//! saved with numpy's `tofile`).
 
 use softsnake::batch::{Actions, Batch, StepOutputs};
 use softsnake::scene::Scene;
@@ -20,13 +23,29 @@ fn main() {
     b.reset(Some(0), &mut obs).expect("reset");
     let mut state = 0x9E37_79B9_7F4A_7C15u64;
     let mut act = vec![0u8; n * a];
+    let replay = std::env::var("ACTIONS")
+        .ok()
+        .map(|f| std::fs::read(&f).unwrap_or_else(|e| panic!("reading ACTIONS={f}: {e}")));
+    if let Some(r) = &replay {
+        assert!(
+            r.len() >= n * a && r.len() % (n * a) == 0,
+            "ACTIONS holds {} bytes: not a whole number of steps of {n} x {a}",
+            r.len()
+        );
+    }
     let t0 = std::time::Instant::now();
-    for _ in 0..steps {
-        for v in act.iter_mut() {
-            state = state
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            *v = (state >> 63) as u8;
+    for k in 0..steps {
+        if let Some(r) = &replay {
+            let per = n * a;
+            let at = (k * per) % r.len();
+            act.copy_from_slice(&r[at..at + per]);
+        } else {
+            for v in act.iter_mut() {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                *v = (state >> 63) as u8;
+            }
         }
         let out = StepOutputs {
             obs: &mut obs,

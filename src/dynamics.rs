@@ -168,7 +168,9 @@ impl ImplicitWorkspace {
 /// `min 1/2 (w - w*)^T M (w - w*) + h_eff sum_i m g (mu_t phi(t_i . v_i) + mu_n phi(n_i . v_i))`
 /// with `phi = |.|` (exact Coulomb, solved exactly by [`contact`]) or
 /// `phi = eps log cosh(. / eps)` (the `tanh` law, by Newton). `w_warm` starts the
-/// iteration. Backward Euler is `v_star = v_n, l_star = L_n, h_eff = h`; BDF2 is
+/// iteration; with `follows_previous` (this solve is the next step of the one
+/// before it on the same workspace) the `tanh` law starts from the prediction of
+/// [`smooth_velocity_solve`] instead. Backward Euler is `v_star = v_n, l_star = L_n, h_eff = h`; BDF2 is
 /// `v_star = (4 v_n - v_{n-1}) / 3` (likewise L) and `h_eff = 2 h / 3`. Returns the
 /// velocity and the shape's `(L_shape, I)` ([`angular_momentum_parts`]), which the
 /// next step reuses.
@@ -183,6 +185,7 @@ pub fn implicit_velocity<G: FrictionField>(
     l_star: f64,
     h_eff: f64,
     w_warm: [f64; 3],
+    follows_previous: bool,
 ) -> ([f64; 3], (f64, f64)) {
     let sp = model.spec();
     let n = model.n_links();
@@ -227,6 +230,7 @@ pub fn implicit_velocity<G: FrictionField>(
             &ws.beta,
             sp.friction_eps,
             w_warm,
+            follows_previous,
             &mut ws.newton,
         ),
     };
@@ -243,13 +247,18 @@ pub struct NewtonScratch {
     d: Vec<f64>,
     /// Sign changes along a Newton step: (step length, drop of the limit slope).
     breaks: Vec<(f64, f64)>,
+    /// The tanh arguments and values at the solution of the last solve, and the
+    /// number of terms they hold (0: none), for the next solve's prediction.
+    last_x: Vec<f64>,
+    last_th: Vec<f64>,
+    last_len: usize,
 }
 
 impl NewtonScratch {
     fn resize(&mut self, k: usize) {
         if self.x.len() < k {
             let [t0, t1] = &mut self.th;
-            for v in [t0, t1, &mut self.x, &mut self.d] {
+            for v in [t0, t1, &mut self.x, &mut self.d, &mut self.last_x, &mut self.last_th] {
                 v.resize(k, 0.0);
             }
             self.breaks.reserve(k);
@@ -282,6 +291,18 @@ pub const LINE_TOL: f64 = 0.4;
 /// condition of a strong Wolfe line search. Stops when the gradient is at the
 /// round-off of its own terms, or once quadratic convergence predicts the next
 /// step below [`NEWTON_ARG_TOL`].
+///
+/// Start: `w0` (or `w_star` where `w0` is not finite); with `follows_previous`
+/// (this problem is the next time step of the last one solved with `scratch`)
+/// the prediction that every term keeps its previous tanh argument to first
+/// order instead: one linear solve with the previous solution's tanh values,
+/// slopes and arguments `x_k'`, in this problem's `g_k`, `c_k`, `w*`:
+/// `(M + sum_k beta_k / eps sech^2(x_k') g_k g_k^T) w = M w* - sum_k beta_k (tanh(x_k')
+/// - sech^2(x_k') x_k') g_k - sum_k beta_k / eps sech^2(x_k') c_k g_k`,
+/// i.e. a Newton step taken in each term's own argument. Wheels that stuck
+/// (|x_k'| of order 1) keep sticking, sliding ones keep their friction force;
+/// this holds across a valve switch, where the velocities jump, and saves
+/// about a quarter of the Newton iterations of an environment step.
 #[allow(clippy::too_many_arguments)]
 pub fn smooth_velocity_solve(
     m: [f64; 3],
@@ -291,6 +312,7 @@ pub fn smooth_velocity_solve(
     beta: &[f64],
     eps: f64,
     w0: [f64; 3],
+    follows_previous: bool,
     scratch: &mut NewtonScratch,
 ) -> [f64; 3] {
     let kk = g.len();
@@ -304,6 +326,20 @@ pub fn smooth_velocity_solve(
         }
     }
     let mut w = if w0.iter().all(|x| x.is_finite()) { w0 } else { w_star };
+    if follows_previous && scratch.last_len == kk {
+        if let Some(p) = predict_from_last(
+            m,
+            w_star,
+            g,
+            c,
+            beta,
+            inv_eps,
+            &scratch.last_x[..kk],
+            &scratch.last_th[..kk],
+        ) {
+            w = p;
+        }
+    }
     // per term: the tanh argument x_k = (g_k . w + c_k) / eps at w and its tanh;
     // along a Newton direction dw the argument is x_k - t d_k with d_k = g_k . dw / eps
     // two tanh buffers: the current point's and a trial point's, swapped by index
@@ -313,6 +349,9 @@ pub fn smooth_velocity_solve(
         x,
         d,
         breaks,
+        last_x,
+        last_th,
+        last_len,
     } = scratch;
     let (x, d) = (&mut x[..kk], &mut d[..kk]);
     let mut cur = 0;
@@ -446,13 +485,16 @@ pub fn smooth_velocity_solve(
         }
         // Quadratic convergence: after full steps of sizes s_prev, s (the largest
         // change of a tanh argument, i.e. of a wheel velocity in units of eps) the
-        // next would be about s^3 / s_prev^2 (s^2 after the first step). Once that
-        // is below NEWTON_ARG_TOL the iterate is final: its velocities are exact to
-        // NEWTON_ARG_TOL * eps and its friction forces to that fraction of their
-        // bound, and the tanh values of the accepted point are already in `th`.
+        // next would be about s^3 / s_prev^2 once s_prev is inside the region of
+        // quadratic convergence (s_prev <= 1: within eps), else s^2 (the constant of
+        // a tanh term is at most 1; a lucky drop from far out, 25 -> 0.07, says
+        // nothing about the next). Once that is below NEWTON_ARG_TOL the iterate is
+        // final: its velocities are exact to NEWTON_ARG_TOL * eps and its friction
+        // forces to that fraction of their bound, and the tanh values of the
+        // accepted point are already in `th`.
         if t == 1.0 {
             let next = match prev_step {
-                Some(sp) if sp > 0.0 => step * (step / sp) * (step / sp),
+                Some(sp) if sp > 0.0 && sp <= 1.0 => step * (step / sp) * (step / sp),
                 _ => step * step,
             };
             if next <= NEWTON_ARG_TOL {
@@ -463,7 +505,46 @@ pub fn smooth_velocity_solve(
             prev_step = None;
         }
     }
+    // the solution's arguments and tanh values (those of the accepted point are in
+    // th_bufs[cur]) for the next step's prediction
+    last_x[..kk].copy_from_slice(x);
+    last_th[..kk].copy_from_slice(&th_bufs[cur][..kk]);
+    *last_len = if w.iter().all(|v| v.is_finite()) { kk } else { 0 };
     w
+}
+
+/// The start of [`smooth_velocity_solve`] predicted from the last solution's
+/// tanh arguments `x_last` and values `th_last` (see there); None when the
+/// linear solve fails or is not finite.
+#[allow(clippy::too_many_arguments)]
+fn predict_from_last(
+    m: [f64; 3],
+    w_star: [f64; 3],
+    g: &[[f64; 3]],
+    c: &[f64],
+    beta: &[f64],
+    inv_eps: f64,
+    x_last: &[f64],
+    th_last: &[f64],
+) -> Option<[f64; 3]> {
+    let mut h = [m[0], 0.0, m[1], 0.0, 0.0, m[2]];
+    let mut r = [m[0] * w_star[0], m[1] * w_star[1], m[2] * w_star[2]];
+    for ((gk, (&bk, &ck)), (&xk, &tk)) in g.iter().zip(beta.iter().zip(c)).zip(x_last.iter().zip(th_last)) {
+        let s2 = 1.0 - tk * tk;
+        let curv = bk * inv_eps * s2;
+        h[0] += curv * gk[0] * gk[0];
+        h[1] += curv * gk[1] * gk[0];
+        h[2] += curv * gk[1] * gk[1];
+        h[3] += curv * gk[2] * gk[0];
+        h[4] += curv * gk[2] * gk[1];
+        h[5] += curv * gk[2] * gk[2];
+        let f = bk * (tk - s2 * xk) + curv * ck;
+        r[0] -= f * gk[0];
+        r[1] -= f * gk[1];
+        r[2] -= f * gk[2];
+    }
+    let hess = [[h[0], h[1], h[3]], [h[1], h[2], h[4]], [h[3], h[4], h[5]]];
+    solve_spd3(&hess, &r).filter(|w| w.iter().all(|v| v.is_finite()))
 }
 
 /// The root in (0, 1) of the line-search slope of [`smooth_velocity_solve`] in
@@ -538,4 +619,142 @@ pub(crate) fn solve_spd3(a: &[[f64; 3]; 3], b: &[f64; 3]) -> Option<[f64; 3]> {
     let x1 = (y1 - l21 * x2) / l11;
     let x0 = (y0 - l10 * x1 - l20 * x2) / l00;
     Some([x0, x1, x2])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    /// A velocity problem of 2N friction terms like those of a snake step: unit
+    /// directions with lever arms, shape velocities `c`, weights `beta`.
+    struct Problem {
+        m: [f64; 3],
+        w_star: [f64; 3],
+        g: Vec<[f64; 3]>,
+        c: Vec<f64>,
+        beta: Vec<f64>,
+    }
+
+    fn problem(n: usize, phase: f64, jump: f64) -> Problem {
+        let mut g = Vec::new();
+        let mut c = Vec::new();
+        let mut beta = Vec::new();
+        for i in 0..n {
+            let s = i as f64 / (n - 1) as f64 - 0.5;
+            let a = 0.6 * (2.0 * std::f64::consts::PI * s + phase).sin();
+            let r = [0.2 * s, 0.02 * (phase + 3.0 * s).cos()];
+            let u = [a.cos(), a.sin()];
+            let nv = [-u[1], u[0]];
+            let b = [0.03 * (phase + 5.0 * s).cos() + jump, 0.05 * (phase - 4.0 * s).sin()];
+            for (d, mu) in [(u, 0.1), (nv, 1.0)] {
+                g.push([d[0], d[1], r[0] * d[1] - r[1] * d[0]]);
+                c.push(d[0] * b[0] + d[1] * b[1]);
+                beta.push(0.05 * 0.05 * mu);
+            }
+        }
+        Problem {
+            m: [0.05, 0.05, 1e-4],
+            w_star: [0.01 * phase.cos(), 0.004 * phase.sin(), 0.05 * phase.cos()],
+            g,
+            c,
+            beta,
+        }
+    }
+
+    /// The gradient of the objective at `w`, relative to the friction bound.
+    fn relative_gradient(p: &Problem, eps: f64, w: [f64; 3]) -> f64 {
+        let mut grad = [0.0; 3];
+        let mut scale = [0.0; 3];
+        for a in 0..3 {
+            grad[a] = p.m[a] * (w[a] - p.w_star[a]);
+        }
+        for ((gk, &ck), &bk) in p.g.iter().zip(&p.c).zip(&p.beta) {
+            let th = ((gk[0] * w[0] + gk[1] * w[1] + gk[2] * w[2] + ck) / eps).tanh();
+            for a in 0..3 {
+                grad[a] += bk * th * gk[a];
+                scale[a] += bk * gk[a].abs();
+            }
+        }
+        (0..3).map(|a| grad[a].abs() / scale[a]).fold(0.0, f64::max)
+    }
+
+    /// The solution polished by plain Newton steps with libm's tanh (from a
+    /// start already within the region of quadratic convergence).
+    fn polished(p: &Problem, eps: f64, mut w: [f64; 3]) -> [f64; 3] {
+        for _ in 0..8 {
+            let mut grad = [0.0; 3];
+            let mut h = [[0.0; 3]; 3];
+            for a in 0..3 {
+                grad[a] = p.m[a] * (w[a] - p.w_star[a]);
+                h[a][a] = p.m[a];
+            }
+            for ((gk, &ck), &bk) in p.g.iter().zip(&p.c).zip(&p.beta) {
+                let th = ((gk[0] * w[0] + gk[1] * w[1] + gk[2] * w[2] + ck) / eps).tanh();
+                for a in 0..3 {
+                    grad[a] += bk * th * gk[a];
+                    for b in 0..3 {
+                        h[a][b] += bk / eps * (1.0 - th * th) * gk[a] * gk[b];
+                    }
+                }
+            }
+            let dw = solve_spd3(&h, &grad).expect("positive definite");
+            for a in 0..3 {
+                w[a] -= dw[a];
+            }
+        }
+        w
+    }
+
+    /// The largest difference of a term's argument between `u` and `v`, in eps.
+    fn arg_distance(p: &Problem, eps: f64, u: [f64; 3], v: [f64; 3]) -> f64 {
+        p.g.iter()
+            .map(|gk| ((gk[0] * (u[0] - v[0]) + gk[1] * (u[1] - v[1]) + gk[2] * (u[2] - v[2])) / eps).abs())
+            .fold(0.0, f64::max)
+    }
+
+    #[test]
+    fn the_predicted_start_changes_the_path_not_the_solution() {
+        // a sequence of time steps (the problem drifts; valve switches make the
+        // shape velocities jump): solved warm, from the previous solution's
+        // prediction, and cold, from w*: both optimal (gradient below 1e-5 of the
+        // friction bound) and within 1e-4 eps of the exact solution in every
+        // term's argument
+        let eps = 1e-3;
+        let mut rng = rand_pcg::Pcg64::seed_from_u64(7);
+        for n in [5, 8, 12] {
+            let (mut warm, mut cold) = (NewtonScratch::default(), NewtonScratch::default());
+            let mut jump = 0.0;
+            for step in 0..300 {
+                if rng.random::<f64>() < 0.2 {
+                    jump = rng.random_range(-0.02..0.02);
+                }
+                let p = problem(n, 0.05 * step as f64, jump);
+                let nan = [f64::NAN; 3];
+                let ww = smooth_velocity_solve(p.m, p.w_star, &p.g, &p.c, &p.beta, eps, nan, step > 0, &mut warm);
+                let wc = smooth_velocity_solve(p.m, p.w_star, &p.g, &p.c, &p.beta, eps, nan, false, &mut cold);
+                let (rw, rc) = (relative_gradient(&p, eps, ww), relative_gradient(&p, eps, wc));
+                assert!(rw < 1e-5, "N = {n}, step {step}: warm solution not optimal: {rw:e}");
+                assert!(rc < 1e-5, "N = {n}, step {step}: cold solution not optimal: {rc:e}");
+                let exact = polished(&p, eps, wc);
+                let (ew, ec) = (arg_distance(&p, eps, ww, exact), arg_distance(&p, eps, wc, exact));
+                // the stopping rule predicts 1e-6; measured up to 3e-5 (cold) here
+                assert!(ew < 1e-4, "N = {n}, step {step}: warm solution {ew:e} eps from the exact one");
+                assert!(ec < 1e-4, "N = {n}, step {step}: cold solution {ec:e} eps from the exact one");
+            }
+        }
+    }
+
+    #[test]
+    fn a_prediction_from_another_problem_size_is_not_used() {
+        // the terms of the last solve must match this problem's (else: w0)
+        let eps = 1e-3;
+        let mut s = NewtonScratch::default();
+        let p5 = problem(5, 0.3, 0.0);
+        let p7 = problem(7, 0.3, 0.0);
+        let nan = [f64::NAN; 3];
+        smooth_velocity_solve(p5.m, p5.w_star, &p5.g, &p5.c, &p5.beta, eps, nan, false, &mut s);
+        let w = smooth_velocity_solve(p7.m, p7.w_star, &p7.g, &p7.c, &p7.beta, eps, nan, true, &mut s);
+        assert!(relative_gradient(&p7, eps, w) < 1e-4);
+    }
 }

@@ -684,10 +684,14 @@ fn implicit_step(
         [y[idx::VX], y[idx::VY], y[idx::PSI_DOT]]
     };
     let psi_dot_n = y[idx::PSI_DOT];
+    // the workspace holds the solution of the previous step (of this state's history)
+    let follows = hist.count > 0;
     let p_pred = [p_n[0] + h * v_n[0], p_n[1] + h * v_n[1]];
     let (w, parts) = match &rhs.ground {
-        None => implicit_velocity(model, &NoGround, p_pred, &rhs.shape, ws, v_star, l_star, h_eff, w_warm),
-        Some(g) => implicit_velocity(model, g, p_pred, &rhs.shape, ws, v_star, l_star, h_eff, w_warm),
+        None => implicit_velocity(
+            model, &NoGround, p_pred, &rhs.shape, ws, v_star, l_star, h_eff, w_warm, follows,
+        ),
+        Some(g) => implicit_velocity(model, g, p_pred, &rhs.shape, ws, v_star, l_star, h_eff, w_warm, follows),
     };
     *hist = ImplicitHistory {
         count: if same_h { hist.count + 1 } else { 1 },

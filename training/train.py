@@ -145,8 +145,9 @@ def make_timed_vec_env_class():
     from softsnake.sb3 import SoftSnakeVecEnv  # noqa: PLC0415
 
     class TimedSoftSnakeVecEnv(SoftSnakeVecEnv):
-        """``SoftSnakeVecEnv`` that adds up the time spent in its ``step_wait`` and
-        ``reset`` (``env_time``) and in the Rust core's step alone (``core_time``)."""
+        """``SoftSnakeVecEnv`` that adds up the time spent in its ``step_async``,
+        ``step_wait`` and ``reset`` (``env_time``) and in the Rust core's step
+        alone (``core_time``)."""
 
         def __init__(self, *args: Any, **kwargs: Any) -> None:
             super().__init__(*args, **kwargs)
@@ -161,6 +162,11 @@ def make_timed_vec_env_class():
                 self.core_time += time.perf_counter() - t0
 
             self._buf.step = timed  # type: ignore[method-assign]
+
+        def step_async(self, actions: Any) -> None:
+            t0 = time.perf_counter()
+            super().step_async(actions)
+            self.env_time += time.perf_counter() - t0
 
         def step_wait(self):  # type: ignore[override]
             t0 = time.perf_counter()
@@ -265,10 +271,11 @@ def make_callbacks(
             self.env0 = raw.env_time
 
         def _on_step(self) -> bool:
-            for info in self.locals.get("infos", []):
-                for k, v in info["reward_terms"].items():
-                    self.terms[k] = self.terms.get(k, 0.0) + v
-                self.count += 1
+            # the batch's terms array (what the infos hold, without a loop over them)
+            sums = raw.step_reward_terms.sum(axis=0, dtype=np.float64)
+            for k, v in zip(raw.reward_terms, sums.tolist()):
+                self.terms[k] = self.terms.get(k, 0.0) + v
+            self.count += raw.num_envs
             if self.eval_freq and self.num_timesteps >= self.next_eval:
                 self.next_eval += self.eval_freq
                 self.validate()

@@ -34,6 +34,16 @@ __all__ = ["SoftSnakeVecEnv"]
 
 _SEED_MASK = (1 << 64) - 1
 
+_CORE_TERMS = ("progress", "lateral", "heading", "switching", "goal")
+
+
+def _term_dicts(rows: list[list[float]]) -> list[dict[str, float]]:
+    """One ``{term: value}`` dict per row of the terms array (a dict display is
+    about twice as fast as ``dict(zip(...))``, which matters at 32 dicts a step)."""
+    if REWARD_TERMS == _CORE_TERMS:
+        return [{"progress": a, "lateral": b, "heading": c, "switching": d, "goal": e} for a, b, c, d, e in rows]
+    return [dict(zip(REWARD_TERMS, r)) for r in rows]
+
 
 class SoftSnakeVecEnv(VecEnv):
     """B soft snakes as one SB3 ``VecEnv`` over :class:`softsnake._core.BatchEnv`.
@@ -163,18 +173,23 @@ class SoftSnakeVecEnv(VecEnv):
         self._actions_pending = False
         buf = self._buf
         buf.step(self._batch)
-        terminated = buf.terminated.astype(bool)
-        truncated = buf.truncated.astype(bool)
-        dones = terminated | truncated
-        # one list conversion per array, then one dict per environment (SB3's infos)
-        infos: list[dict[str, Any]] = [
-            {"reward_terms": dict(zip(REWARD_TERMS, t)), "numerical_failure": f, "TimeLimit.truncated": tl}
-            for t, f, tl in zip(
-                buf.terms.tolist(), buf.failure.astype(bool).tolist(), (truncated & ~terminated).tolist()
-            )
-        ]
-        for i in np.flatnonzero(dones):
-            infos[i]["terminal_observation"] = buf.final_obs[i].copy()
+        terms = _term_dicts(buf.terms.tolist())
+        if not (buf.terminated.any() or buf.truncated.any() or buf.failure.any()):
+            # the common step: nobody ended (a failure also ends its episode)
+            dones = np.zeros(self.num_envs, bool)
+            infos: list[dict[str, Any]] = [
+                {"reward_terms": t, "numerical_failure": False, "TimeLimit.truncated": False} for t in terms
+            ]
+        else:
+            terminated = buf.terminated.astype(bool)
+            truncated = buf.truncated.astype(bool)
+            dones = terminated | truncated
+            infos = [
+                {"reward_terms": t, "numerical_failure": f, "TimeLimit.truncated": tl}
+                for t, f, tl in zip(terms, buf.failure.astype(bool).tolist(), (truncated & ~terminated).tolist())
+            ]
+            for i in np.flatnonzero(dones):
+                infos[i]["terminal_observation"] = buf.final_obs[i].copy()
         if self._tracker is not None:
             for i in range(self.num_envs):
                 if dones[i]:
@@ -302,6 +317,16 @@ class SoftSnakeVecEnv(VecEnv):
     def reward_terms(self) -> tuple[str, ...]:
         """Names of the reward terms in ``info["reward_terms"]``."""
         return REWARD_TERMS
+
+    @property
+    def step_reward_terms(self) -> np.ndarray:
+        """The weighted reward terms of the latest step as one read-only (B, T)
+        float32 array, columns in the order of :attr:`reward_terms` (the values
+        of ``infos[i]["reward_terms"]``, for code that sums them over the batch);
+        a view that the next step overwrites."""
+        view = self._buf.terms.view()
+        view.flags.writeable = False
+        return view
 
     @property
     def episode_steps(self) -> int:
