@@ -2,9 +2,12 @@
 //! Checks shapes once, releases the GIL, steps the Rust batch, which writes
 //! straight into the caller's numpy arrays.
 
-use numpy::{PyReadonlyArrayDyn, PyReadwriteArrayDyn, PyUntypedArrayMethods};
+use numpy::{
+    Element, PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyReadwriteArrayDyn, PyUntypedArrayMethods,
+};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
+use pyo3::intern;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
 use crate::batch::{Actions, Batch, StepOutputs, N_TERMS};
@@ -90,6 +93,71 @@ pub struct BatchEnv {
     scene_toml: String,
     seed: u64,
     num_threads: Option<usize>,
+    /// The buffers of `load_actions` / `step_sb3` (sized at the first call).
+    sb3: Sb3Buffers,
+}
+
+/// What the SB3 step path keeps between calls: the loaded actions and the
+/// step's outputs before they become Python objects.
+#[derive(Default)]
+struct Sb3Buffers {
+    valves: Vec<u8>,
+    gait: Vec<f32>,
+    loaded: bool,
+    obs: Vec<f32>,
+    final_obs: Vec<f32>,
+    reward: Vec<f32>,
+    terminated: Vec<u8>,
+    truncated: Vec<u8>,
+    failure: Vec<u8>,
+    terms: Vec<f32>,
+    /// Wall time spent in the Rust core's step by `step_sb3`, s.
+    core_seconds: f64,
+}
+
+/// Copies a (B, A) array of `T` into `out` through `conv`, which refuses a
+/// value with the reason; errors name the entry.
+fn load_rows<T: Element + Copy + std::fmt::Debug>(
+    a: &Bound<'_, PyArrayDyn<T>>,
+    shape: [usize; 2],
+    out: &mut [f32],
+    conv: impl Fn(T) -> Result<f32, &'static str>,
+) -> PyResult<()> {
+    let ro = a.readonly();
+    let view = ro.as_array();
+    if view.shape() != shape {
+        return Err(PyValueError::new_err(format!(
+            "actions must have shape ({}, {}), got {:?}",
+            shape[0],
+            shape[1],
+            view.shape()
+        )));
+    }
+    for (k, (o, &v)) in out.iter_mut().zip(view.iter()).enumerate() {
+        *o = conv(v).map_err(|why| {
+            PyValueError::new_err(format!("actions[{}, {}] = {v:?}: {why}", k / shape[1], k % shape[1]))
+        })?;
+    }
+    Ok(())
+}
+
+const VALVE_RULE: &str = "a valve action must be 0 (closed) or 1 (open)";
+const GAIT_RULE: &str = "gait actions must be finite numbers in [-1, 1]";
+
+fn valve_f64(v: f64) -> Result<f32, &'static str> {
+    if v == 0.0 || v == 1.0 {
+        Ok(v as f32)
+    } else {
+        Err(VALVE_RULE)
+    }
+}
+
+fn gait_f64(v: f64) -> Result<f32, &'static str> {
+    if v.is_finite() && (-1.0..=1.0).contains(&v) {
+        Ok(v as f32)
+    } else {
+        Err(GAIT_RULE)
+    }
 }
 
 fn slice_f32<'a>(name: &str, a: &'a mut PyReadwriteArrayDyn<'_, f32>, len: usize) -> PyResult<&'a mut [f32]> {
@@ -136,6 +204,7 @@ impl BatchEnv {
             scene_toml,
             seed,
             num_threads,
+            sb3: Sb3Buffers::default(),
         })
     }
 
@@ -305,6 +374,146 @@ impl BatchEnv {
                 py.detach(|| batch.step(Actions::Gait(a), out)).map_err(to_py)
             }
         }
+    }
+
+    /// Checks and stores the actions of the next `step_sb3`: a (B, action_dim)
+    /// numpy array of int64, int32, uint8, bool, float64 or float32 (valve mode:
+    /// every value exactly 0 or 1; gait mode, floats only: finite, in [-1, 1]).
+    /// ValueError naming the entry or the shape, TypeError for another dtype.
+    fn load_actions(&mut self, actions: &Bound<'_, PyAny>) -> PyResult<()> {
+        let shape = [self.batch.num_envs(), self.batch.action_dim()];
+        let n = shape[0] * shape[1];
+        let sb = &mut self.sb3;
+        sb.loaded = false;
+        let mut vals = std::mem::take(&mut sb.gait);
+        vals.resize(n, 0.0);
+        let valves = self.batch.scene().action_mode == ActionMode::Valves;
+        let r = if valves {
+            if let Ok(a) = actions.cast::<PyArrayDyn<i64>>() {
+                load_rows(a, shape, &mut vals, |v| valve_f64(v as f64))
+            } else if let Ok(a) = actions.cast::<PyArrayDyn<i32>>() {
+                load_rows(a, shape, &mut vals, |v| valve_f64(v as f64))
+            } else if let Ok(a) = actions.cast::<PyArrayDyn<u8>>() {
+                load_rows(a, shape, &mut vals, |v| valve_f64(v as f64))
+            } else if let Ok(a) = actions.cast::<PyArrayDyn<bool>>() {
+                load_rows(a, shape, &mut vals, |v| Ok(if v { 1.0 } else { 0.0 }))
+            } else if let Ok(a) = actions.cast::<PyArrayDyn<f64>>() {
+                load_rows(a, shape, &mut vals, valve_f64)
+            } else if let Ok(a) = actions.cast::<PyArrayDyn<f32>>() {
+                load_rows(a, shape, &mut vals, |v| valve_f64(v as f64))
+            } else {
+                Err(PyTypeError::new_err(
+                    "actions must be a numpy array of dtype int64, int32, uint8, bool, float64 or float32 (0/1 valve states)",
+                ))
+            }
+        } else if let Ok(a) = actions.cast::<PyArrayDyn<f32>>() {
+            load_rows(a, shape, &mut vals, |v| gait_f64(v as f64))
+        } else if let Ok(a) = actions.cast::<PyArrayDyn<f64>>() {
+            load_rows(a, shape, &mut vals, gait_f64)
+        } else {
+            Err(PyTypeError::new_err(
+                "actions must be a numpy array of dtype float32 or float64 in gait mode",
+            ))
+        };
+        if r.is_ok() && valves {
+            sb.valves.clear();
+            sb.valves.extend(vals.iter().map(|&v| v as u8));
+        }
+        sb.gait = vals;
+        r?;
+        sb.loaded = true;
+        Ok(())
+    }
+
+    /// Steps every environment with the actions of `load_actions` (GIL
+    /// released for the core) and returns SB3's `(obs, rewards, dones, infos)`:
+    /// new arrays (float32 B x obs_dim, float32 B, bool B) and one dict per
+    /// environment with `reward_terms` (a dict of the weighted terms),
+    /// `numerical_failure`, `TimeLimit.truncated` and, where the episode ended,
+    /// `terminal_observation` (its last observation; `obs` already holds the next
+    /// episode's first). Also writes the terms into `terms` (float32, B x 5).
+    fn step_sb3<'py>(
+        &mut self,
+        py: Python<'py>,
+        mut terms: PyReadwriteArrayDyn<'py, f32>,
+    ) -> PyResult<Bound<'py, PyTuple>> {
+        if !self.sb3.loaded {
+            return Err(pyo3::exceptions::PyRuntimeError::new_err(
+                "step_sb3() without load_actions(): actions are used once",
+            ));
+        }
+        let b = self.batch.num_envs();
+        let d = self.batch.obs_dim();
+        let terms_out = slice_f32("terms", &mut terms, b * N_TERMS)?;
+        let sb = &mut self.sb3;
+        sb.loaded = false;
+        sb.obs.resize(b * d, 0.0);
+        sb.final_obs.resize(b * d, 0.0);
+        sb.reward.resize(b, 0.0);
+        for v in [&mut sb.terminated, &mut sb.truncated, &mut sb.failure] {
+            v.resize(b, 0);
+        }
+        sb.terms.resize(b * N_TERMS, 0.0);
+        let batch = &mut self.batch;
+        let valves = batch.scene().action_mode == ActionMode::Valves;
+        let t0 = std::time::Instant::now();
+        let r = py.detach(|| {
+            let out = StepOutputs {
+                obs: &mut sb.obs,
+                reward: &mut sb.reward,
+                terminated: &mut sb.terminated,
+                truncated: &mut sb.truncated,
+                final_obs: &mut sb.final_obs,
+                terms: &mut sb.terms,
+                failure: &mut sb.failure,
+            };
+            if valves {
+                batch.step(Actions::Valves(&sb.valves), out)
+            } else {
+                batch.step(Actions::Gait(&sb.gait), out)
+            }
+        });
+        sb.core_seconds += t0.elapsed().as_secs_f64();
+        r.map_err(to_py)?;
+        terms_out.copy_from_slice(&sb.terms);
+        let obs = PyArray1::from_slice(py, &sb.obs).reshape([b, d])?;
+        let reward = PyArray1::from_slice(py, &sb.reward);
+        let done: Vec<bool> = (0..b).map(|i| sb.terminated[i] != 0 || sb.truncated[i] != 0).collect();
+        let dones = PyArray1::from_slice(py, &done);
+        let names = [
+            intern!(py, "progress"),
+            intern!(py, "lateral"),
+            intern!(py, "heading"),
+            intern!(py, "switching"),
+            intern!(py, "goal"),
+        ];
+        debug_assert_eq!(REWARD_TERMS, ["progress", "lateral", "heading", "switching", "goal"]);
+        let infos = PyList::empty(py);
+        for (i, &ended) in done.iter().enumerate() {
+            let rt = PyDict::new(py);
+            for (k, name) in names.iter().enumerate() {
+                rt.set_item(name, sb.terms[i * N_TERMS + k] as f64)?;
+            }
+            let info = PyDict::new(py);
+            info.set_item(intern!(py, "reward_terms"), rt)?;
+            info.set_item(intern!(py, "numerical_failure"), sb.failure[i] != 0)?;
+            info.set_item(
+                intern!(py, "TimeLimit.truncated"),
+                sb.truncated[i] != 0 && sb.terminated[i] == 0,
+            )?;
+            if ended {
+                let last = PyArray1::from_slice(py, &sb.final_obs[i * d..(i + 1) * d]);
+                info.set_item(intern!(py, "terminal_observation"), last)?;
+            }
+            infos.append(info)?;
+        }
+        PyTuple::new(py, [obs.into_any(), reward.into_any(), dones.into_any(), infos.into_any()])
+    }
+
+    /// Wall time spent in the Rust core's step by `step_sb3` so far, s.
+    #[getter]
+    fn core_seconds(&self) -> f64 {
+        self.sb3.core_seconds
     }
 
     /// What a renderer needs of environment `index`, as a dict.

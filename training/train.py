@@ -152,16 +152,11 @@ def make_timed_vec_env_class():
         def __init__(self, *args: Any, **kwargs: Any) -> None:
             super().__init__(*args, **kwargs)
             self.env_time = 0.0
-            self.core_time = 0.0
             self.env_steps = 0
-            inner = self._buf.step
 
-            def timed(batch: Any) -> None:
-                t0 = time.perf_counter()
-                inner(batch)
-                self.core_time += time.perf_counter() - t0
-
-            self._buf.step = timed  # type: ignore[method-assign]
+        @property
+        def core_time(self) -> float:
+            return float(self.batch.core_seconds)
 
         def step_async(self, actions: Any) -> None:
             t0 = time.perf_counter()

@@ -216,6 +216,20 @@ class BatchEnv:
         uint8 B x A (valves, 0/1) or float32 B x A (gait, [-1, 1]); writes obs (B x D),
         reward (B), terminated (B), truncated (B), final_obs (B x D, rows of the ended
         environments), terms (B x 5, weighted reward terms) and failure (B)."""
+    def load_actions(self, actions: npt.NDArray[Any]) -> None:
+        """Checks and stores the actions of the next `step_sb3`: B x A, int64, int32,
+        uint8, bool, float64 or float32 (valves: exactly 0 or 1; gait: float32/float64
+        in [-1, 1]). ValueError naming the entry or the shape, TypeError for another dtype."""
+    def step_sb3(
+        self, terms: npt.NDArray[np.float32]
+    ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.bool_], list[dict[str, Any]]]:
+        """One control period with the loaded actions; returns SB3's (obs, rewards,
+        dones, infos) as new arrays and one dict per environment (reward_terms,
+        numerical_failure, TimeLimit.truncated, terminal_observation where it ended);
+        writes the weighted terms into `terms` (B x 5)."""
+    @property
+    def core_seconds(self) -> float:
+        """Wall time spent in the Rust core's step by `step_sb3` so far, s."""
     def render_state(self, index: int) -> dict[str, Any]:
         """t, l1, theta, links (N x 2), kappa, com, heading, origin, target_heading, goal, valves."""
     def final_render_state(self, index: int) -> dict[str, Any] | None:

@@ -34,15 +34,9 @@ __all__ = ["SoftSnakeVecEnv"]
 
 _SEED_MASK = (1 << 64) - 1
 
-_CORE_TERMS = ("progress", "lateral", "heading", "switching", "goal")
-
-
-def _term_dicts(rows: list[list[float]]) -> list[dict[str, float]]:
-    """One ``{term: value}`` dict per row of the terms array (a dict display is
-    about twice as fast as ``dict(zip(...))``, which matters at 32 dicts a step)."""
-    if REWARD_TERMS == _CORE_TERMS:
-        return [{"progress": a, "lateral": b, "heading": c, "switching": d, "goal": e} for a, b, c, d, e in rows]
-    return [dict(zip(REWARD_TERMS, r)) for r in rows]
+# action arrays the core loads as they are (anything else goes through check_actions)
+_VALVE_DTYPES = frozenset(np.dtype(t) for t in (np.int64, np.int32, np.uint8, np.bool_, np.float64, np.float32))
+_GAIT_DTYPES = frozenset(np.dtype(t) for t in (np.float64, np.float32))
 
 
 class SoftSnakeVecEnv(VecEnv):
@@ -121,6 +115,7 @@ class SoftSnakeVecEnv(VecEnv):
         self._tracker = _Tracker(batch.num_envs) if render_mode is not None else None
         self.render_mode = render_mode
         self._actions_pending = False
+        self._native_dtypes = _VALVE_DTYPES if batch.action_mode == "valves" else _GAIT_DTYPES
         action_space, observation_space = _spaces(batch)
         super().__init__(batch.num_envs, observation_space, action_space)
         self.metadata["render_fps"] = max(1, int(round(1.0 / batch.control_period)))
@@ -160,9 +155,14 @@ class SoftSnakeVecEnv(VecEnv):
     def step_async(self, actions: np.ndarray) -> None:
         """Checks the actions (shape (B, A); 0/1 in valve mode, [-1, 1] in gait
         mode; ValueError/TypeError naming the entry) and stores them."""
-        check_actions(
-            actions, self._batch.action_mode, (self.num_envs, self._batch.action_dim), self._buf.actions, "actions"
-        )
+        if not (type(actions) is np.ndarray and actions.dtype in self._native_dtypes):
+            # lists, other dtypes: checked and converted in Python (TypeError for
+            # a dtype that is not numeric), then loaded from the buffer
+            check_actions(
+                actions, self._batch.action_mode, (self.num_envs, self._batch.action_dim), self._buf.actions, "actions"
+            )
+            actions = self._buf.actions
+        self._batch.load_actions(actions)  # checks shape and values (ValueError naming the entry)
         self._actions_pending = True
 
     def step_wait(self) -> VecEnvStepReturn:
@@ -171,32 +171,15 @@ class SoftSnakeVecEnv(VecEnv):
         if not self._actions_pending:
             raise RuntimeError("step_wait() without step_async()")
         self._actions_pending = False
-        buf = self._buf
-        buf.step(self._batch)
-        terms = _term_dicts(buf.terms.tolist())
-        if not (buf.terminated.any() or buf.truncated.any() or buf.failure.any()):
-            # the common step: nobody ended (a failure also ends its episode)
-            dones = np.zeros(self.num_envs, bool)
-            infos: list[dict[str, Any]] = [
-                {"reward_terms": t, "numerical_failure": False, "TimeLimit.truncated": False} for t in terms
-            ]
-        else:
-            terminated = buf.terminated.astype(bool)
-            truncated = buf.truncated.astype(bool)
-            dones = terminated | truncated
-            infos = [
-                {"reward_terms": t, "numerical_failure": f, "TimeLimit.truncated": tl}
-                for t, f, tl in zip(terms, buf.failure.astype(bool).tolist(), (truncated & ~terminated).tolist())
-            ]
-            for i in np.flatnonzero(dones):
-                infos[i]["terminal_observation"] = buf.final_obs[i].copy()
+        # one call: the core's step (GIL released) and SB3's arrays and infos
+        obs, rewards, dones, infos = self._batch.step_sb3(self._buf.terms)
         if self._tracker is not None:
             for i in range(self.num_envs):
                 if dones[i]:
                     self._tracker.restart(self._batch, i)
                 else:
                     self._tracker.advance(self._batch, i)
-        return buf.obs.copy(), buf.reward.copy(), dones, infos
+        return obs, rewards, dones, infos
 
     def close(self) -> None:
         """Drops the renderer (the core frees itself); safe to call twice."""
