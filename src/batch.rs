@@ -26,6 +26,7 @@ use crate::integrators::Solver;
 use crate::params::{Model, SnakeModel};
 use crate::scene::{obs_group, ActionMode, Scene, TaskKind, OBS_GROUPS};
 use crate::sim::{Drive, Simulator};
+use crate::spin::SpinTeam;
 use crate::task::{TaskState, REWARD_TERMS};
 
 /// Largest batch.
@@ -109,6 +110,8 @@ pub enum Actions<'a> {
 struct Threads {
     requested: Option<usize>,
     pool: Option<(u32, rayon::ThreadPool)>,
+    /// Spinning helpers for `step` (`Batch::set_spin_wait`).
+    team: Option<SpinTeam>,
 }
 
 impl Threads {
@@ -249,6 +252,7 @@ impl Batch {
             threads: Threads {
                 requested: num_threads,
                 pool: None,
+                team: None,
             },
             failures: 0,
         };
@@ -459,7 +463,45 @@ impl Batch {
             };
             ctx.step_env(env, act, o, r, te, tr, fo, tm, fa);
         };
-        if self.threads.serial(envs.len()) {
+        let serial = self.threads.serial(envs.len());
+        if let (false, Some(team)) = (serial, self.threads.team.as_mut()) {
+            // contiguous chunks, one per thread of the team; each call builds its
+            // chunk's slices from the shared pointers
+            let n = team.threads();
+            let b = envs.len();
+            let p = SharedRows {
+                envs: envs.as_mut_ptr(),
+                obs: obs.as_mut_ptr(),
+                reward: reward.as_mut_ptr(),
+                terminated: terminated.as_mut_ptr(),
+                truncated: truncated.as_mut_ptr(),
+                final_obs: final_obs.as_mut_ptr(),
+                terms: terms.as_mut_ptr(),
+                failure: failure.as_mut_ptr(),
+            };
+            let chunk = |k: usize| {
+                let (i0, i1) = (k * b / n, (k + 1) * b / n);
+                // SAFETY: the chunks [i0, i1) of different k are disjoint and lie
+                // inside the arrays (their lengths were checked above: b rows of d,
+                // N_TERMS and 1 values), and `run` returns only after every call
+                // has, while this function holds `envs` and the outputs
+                let rows = unsafe { p.rows(i0, i1 - i0, d) };
+                rows.envs
+                    .iter_mut()
+                    .zip(rows.obs.chunks_mut(d))
+                    .zip(rows.reward.iter_mut())
+                    .zip(rows.terminated.iter_mut())
+                    .zip(rows.truncated.iter_mut())
+                    .zip(
+                        rows.final_obs
+                            .chunks_mut(d)
+                            .zip(rows.terms.chunks_mut(N_TERMS).zip(rows.failure.iter_mut())),
+                    )
+                    .enumerate()
+                    .for_each(|(j, item)| body((i0 + j, item)));
+            };
+            team.run(&chunk);
+        } else if serial {
             envs.iter_mut()
                 .zip(obs.chunks_mut(d))
                 .zip(reward.iter_mut())
@@ -492,6 +534,32 @@ impl Batch {
         let new_failures = failure.iter().filter(|&&f| f != 0).count() as u64;
         self.failures += new_failures;
         Ok(())
+    }
+
+    /// Spin-waiting helper threads for [`Batch::step`] (off: rayon's pool, whose
+    /// workers sleep between steps). With it on and more than one thread, the
+    /// batch is split into one contiguous chunk per thread, the calling thread
+    /// takes the first, and the helpers keep spinning for 2 ms after each step
+    /// before they sleep: a step that follows within that time (a training loop
+    /// steps every few hundred microseconds) starts without waking anyone, which
+    /// on a small batch is the difference between two threads being slower or
+    /// faster than one. It uses a core while it spins, so it is for machines with
+    /// a core to spare. Results do not depend on it.
+    pub fn set_spin_wait(&mut self, on: bool) {
+        let t = &mut self.threads;
+        t.team = if on {
+            let n = t
+                .requested
+                .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+            (n > 1).then(|| SpinTeam::new(n, std::time::Duration::from_millis(2)))
+        } else {
+            None
+        };
+    }
+
+    /// Whether [`Batch::set_spin_wait`] is on (and there is more than one thread).
+    pub fn spin_wait(&self) -> bool {
+        self.threads.team.is_some()
     }
 
     /// Test hook: the next step of environment `i` fails numerically.
@@ -563,6 +631,54 @@ pub struct RenderState {
 }
 
 /// One environment with its rows of the output arrays, as the zipped iterators yield them.
+/// The output arrays of a step as raw pointers, for the spinning team's calls,
+/// each of which takes its own disjoint rows.
+struct SharedRows {
+    envs: *mut Env,
+    obs: *mut f32,
+    reward: *mut f32,
+    terminated: *mut u8,
+    truncated: *mut u8,
+    final_obs: *mut f32,
+    terms: *mut f32,
+    failure: *mut u8,
+}
+
+// SAFETY: the pointers are only turned into slices of disjoint rows (`rows`)
+unsafe impl Sync for SharedRows {}
+
+/// The rows `[i0, i0 + len)` of every array of [`SharedRows`].
+struct Rows<'a> {
+    envs: &'a mut [Env],
+    obs: &'a mut [f32],
+    reward: &'a mut [f32],
+    terminated: &'a mut [u8],
+    truncated: &'a mut [u8],
+    final_obs: &'a mut [f32],
+    terms: &'a mut [f32],
+    failure: &'a mut [u8],
+}
+
+impl SharedRows {
+    /// # Safety
+    /// The rows must lie inside the arrays, and no other live slice may overlap
+    /// them.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn rows(&self, i0: usize, len: usize, d: usize) -> Rows<'_> {
+        use std::slice::from_raw_parts_mut as part;
+        Rows {
+            envs: part(self.envs.add(i0), len),
+            obs: part(self.obs.add(i0 * d), len * d),
+            reward: part(self.reward.add(i0), len),
+            terminated: part(self.terminated.add(i0), len),
+            truncated: part(self.truncated.add(i0), len),
+            final_obs: part(self.final_obs.add(i0 * d), len * d),
+            terms: part(self.terms.add(i0 * N_TERMS), len * N_TERMS),
+            failure: part(self.failure.add(i0), len),
+        }
+    }
+}
+
 type RowItem<'a> = (
     usize,
     (

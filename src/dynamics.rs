@@ -296,9 +296,9 @@ pub const LINE_TOL: f64 = 0.4;
 /// (this problem is the next time step of the last one solved with `scratch`)
 /// the prediction that every term keeps its previous tanh argument to first
 /// order instead: one linear solve with the previous solution's tanh values,
-/// slopes and arguments `x_k'`, in this problem's `g_k`, `c_k`, `w*`:
-/// `(M + sum_k beta_k / eps sech^2(x_k') g_k g_k^T) w = M w* - sum_k beta_k (tanh(x_k')
-/// - sech^2(x_k') x_k') g_k - sum_k beta_k / eps sech^2(x_k') c_k g_k`,
+/// slopes `s_k' = sech^2(x_k')` and arguments `x_k'`, in this problem's `g_k`,
+/// `c_k`, `w*`: `(M + sum_k beta_k s_k' / eps g_k g_k^T) w =
+/// M w* + sum_k beta_k (s_k' x_k' - tanh(x_k') - s_k' c_k / eps) g_k`,
 /// i.e. a Newton step taken in each term's own argument. Wheels that stuck
 /// (|x_k'| of order 1) keep sticking, sliding ones keep their friction force;
 /// this holds across a valve switch, where the velocities jump, and saves
@@ -739,8 +739,14 @@ mod tests {
                 let exact = polished(&p, eps, wc);
                 let (ew, ec) = (arg_distance(&p, eps, ww, exact), arg_distance(&p, eps, wc, exact));
                 // the stopping rule predicts 1e-6; measured up to 3e-5 (cold) here
-                assert!(ew < 1e-4, "N = {n}, step {step}: warm solution {ew:e} eps from the exact one");
-                assert!(ec < 1e-4, "N = {n}, step {step}: cold solution {ec:e} eps from the exact one");
+                assert!(
+                    ew < 1e-4,
+                    "N = {n}, step {step}: warm solution {ew:e} eps from the exact one"
+                );
+                assert!(
+                    ec < 1e-4,
+                    "N = {n}, step {step}: cold solution {ec:e} eps from the exact one"
+                );
             }
         }
     }

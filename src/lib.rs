@@ -36,6 +36,7 @@ pub mod params;
 pub mod periodic;
 pub mod scene;
 pub mod sim;
+mod spin;
 pub mod task;
 
 #[cfg(feature = "python")]

@@ -6,8 +6,8 @@ use numpy::{
     Element, PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyReadwriteArrayDyn, PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyTypeError, PyValueError};
-use pyo3::prelude::*;
 use pyo3::intern;
+use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
 use crate::batch::{Actions, Batch, StepOutputs, N_TERMS};
@@ -507,13 +507,29 @@ impl BatchEnv {
             }
             infos.append(info)?;
         }
-        PyTuple::new(py, [obs.into_any(), reward.into_any(), dones.into_any(), infos.into_any()])
+        PyTuple::new(
+            py,
+            [obs.into_any(), reward.into_any(), dones.into_any(), infos.into_any()],
+        )
     }
 
     /// Wall time spent in the Rust core's step by `step_sb3` so far, s.
     #[getter]
     fn core_seconds(&self) -> f64 {
         self.sb3.core_seconds
+    }
+
+    /// Spin-waiting helper threads for `step` and `step_sb3` (see
+    /// `Batch::set_spin_wait`): True keeps the helpers spinning for 2 ms after
+    /// each step instead of sleeping, for loops that step every few hundred
+    /// microseconds on a machine with a core to spare. False with one thread.
+    #[getter]
+    fn spin_wait(&self) -> bool {
+        self.batch.spin_wait()
+    }
+    #[setter]
+    fn set_spin_wait(&mut self, on: bool) {
+        self.batch.set_spin_wait(on);
     }
 
     /// What a renderer needs of environment `index`, as a dict.

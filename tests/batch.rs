@@ -56,8 +56,21 @@ fn actions(first_env: usize, n: usize, a_dim: usize, step: usize) -> Vec<u8> {
 }
 
 fn run(n_envs: usize, first_env: usize, seed: u64, threads: Option<usize>, steps: usize) -> (Vec<f32>, Vec<f32>) {
+    run_with(n_envs, first_env, seed, threads, steps, false)
+}
+
+fn run_with(
+    n_envs: usize,
+    first_env: usize,
+    seed: u64,
+    threads: Option<usize>,
+    steps: usize,
+    spin_wait: bool,
+) -> (Vec<f32>, Vec<f32>) {
     let scene = Scene::from_toml("episode_seconds = 2.0\n[sensor_noise]\nkappa = 0.1").unwrap();
     let mut b = Batch::new(scene, n_envs, seed, threads).unwrap();
+    b.set_spin_wait(spin_wait);
+    assert_eq!(b.spin_wait(), spin_wait && threads != Some(1));
     let mut buf = Buffers::new(&b);
     let (mut all_obs, mut all_rew) = (Vec::new(), Vec::new());
     for s in 0..steps {
@@ -76,6 +89,9 @@ fn results_are_bit_identical_for_any_thread_count_and_batch_split() {
     for threads in [Some(2), Some(8), None] {
         let (o, r) = run(12, 0, 7, threads, steps);
         assert!(o == o1 && r == r1, "threads {threads:?} differ");
+        // the spinning helpers split the batch into contiguous chunks instead
+        let (o, r) = run_with(12, 0, 7, threads, steps, true);
+        assert!(o == o1 && r == r1, "threads {threads:?} with spin_wait differ");
     }
     // the same 12 environments as two batches of 5 and 7 (seeds 7 and 12)
     let (oa, ra) = run(5, 0, 7, Some(2), steps);

@@ -159,11 +159,14 @@ def run_episodes(
     env_kwargs: dict[str, Any],
     seconds: float,
     num_threads: int | None = None,
+    spin_wait: bool = False,
 ) -> Episodes:
     """Runs ``policy`` on the snakes of ``seeds`` (one episode each, stream
-    ``seeds[i]``) for ``seconds`` and records the state every control step."""
+    ``seeds[i]``) for ``seconds`` and records the state every control step
+    (``num_threads``, ``spin_wait``: the core's threads, as ``SoftSnakeVecEnv``)."""
     n = len(seeds)
     batch, _, _ = make_batch(n, int(seeds[0]), None, num_threads, dict(env_kwargs))
+    batch.spin_wait = spin_wait
     buf = StepBuffers(batch)
     row = np.zeros(batch.obs_dim, np.float32)
     contiguous = all(int(s) == int(seeds[0]) + i for i, s in enumerate(seeds))

@@ -26,7 +26,8 @@ keywords (``n_steps``, ``batch_size``, ``n_epochs``, ``gamma``, ``gae_lambda``,
 keywords of ``SoftSnakeVecEnv``: reward weights, ``episode_seconds``,
 ``overrides`` ...), and softsnake's own: ``seed``, ``checkpoint_freq``,
 ``eval_freq`` and ``eval_episodes`` (validation), ``eval_seconds``,
-``torch_threads``, ``env_threads``.
+``torch_threads``, ``env_threads``, ``env_spin_wait`` (the core's helper
+threads spin between steps instead of sleeping; see ``SoftSnakeVecEnv``).
 """
 
 from __future__ import annotations
@@ -84,6 +85,7 @@ OWN_KEYS = (
     "eval_seconds",
     "torch_threads",
     "env_threads",
+    "env_spin_wait",
 )
 TASK_OF_ID = {v: k for k, v in ENV_IDS.items()}
 
@@ -188,6 +190,7 @@ def build_env(task: str, hp: dict[str, Any], env_seed: int, monitor: Path | None
         seed=int(env_seed),
         task=task,
         num_threads=hp.get("env_threads"),
+        spin_wait=bool(hp.get("env_spin_wait", False)),
         **dict(hp.get("env_kwargs") or {}),
     )
     venv = VecMonitor(raw, filename=str(monitor) if monitor else None, info_keywords=())
@@ -292,7 +295,14 @@ def make_callbacks(
             seeds = list(range(VALIDATION_SEEDS[0], VALIDATION_SEEDS[0] + n))
             vn = venv if isinstance(venv, VecNormalize) else None
             kw = eval_env_kwargs(task, secs, hp.get("env_kwargs"))
-            ep = run_episodes(_LivePolicy(self.model, vn), seeds, kw, secs, num_threads=hp.get("env_threads"))
+            ep = run_episodes(
+                _LivePolicy(self.model, vn),
+                seeds,
+                kw,
+                secs,
+                num_threads=hp.get("env_threads"),
+                spin_wait=bool(hp.get("env_spin_wait", False)),
+            )
             s = summarise(episode_metrics(ep), task)
             row = {
                 "timesteps": self.num_timesteps,

@@ -230,6 +230,11 @@ class BatchEnv:
     @property
     def core_seconds(self) -> float:
         """Wall time spent in the Rust core's step by `step_sb3` so far, s."""
+    @property
+    def spin_wait(self) -> bool:
+        """Helper threads spin for 2 ms after each step instead of sleeping (False with one thread)."""
+    @spin_wait.setter
+    def spin_wait(self, on: bool) -> None: ...
     def render_state(self, index: int) -> dict[str, Any]:
         """t, l1, theta, links (N x 2), kappa, com, heading, origin, target_heading, goal, valves."""
     def final_render_state(self, index: int) -> dict[str, Any] | None:

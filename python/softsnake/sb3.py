@@ -50,6 +50,11 @@ class SoftSnakeVecEnv(VecEnv):
             ``"straight"`` without a scene).
         scene: a preset name, a TOML file or TOML text (as :class:`softsnake.envs.SoftSnakeEnv`).
         num_threads: core threads (None: all cores; results do not depend on it).
+        spin_wait: with more than one thread, keep the helper threads spinning for
+            2 ms after each step instead of letting them sleep (a training loop
+            steps every few hundred microseconds: waking sleeping workers costs
+            more than a small batch's step). For machines with a core to spare
+            (the learner on one thread); results do not depend on it.
         render_mode: None or ``"rgb_array"`` (then :meth:`get_images` and
             ``render()`` draw the snakes with their CoM trails).
         width, height: size of one rendered image.
@@ -75,6 +80,7 @@ class SoftSnakeVecEnv(VecEnv):
         task: str | None = None,
         scene: str | os.PathLike[str] | None = None,
         num_threads: int | None = None,
+        spin_wait: bool = False,
         render_mode: str | None = None,
         width: int = 240,
         height: int = 240,
@@ -93,7 +99,10 @@ class SoftSnakeVecEnv(VecEnv):
         elif isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"seed must be a non-negative int or None, got {seed!r}")
         scene_kwargs = dict(task_kwargs, task=task)
+        if not isinstance(spin_wait, bool):
+            raise TypeError(f"spin_wait must be a bool, got {type(spin_wait).__name__}")
         batch, text, _ = make_batch(num_envs, int(seed) & _SEED_MASK, scene, num_threads, scene_kwargs)
+        batch.spin_wait = spin_wait
         self._batch = batch
         self._init_kwargs = dict(
             task_kwargs,
@@ -102,6 +111,7 @@ class SoftSnakeVecEnv(VecEnv):
             task=task,
             scene=text,
             num_threads=num_threads,
+            spin_wait=spin_wait,
             render_mode=render_mode,
             width=width,
             height=height,

@@ -1,5 +1,6 @@
-"""Rayon after fork: a batch that has stepped on its thread pool in the parent keeps
-working in a forked child (SB3's SubprocVecEnv forks), and gives the same numbers."""
+"""Threads after fork: a batch that has stepped on its thread pool (rayon's, or
+the spinning helpers of ``spin_wait``) in the parent keeps working in a forked
+child (SB3's SubprocVecEnv forks), and gives the same numbers."""
 
 from __future__ import annotations
 
@@ -39,8 +40,11 @@ def _child(b, bufs, q):
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="fork start method")
-def test_batch_steps_after_fork_without_hanging():
+@pytest.mark.parametrize("spin_wait", [False, True])
+def test_batch_steps_after_fork_without_hanging(spin_wait):
     b = core.BatchEnv(16, seed=3, num_threads=2)
+    b.spin_wait = spin_wait
+    assert b.spin_wait == spin_wait
     bufs = _buffers(b)
     b.reset(bufs[0], seed=3)
     _steps(b, bufs, 3)  # the pool has run in the parent

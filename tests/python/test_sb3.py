@@ -194,3 +194,51 @@ def test_tiny_ppo_run_completes():
                batch_size=64, n_epochs=1, seed=0, device="cpu")
     gait.learn(total_timesteps=256)
     assert gait.num_timesteps >= 256
+
+
+def test_spin_wait_and_action_dtypes_change_no_result():
+    # the spinning helpers split the batch differently; SB3 hands int64 actions,
+    # other code uint8, bool or float arrays: all load the same valve states
+    rng = np.random.default_rng(9)
+    acts = [valves(rng, 12) for _ in range(45)]  # crosses an episode end (2 s = 40 steps)
+    runs = []
+    for spin, dtype in [(False, np.uint8), (True, np.int64), (True, bool), (False, np.float64)]:
+        venv = SoftSnakeVecEnv(num_envs=12, seed=5, num_threads=2, spin_wait=spin, episode_seconds=2.0)
+        assert venv.batch.spin_wait is spin
+        venv.reset()
+        out = []
+        for a in acts:
+            obs, rew, dones, infos = venv.step(a.astype(dtype))
+            out.append((obs, rew, dones, [i.get("terminal_observation") for i in infos]))
+        runs.append(out)
+    for other in runs[1:]:
+        for (o1, r1, d1, t1), (o2, r2, d2, t2) in zip(runs[0], other):
+            np.testing.assert_array_equal(o1, o2)
+            np.testing.assert_array_equal(r1, r2)
+            np.testing.assert_array_equal(d1, d2)
+            for a, b in zip(t1, t2):
+                assert (a is None and b is None) or np.array_equal(a, b)
+    assert any(d.any() for _, _, d, _ in runs[0])
+    with pytest.raises(TypeError, match="spin_wait"):
+        SoftSnakeVecEnv(num_envs=2, spin_wait=1)
+    # the setting survives pickling
+    import pickle  # noqa: PLC0415
+
+    venv = pickle.loads(pickle.dumps(SoftSnakeVecEnv(num_envs=6, num_threads=2, spin_wait=True)))
+    assert venv.batch.spin_wait
+
+
+def test_bad_native_actions_name_the_entry():
+    venv = SoftSnakeVecEnv(num_envs=2, seed=0)
+    venv.reset()
+    bad = np.zeros((2, 8), np.int64)
+    bad[1, 3] = 2
+    with pytest.raises(ValueError, match=r"actions\[1, 3\] = 2: a valve action must be 0 \(closed\) or 1 \(open\)"):
+        venv.step(bad)
+    with pytest.raises(ValueError, match="shape"):
+        venv.step(np.zeros((2, 7), np.int64))
+    with pytest.raises(ValueError, match=r"actions\[0, 0\] = -1"):
+        venv.step(np.full((2, 8), -1, np.int32))
+    # a failed step_async leaves nothing to step: the next good step works
+    obs, *_ = venv.step(np.ones((2, 8), np.int64))
+    assert np.isfinite(obs).all()

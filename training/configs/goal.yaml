@@ -31,3 +31,4 @@ SoftSnakeGoal-v0:
   eval_seconds: 60.0
   torch_threads: 1
   env_threads: 2
+  env_spin_wait: true

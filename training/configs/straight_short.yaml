@@ -31,4 +31,5 @@ SoftSnake-v0:
   eval_episodes: 16
   eval_seconds: 40.0
   torch_threads: 1
-  env_threads: 1
+  env_threads: 2
+  env_spin_wait: true
