@@ -28,6 +28,7 @@ use crate::scene::{obs_group, ActionMode, Scene, TaskKind, OBS_GROUPS};
 use crate::sim::{Drive, Simulator};
 use crate::spin::SpinTeam;
 use crate::task::{TaskState, REWARD_TERMS};
+use std::sync::atomic::{AtomicUsize, Ordering};
 
 /// Largest batch.
 pub const MAX_ENVS: usize = 65536;
@@ -110,8 +111,10 @@ pub enum Actions<'a> {
 struct Threads {
     requested: Option<usize>,
     pool: Option<(u32, rayon::ThreadPool)>,
-    /// Spinning helpers for `step` (`Batch::set_spin_wait`).
+    /// Spinning helpers for `step` (`Batch::set_spin_wait`), and the next
+    /// unclaimed environment of each thread's chunk.
     team: Option<SpinTeam>,
+    cursors: Vec<AtomicUsize>,
 }
 
 impl Threads {
@@ -253,6 +256,7 @@ impl Batch {
                 requested: num_threads,
                 pool: None,
                 team: None,
+                cursors: Vec::new(),
             },
             failures: 0,
         };
@@ -464,9 +468,13 @@ impl Batch {
             ctx.step_env(env, act, o, r, te, tr, fo, tm, fa);
         };
         let serial = self.threads.serial(envs.len());
-        if let (false, Some(team)) = (serial, self.threads.team.as_mut()) {
-            // contiguous chunks, one per thread of the team; each call builds its
-            // chunk's slices from the shared pointers
+        let Threads { team, cursors, .. } = &mut self.threads;
+        if let (false, Some(team)) = (serial, team.as_mut()) {
+            // one contiguous chunk per thread of the team, each thread starting on
+            // its own; a thread done with its chunk takes environments from the
+            // front of the others' (the caller's share may be slower: the learner's
+            // work ran on its core in between). Every environment is stepped once,
+            // by whichever thread claims it: results do not depend on who.
             let n = team.threads();
             let b = envs.len();
             let p = SharedRows {
@@ -479,26 +487,38 @@ impl Batch {
                 terms: terms.as_mut_ptr(),
                 failure: failure.as_mut_ptr(),
             };
+            cursors.resize_with(n, Default::default);
+            for (k, c) in cursors.iter().enumerate() {
+                c.store(k * b / n, Ordering::Relaxed);
+            }
+            let cursors = &cursors[..];
             let chunk = |k: usize| {
-                let (i0, i1) = (k * b / n, (k + 1) * b / n);
-                // SAFETY: the chunks [i0, i1) of different k are disjoint and lie
-                // inside the arrays (their lengths were checked above: b rows of d,
-                // N_TERMS and 1 values), and `run` returns only after every call
-                // has, while this function holds `envs` and the outputs
-                let rows = unsafe { p.rows(i0, i1 - i0, d) };
-                rows.envs
-                    .iter_mut()
-                    .zip(rows.obs.chunks_mut(d))
-                    .zip(rows.reward.iter_mut())
-                    .zip(rows.terminated.iter_mut())
-                    .zip(rows.truncated.iter_mut())
-                    .zip(
-                        rows.final_obs
-                            .chunks_mut(d)
-                            .zip(rows.terms.chunks_mut(N_TERMS).zip(rows.failure.iter_mut())),
-                    )
-                    .enumerate()
-                    .for_each(|(j, item)| body((i0 + j, item)));
+                for j in 0..n {
+                    let c = (k + j) % n;
+                    let end = (c + 1) * b / n;
+                    loop {
+                        let i = cursors[c].fetch_add(1, Ordering::Relaxed);
+                        if i >= end {
+                            break;
+                        }
+                        // SAFETY: each index i < b is claimed by exactly one call (an
+                        // atomic counter per chunk), row i lies inside the arrays
+                        // (their lengths were checked above: b rows of d, N_TERMS
+                        // and 1 values), and `run` returns only after every call
+                        // has, while this function holds `envs` and the outputs
+                        let r = unsafe { p.rows(i, 1, d) };
+                        body((
+                            i,
+                            (
+                                (
+                                    (((&mut r.envs[0], r.obs), &mut r.reward[0]), &mut r.terminated[0]),
+                                    &mut r.truncated[0],
+                                ),
+                                (r.final_obs, (r.terms, &mut r.failure[0])),
+                            ),
+                        ));
+                    }
+                }
             };
             team.run(&chunk);
         } else if serial {

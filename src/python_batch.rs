@@ -431,11 +431,15 @@ impl BatchEnv {
     /// environment with `reward_terms` (a dict of the weighted terms),
     /// `numerical_failure`, `TimeLimit.truncated` and, where the episode ended,
     /// `terminal_observation` (its last observation; `obs` already holds the next
-    /// episode's first). Also writes the terms into `terms` (float32, B x 5).
+    /// episode's first). Also writes the terms into `terms` (float32, B x 5);
+    /// with `info_terms=False` the infos leave `reward_terms` out (the array has
+    /// them: a dict per environment and step is most of this call's own cost).
+    #[pyo3(signature = (terms, info_terms=true))]
     fn step_sb3<'py>(
         &mut self,
         py: Python<'py>,
         mut terms: PyReadwriteArrayDyn<'py, f32>,
+        info_terms: bool,
     ) -> PyResult<Bound<'py, PyTuple>> {
         if !self.sb3.loaded {
             return Err(pyo3::exceptions::PyRuntimeError::new_err(
@@ -490,12 +494,14 @@ impl BatchEnv {
         debug_assert_eq!(REWARD_TERMS, ["progress", "lateral", "heading", "switching", "goal"]);
         let infos = PyList::empty(py);
         for (i, &ended) in done.iter().enumerate() {
-            let rt = PyDict::new(py);
-            for (k, name) in names.iter().enumerate() {
-                rt.set_item(name, sb.terms[i * N_TERMS + k] as f64)?;
-            }
             let info = PyDict::new(py);
-            info.set_item(intern!(py, "reward_terms"), rt)?;
+            if info_terms {
+                let rt = PyDict::new(py);
+                for (k, name) in names.iter().enumerate() {
+                    rt.set_item(name, sb.terms[i * N_TERMS + k] as f64)?;
+                }
+                info.set_item(intern!(py, "reward_terms"), rt)?;
+            }
             info.set_item(intern!(py, "numerical_failure"), sb.failure[i] != 0)?;
             info.set_item(
                 intern!(py, "TimeLimit.truncated"),

@@ -191,6 +191,8 @@ def build_env(task: str, hp: dict[str, Any], env_seed: int, monitor: Path | None
         task=task,
         num_threads=hp.get("env_threads"),
         spin_wait=bool(hp.get("env_spin_wait", False)),
+        # the callback sums the terms from the batch array, not from the infos
+        info_reward_terms=False,
         **dict(hp.get("env_kwargs") or {}),
     )
     venv = VecMonitor(raw, filename=str(monitor) if monitor else None, info_keywords=())

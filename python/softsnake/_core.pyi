@@ -221,12 +221,12 @@ class BatchEnv:
         uint8, bool, float64 or float32 (valves: exactly 0 or 1; gait: float32/float64
         in [-1, 1]). ValueError naming the entry or the shape, TypeError for another dtype."""
     def step_sb3(
-        self, terms: npt.NDArray[np.float32]
+        self, terms: npt.NDArray[np.float32], info_terms: bool = True
     ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.bool_], list[dict[str, Any]]]:
         """One control period with the loaded actions; returns SB3's (obs, rewards,
-        dones, infos) as new arrays and one dict per environment (reward_terms,
-        numerical_failure, TimeLimit.truncated, terminal_observation where it ended);
-        writes the weighted terms into `terms` (B x 5)."""
+        dones, infos) as new arrays and one dict per environment (reward_terms unless
+        info_terms is False, numerical_failure, TimeLimit.truncated,
+        terminal_observation where it ended); writes the weighted terms into `terms` (B x 5)."""
     @property
     def core_seconds(self) -> float:
         """Wall time spent in the Rust core's step by `step_sb3` so far, s."""

@@ -12,8 +12,9 @@ The autoreset is SB3's (same step): when ``dones[i]``, ``obs[i]`` already is the
 first observation of the next episode and ``infos[i]["terminal_observation"]``
 the last one of the ended episode; ``infos[i]["TimeLimit.truncated"]`` is True
 when the episode ended by the time limit (and not by a termination). Every info
-also has ``reward_terms`` (the weighted terms, summing to the reward) and
-``numerical_failure``. It works under ``VecMonitor`` and ``VecNormalize``.
+also has ``reward_terms`` (the weighted terms, summing to the reward; unless
+``info_reward_terms=False``, then :attr:`SoftSnakeVecEnv.step_reward_terms` has
+them for the whole batch) and ``numerical_failure``. It works under ``VecMonitor`` and ``VecNormalize``.
 """
 
 from __future__ import annotations
@@ -55,6 +56,10 @@ class SoftSnakeVecEnv(VecEnv):
             steps every few hundred microseconds: waking sleeping workers costs
             more than a small batch's step). For machines with a core to spare
             (the learner on one thread); results do not depend on it.
+        info_reward_terms: put ``reward_terms`` (a dict per environment) into
+            every step's infos (the default). False leaves them out, for loops that
+            read the whole batch's terms from :attr:`step_reward_terms` instead:
+            those 32 dicts a step are most of the VecEnv's own cost.
         render_mode: None or ``"rgb_array"`` (then :meth:`get_images` and
             ``render()`` draw the snakes with their CoM trails).
         width, height: size of one rendered image.
@@ -81,6 +86,7 @@ class SoftSnakeVecEnv(VecEnv):
         scene: str | os.PathLike[str] | None = None,
         num_threads: int | None = None,
         spin_wait: bool = False,
+        info_reward_terms: bool = True,
         render_mode: str | None = None,
         width: int = 240,
         height: int = 240,
@@ -99,8 +105,10 @@ class SoftSnakeVecEnv(VecEnv):
         elif isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"seed must be a non-negative int or None, got {seed!r}")
         scene_kwargs = dict(task_kwargs, task=task)
-        if not isinstance(spin_wait, bool):
-            raise TypeError(f"spin_wait must be a bool, got {type(spin_wait).__name__}")
+        for name, flag in (("spin_wait", spin_wait), ("info_reward_terms", info_reward_terms)):
+            if not isinstance(flag, bool):
+                raise TypeError(f"{name} must be a bool, got {type(flag).__name__}")
+        self._info_terms = info_reward_terms
         batch, text, _ = make_batch(num_envs, int(seed) & _SEED_MASK, scene, num_threads, scene_kwargs)
         batch.spin_wait = spin_wait
         self._batch = batch
@@ -112,6 +120,7 @@ class SoftSnakeVecEnv(VecEnv):
             scene=text,
             num_threads=num_threads,
             spin_wait=spin_wait,
+            info_reward_terms=info_reward_terms,
             render_mode=render_mode,
             width=width,
             height=height,
@@ -182,7 +191,7 @@ class SoftSnakeVecEnv(VecEnv):
             raise RuntimeError("step_wait() without step_async()")
         self._actions_pending = False
         # one call: the core's step (GIL released) and SB3's arrays and infos
-        obs, rewards, dones, infos = self._batch.step_sb3(self._buf.terms)
+        obs, rewards, dones, infos = self._batch.step_sb3(self._buf.terms, self._info_terms)
         if self._tracker is not None:
             for i in range(self.num_envs):
                 if dones[i]:

@@ -242,3 +242,28 @@ def test_bad_native_actions_name_the_entry():
     # a failed step_async leaves nothing to step: the next good step works
     obs, *_ = venv.step(np.ones((2, 8), np.int64))
     assert np.isfinite(obs).all()
+
+
+def test_infos_without_reward_terms_keep_the_rest_and_the_array_has_them():
+    rng = np.random.default_rng(2)
+    full = SoftSnakeVecEnv(num_envs=3, seed=8, episode_seconds=1.0)
+    lean = SoftSnakeVecEnv(num_envs=3, seed=8, episode_seconds=1.0, info_reward_terms=False)
+    full.reset(), lean.reset()
+    for k in range(20):
+        a = valves(rng, 3)
+        o1, r1, d1, i1 = full.step(a)
+        o2, r2, d2, i2 = lean.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(r1, r2)
+        for i in range(3):
+            assert "reward_terms" not in i2[i]
+            assert {k: v for k, v in i1[i].items() if k not in ("reward_terms", "terminal_observation")} == {
+                k: v for k, v in i2[i].items() if k != "terminal_observation"
+            }
+            row = lean.step_reward_terms[i]
+            assert list(row) == pytest.approx([i1[i]["reward_terms"][t] for t in TERMS], rel=1e-6)
+            assert float(row.sum()) == pytest.approx(float(r2[i]), rel=1e-5, abs=1e-7)
+        if k == 19:
+            assert d2.all() and all("terminal_observation" in x for x in i2)
+    with pytest.raises(ValueError):
+        lean.step_reward_terms[0, 0] = 1.0  # a read-only view
