@@ -60,7 +60,16 @@ def count(mode: str, k: int) -> int:
             capture_output=True,
             text=True,
             check=True,
-            env={**os.environ, "SOFTSNAKE_NUM_THREADS": "1"},
+            # one thread everywhere: callgrind counts every thread's instructions,
+            # and an idle BLAS pool's spinning would add a varying amount
+            env={
+                **os.environ,
+                "SOFTSNAKE_NUM_THREADS": "1",
+                "OPENBLAS_NUM_THREADS": "1",
+                "OMP_NUM_THREADS": "1",
+                "MKL_NUM_THREADS": "1",
+                "PYTHONHASHSEED": "0",
+            },
         )
     m = re.search(r"I\s+refs:\s+([\d,]+)", out.stderr)
     if m is None:

@@ -10,9 +10,13 @@
 //! its random stream (seeded from `seed + i`), so results are bit-identical for
 //! any thread count and any split of the batch.
 //!
-//! Fork safety: the thread pool belongs to the batch and remembers the process
-//! that built it; a batch used in a forked child builds a new pool there
-//! (SB3's SubprocVecEnv forks). `SOFTSNAKE_NUM_THREADS=1` (or
+//! Threads: rayon's pool by default; with [`Batch::set_spin_wait`] a team of
+//! helpers that spin between steps instead of sleeping (`crate::spin`), for
+//! training loops that step every few hundred microseconds.
+//!
+//! Fork safety: the thread pool (and the team) belongs to the batch and remembers
+//! the process that built it; a batch used in a forked child builds new threads
+//! there (SB3's SubprocVecEnv forks). `SOFTSNAKE_NUM_THREADS=1` (or
 //! `SOFTSNAKE_PARALLEL=0`) steps serially.
 
 use rand::{Rng, SeedableRng};

@@ -118,6 +118,9 @@ def trainable(config: dict[str, Any], config_yaml: str, timesteps: int, validati
     over = trial_overrides(config, hp)
     cpus = assigned_cpus()
     over["env_threads"] = cpus
+    # the caller (torch's one thread between steps) and cpus - 1 spinning helpers:
+    # as many busy threads as the trial's CPUs
+    over["env_spin_wait"] = cpus > 1
     over["torch_threads"] = 1
     n_envs = int(hp.get("n_envs", 16))
     over["eval_freq"], steps = validation_schedule(int(timesteps), over["n_steps"] * n_envs, int(validations))
