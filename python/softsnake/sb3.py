@@ -201,8 +201,10 @@ class SoftSnakeVecEnv(VecEnv):
         return obs, rewards, dones, infos
 
     def close(self) -> None:
-        """Drops the renderer (the core frees itself); safe to call twice."""
+        """Drops the renderer and stops the spinning helper threads, if any (the
+        core frees itself); safe to call twice."""
         self._renderer = None
+        self._batch.spin_wait = False
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Sets the seeds ``seed + i`` for the next :meth:`reset` only (SB3's

@@ -226,6 +226,8 @@ def test_spin_wait_and_action_dtypes_change_no_result():
 
     venv = pickle.loads(pickle.dumps(SoftSnakeVecEnv(num_envs=6, num_threads=2, spin_wait=True)))
     assert venv.batch.spin_wait
+    venv.close()  # stops the helpers
+    assert not venv.batch.spin_wait
 
 
 def test_bad_native_actions_name_the_entry():
