@@ -212,9 +212,11 @@ def test_terminated_by_the_arena_is_not_truncated():
 # ---- determinism ---------------------------------------------------------------------------------
 
 
-def _run(num_envs, seed, threads, first_env=0, steps=30, mode="valves"):
+def _run(num_envs, seed, threads, first_env=0, steps=30, mode="valves", spin_wait=False):
     env = SoftSnakeVectorEnv(num_envs, episode_seconds=1.0, num_threads=threads, action_mode=mode,
+                             spin_wait=spin_wait,
                              overrides={"sensor_noise.kappa": 0.2, "sensor_noise.velocity": 0.001})
+    assert env.batch.spin_wait == (spin_wait and threads != 1)
     obs0, _ = env.reset(seed=seed)
     rng = np.random.default_rng(99)
     all_obs, all_rew, all_final = [obs0], [], []
@@ -234,9 +236,9 @@ def _run(num_envs, seed, threads, first_env=0, steps=30, mode="valves"):
 @pytest.mark.parametrize("mode", ["valves", "gait"])
 def test_bit_identical_for_any_thread_count(mode):
     o1, r1, f1 = _run(12, 7, 1, mode=mode)
-    for threads in (2, 8):
-        o, r, f = _run(12, 7, threads, mode=mode)
-        assert np.array_equal(o, o1) and np.array_equal(r, r1), f"threads {threads}"
+    for threads, spin in ((2, False), (8, False), (2, True)):
+        o, r, f = _run(12, 7, threads, mode=mode, spin_wait=spin)
+        assert np.array_equal(o, o1) and np.array_equal(r, r1), f"threads {threads}, spin_wait {spin}"
         assert all(np.array_equal(a, b) for a, b in zip(f, f1)) and len(f) == len(f1) > 0
     assert np.abs(r1).sum() > 0
 

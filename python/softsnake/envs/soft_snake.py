@@ -399,7 +399,9 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
     """B soft snakes stepped together in Rust: a ``gymnasium.vector.VectorEnv``.
 
     Same keywords as :class:`SoftSnakeEnv` plus ``num_envs``; ``num_threads=None``
-    uses all cores (results are bit-identical for any thread count). Autoreset is
+    uses all cores (results are bit-identical for any thread count);
+    ``spin_wait=True`` keeps the core's helper threads spinning for 2 ms after a
+    step instead of sleeping (as :class:`softsnake.sb3.SoftSnakeVecEnv`). Autoreset is
     same-step (``metadata["autoreset_mode"] = AutoresetMode.SAME_STEP``), exactly
     as ``SyncVectorEnv(..., autoreset_mode=SAME_STEP)`` of :class:`SoftSnakeEnv`
     would return it: an environment whose episode ended this step already holds
@@ -435,6 +437,7 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
         control_period: float | None = None,
         episode_seconds: float | None = None,
         num_threads: int | None = None,
+        spin_wait: bool = False,
         progress_weight: float | None = None,
         lateral_weight: float | None = None,
         heading_weight: float | None = None,
@@ -465,13 +468,17 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
             target_heading_range=target_heading_range,
             overrides=overrides,
         )
+        if not isinstance(spin_wait, bool):
+            raise TypeError(f"spin_wait must be a bool, got {type(spin_wait).__name__}")
         self._build(num_envs, scene, num_threads, render_mode, width, height, scene_kwargs)
+        self._batch.spin_wait = spin_wait
         self._init_kwargs: dict[str, Any] = dict(
             scene_kwargs,
             num_envs=num_envs,
             scene=self._scene_text,
             render_mode=render_mode,
             num_threads=num_threads,
+            spin_wait=spin_wait,
             width=width,
             height=height,
         )
@@ -580,8 +587,10 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
         return tuple(self._frame(i) for i in range(self.num_envs))
 
     def close_extras(self, **kwargs: Any) -> None:
-        """Drops the renderer (the core frees itself)."""
+        """Drops the renderer and stops the spinning helper threads, if any (the
+        core frees itself)."""
         self._renderer = None
+        self._batch.spin_wait = False
 
     def __getstate__(self) -> dict[str, Any]:
         """The constructor arguments (and the spec) only: the physical state is not carried over."""
