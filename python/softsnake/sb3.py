@@ -204,7 +204,9 @@ class SoftSnakeVecEnv(VecEnv):
         """Drops the renderer and stops the spinning helper threads, if any (the
         core frees itself); safe to call twice."""
         self._renderer = None
-        self._batch.spin_wait = False
+        batch = getattr(self, "_batch", None)  # None when the constructor failed
+        if batch is not None:
+            batch.spin_wait = False
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Sets the seeds ``seed + i`` for the next :meth:`reset` only (SB3's

@@ -352,6 +352,17 @@ def test_bad_vector_actions_raise():
         venv.step(bad)
 
 
+def test_closing_an_env_whose_constructor_failed_is_harmless():
+    # gymnasium's VectorEnv.__del__ calls close() on whatever the failed
+    # constructor left: it must not raise (nor may the SB3 VecEnv's close)
+    from softsnake.sb3 import SoftSnakeVecEnv  # noqa: PLC0415
+
+    for cls in (SoftSnakeVectorEnv, SoftSnakeEnv, SoftSnakeVecEnv):
+        half = cls.__new__(cls)
+        half.close()
+        half.close()
+
+
 def test_broken_scenes_and_unknown_keywords_raise_naming_the_field(tmp_path):
     broken = tmp_path / "broken.toml"
     broken.write_text('preset = "paper_simulation"\ncontrol_period = -1.0\n')

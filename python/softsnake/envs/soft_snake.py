@@ -590,7 +590,9 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
         """Drops the renderer and stops the spinning helper threads, if any (the
         core frees itself)."""
         self._renderer = None
-        self._batch.spin_wait = False
+        batch = getattr(self, "_batch", None)  # None when the constructor failed
+        if batch is not None:
+            batch.spin_wait = False
 
     def __getstate__(self) -> dict[str, Any]:
         """The constructor arguments (and the spec) only: the physical state is not carried over."""
