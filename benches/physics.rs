@@ -5,9 +5,9 @@
 //! `cargo bench --bench physics` (add `-- rollout` to run a subset).
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
-use softsnake::dynamics::body_rhs;
-use softsnake::geometry::Shape;
-use softsnake::ground::NoGround;
+use softsnake::model::geometry::Shape;
+use softsnake::model::ground::NoGround;
+use softsnake::solver::dynamics::body_rhs;
 use softsnake::{rollout, Drive, Model, RolloutOptions, Serpentine, Simulator, SnakeModel, Solver};
 
 fn models() -> Vec<(&'static str, Model)> {
@@ -89,8 +89,8 @@ fn bench_rollout(c: &mut Criterion) {
 /// alone (64 simulators advanced with the same valves and steps, no observations
 /// or rewards).
 fn bench_scene_cost(c: &mut Criterion) {
-    use softsnake::batch::{Actions, Batch, StepOutputs};
-    use softsnake::scene::Scene;
+    use softsnake::env::batch::{Actions, Batch, StepOutputs};
+    use softsnake::env::scene::Scene;
     let n = 64;
     let mut g = c.benchmark_group("scene_cost_64_envs");
     let valves: Vec<u8> = (0..n * 8).map(|i| ((i / 8 + i % 8) % 2) as u8).collect();

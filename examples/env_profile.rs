@@ -4,8 +4,8 @@
 //! `n` x 2(N-1) per step, replayed cyclically (e.g. a trained policy's actions,
 //! saved with numpy's `tofile`).
 
-use softsnake::batch::{Actions, Batch, StepOutputs};
-use softsnake::scene::Scene;
+use softsnake::env::batch::{Actions, Batch, StepOutputs};
+use softsnake::env::scene::Scene;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();

@@ -23,32 +23,21 @@
 //! assert!(traj.com[60][0] > 0.1); // head first, along +x
 //! ```
 
-pub mod actuator;
-pub mod batch;
-pub mod contact;
-pub mod dynamics;
+pub mod env;
 pub mod error;
-pub mod friction;
-pub mod geometry;
-pub mod ground;
-pub mod integrators;
-pub mod params;
-pub mod periodic;
-pub mod scene;
+pub mod model;
+mod parallel;
 pub mod sim;
-mod spin;
-pub mod task;
+pub mod solver;
 
 #[cfg(feature = "python")]
 mod python;
-#[cfg(feature = "python")]
-mod python_batch;
 
-pub use actuator::{Serpentine, SquareWaveValves, ValveSchedule};
 pub use error::{Result, SnakeError};
-pub use integrators::Solver;
-pub use params::{ActuatorParams, FrictionLaw, Model, SegmentVariation, SnakeModel};
-pub use periodic::{periodic_gait, periodic_many, PeriodicGait, PeriodicOptions};
+pub use model::actuator::{Serpentine, SquareWaveValves, ValveSchedule};
+pub use model::params::{ActuatorParams, FrictionLaw, Model, SegmentVariation, SnakeModel};
+pub use sim::periodic::{periodic_gait, periodic_many, PeriodicGait, PeriodicOptions};
 pub use sim::{
     rollout, rollout_many, rollout_models, Drive, Observation, RolloutOptions, Simulator, StateObservation, Trajectory,
 };
+pub use solver::integrators::Solver;

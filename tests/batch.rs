@@ -2,8 +2,8 @@
 //! splits, isolation of a numerical failure, the circling drift of randomised
 //! snakes, and input checks.
 
-use softsnake::batch::{Actions, Batch, StepOutputs, N_TERMS};
-use softsnake::scene::Scene;
+use softsnake::env::batch::{Actions, Batch, StepOutputs, N_TERMS};
+use softsnake::env::scene::Scene;
 use softsnake::SquareWaveValves;
 
 struct Buffers {

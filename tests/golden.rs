@@ -12,8 +12,8 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use softsnake::batch::{Actions, Batch, StepOutputs, N_TERMS};
-use softsnake::scene::Scene;
+use softsnake::env::batch::{Actions, Batch, StepOutputs, N_TERMS};
+use softsnake::env::scene::Scene;
 use softsnake::{
     periodic_many, rollout, Drive, FrictionLaw, Model, PeriodicOptions, RolloutOptions, Serpentine, SnakeModel, Solver,
     SquareWaveValves, Trajectory,
@@ -208,7 +208,7 @@ fn env_hashes(out: &mut BTreeMap<String, String>) {
         for step in 0..200 {
             let va;
             let ga;
-            let actions = if b.scene().action_mode == softsnake::scene::ActionMode::Valves {
+            let actions = if b.scene().action_mode == softsnake::env::scene::ActionMode::Valves {
                 va = valve_actions(n, a, step);
                 Actions::Valves(&va)
             } else {

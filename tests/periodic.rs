@@ -221,7 +221,7 @@ fn the_actuator_start_is_on_the_actuators_periodic_orbit() {
             Solver::Implicit,
         )
         .unwrap();
-        softsnake::periodic::start_on_actuator_orbit(&mut sim, 1.0 / f, 5e-3).unwrap();
+        softsnake::sim::periodic::start_on_actuator_orbit(&mut sim, 1.0 / f, 5e-3).unwrap();
         let start = sim.actuator_state().to_vec();
         assert!(start.iter().any(|&x| x != 0.0));
         for k in 1..=3 {

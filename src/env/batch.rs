@@ -11,7 +11,7 @@
 //! any thread count and any split of the batch.
 //!
 //! Threads: rayon's pool by default; with [`Batch::set_spin_wait`] a team of
-//! helpers that spin between steps instead of sleeping (`crate::spin`), for
+//! helpers that spin between steps instead of sleeping (`crate::parallel::spin`), for
 //! training loops that step every few hundred microseconds.
 //!
 //! Fork safety: the thread pool (and the team) belongs to the batch and remembers
@@ -22,17 +22,15 @@
 use rand::{Rng, SeedableRng};
 use rand_distr::StandardNormal;
 use rand_pcg::Pcg64;
-use rayon::prelude::*;
 
-use crate::dynamics::idx;
+use crate::env::scene::{obs_group, ActionMode, Scene, TaskKind, OBS_GROUPS};
+use crate::env::task::{TaskState, REWARD_TERMS};
 use crate::error::{Result, SnakeError};
-use crate::integrators::Solver;
-use crate::params::{Model, SnakeModel};
-use crate::scene::{obs_group, ActionMode, Scene, TaskKind, OBS_GROUPS};
+use crate::model::params::{Model, SnakeModel};
+use crate::parallel::{Rows, Threads};
 use crate::sim::{Drive, Simulator};
-use crate::spin::SpinTeam;
-use crate::task::{TaskState, REWARD_TERMS};
-use std::sync::atomic::{AtomicUsize, Ordering};
+use crate::solver::dynamics::idx;
+use crate::solver::integrators::Solver;
 
 /// Largest batch.
 pub const MAX_ENVS: usize = 65536;
@@ -111,56 +109,6 @@ pub enum Actions<'a> {
     Gait(&'a [f32]),
 }
 
-#[derive(Debug)]
-struct Threads {
-    requested: Option<usize>,
-    pool: Option<(u32, rayon::ThreadPool)>,
-    /// Spinning helpers for `step` (`Batch::set_spin_wait`), and the next
-    /// unclaimed environment of each thread's chunk.
-    team: Option<SpinTeam>,
-    cursors: Vec<AtomicUsize>,
-}
-
-impl Threads {
-    fn serial(&self, n_envs: usize) -> bool {
-        // a handful of environments is not worth waking the pool
-        if n_envs <= 4 {
-            return true;
-        }
-        let env_off = std::env::var("SOFTSNAKE_PARALLEL").map(|v| v == "0").unwrap_or(false)
-            || std::env::var("SOFTSNAKE_NUM_THREADS")
-                .map(|v| v.trim() == "1")
-                .unwrap_or(false);
-        env_off || self.requested == Some(1)
-    }
-
-    fn pool(&mut self) -> &rayon::ThreadPool {
-        let pid = std::process::id();
-        if let Some((owner, _)) = &self.pool {
-            if *owner != pid {
-                // a pool inherited through fork has no threads in this process:
-                // never touch it (joining would hang), build a new one
-                let (_, stale) = self.pool.take().expect("checked above");
-                std::mem::forget(stale);
-            }
-        }
-        if self.pool.is_none() {
-            let n = self.requested.or_else(|| {
-                std::env::var("SOFTSNAKE_NUM_THREADS")
-                    .ok()
-                    .and_then(|v| v.trim().parse().ok())
-            });
-            let mut b = rayon::ThreadPoolBuilder::new().thread_name(|i| format!("softsnake-{i}"));
-            if let Some(n) = n {
-                b = b.num_threads(n);
-            }
-            let pool = b.build().expect("building a rayon thread pool");
-            self.pool = Some((pid, pool));
-        }
-        &self.pool.as_ref().expect("built above").1
-    }
-}
-
 /// The vectorised environment core.
 #[derive(Debug)]
 pub struct Batch {
@@ -210,11 +158,7 @@ impl Batch {
                 format!("an integer in [1, {MAX_ENVS}]"),
             ));
         }
-        if let Some(t) = num_threads {
-            if !(1..=1024).contains(&t) {
-                return Err(SnakeError::invalid("num_threads", t, "an integer in [1, 1024] or None"));
-            }
-        }
+        let threads = Threads::new(num_threads)?;
         let base = scene.base_model()?;
         let n_links = base.n_links;
         let n_seg = n_links - 1;
@@ -256,12 +200,7 @@ impl Batch {
                 h,
             },
             envs: vec![env; n_envs],
-            threads: Threads {
-                requested: num_threads,
-                pool: None,
-                team: None,
-                cursors: Vec::new(),
-            },
+            threads,
             failures: 0,
         };
         let mut obs = vec![0.0f32; n_envs * obs_dim];
@@ -346,25 +285,19 @@ impl Batch {
     pub fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) -> Result<()> {
         self.check_obs("obs", obs, self.envs.len())?;
         let ctx = &self.cfg;
-        let d = self.cfg.obs_dim;
-        let envs = &mut self.envs;
-        let body = |(i, (env, row)): (usize, (&mut Env, &mut [f32]))| {
+        let (b, d) = (self.envs.len(), self.cfg.obs_dim);
+        let (envs, obs) = (Rows::new(&mut self.envs, 1), Rows::new(obs, d));
+        let body = |i: usize| {
+            // SAFETY: `for_each` calls this once for each i < B (the length of obs
+            // was checked above), so no row is taken twice
+            let (env, row) = unsafe { (&mut envs.row(i)[0], obs.row(i)) };
             if let Some(s) = seed {
                 env.rng = rng_for(s.wrapping_add(i as u64));
             }
             ctx.reset_env(env);
             ctx.write_obs(env, row);
         };
-        if self.threads.serial(envs.len()) {
-            envs.iter_mut().zip(obs.chunks_mut(d)).enumerate().for_each(body);
-        } else {
-            self.threads.pool().install(|| {
-                envs.par_iter_mut()
-                    .zip(obs.par_chunks_mut(d))
-                    .enumerate()
-                    .for_each(body)
-            });
-        }
+        self.threads.for_each(b, &body);
         Ok(())
     }
 
@@ -464,97 +397,34 @@ impl Batch {
             terms,
             failure,
         } = out;
-        let body = |(i, (((((env, o), r), te), tr), (fo, (tm, fa)))): RowItem<'_>| {
+        let envs = Rows::new(envs, 1);
+        let (obs, final_obs, terms) = (Rows::new(obs, d), Rows::new(final_obs, d), Rows::new(terms, N_TERMS));
+        let (reward, terminated, truncated) = (Rows::new(reward, 1), Rows::new(terminated, 1), Rows::new(truncated, 1));
+        let failures_rows = Rows::new(failure, 1);
+        let body = |i: usize| {
+            // SAFETY: `for_each` calls this once for each i < b (the rows' lengths
+            // were checked above), so no row is taken twice
+            let (env, row) = unsafe {
+                (
+                    &mut envs.row(i)[0],
+                    OutRow {
+                        obs: obs.row(i),
+                        reward: &mut reward.row(i)[0],
+                        terminated: &mut terminated.row(i)[0],
+                        truncated: &mut truncated.row(i)[0],
+                        final_obs: final_obs.row(i),
+                        terms: terms.row(i),
+                        failure: &mut failures_rows.row(i)[0],
+                    },
+                )
+            };
             let act = match actions {
                 Actions::Valves(a) => ActRow::Valves(&a[i * a_dim..(i + 1) * a_dim]),
                 Actions::Gait(a) => ActRow::Gait(&a[i * a_dim..(i + 1) * a_dim]),
             };
-            ctx.step_env(env, act, o, r, te, tr, fo, tm, fa);
+            ctx.step_env(env, act, row);
         };
-        let serial = self.threads.serial(envs.len());
-        let Threads { team, cursors, .. } = &mut self.threads;
-        if let (false, Some(team)) = (serial, team.as_mut()) {
-            // one contiguous chunk per thread of the team, each thread starting on
-            // its own; a thread done with its chunk takes environments from the
-            // front of the others' (the caller's share may be slower: the learner's
-            // work ran on its core in between). Every environment is stepped once,
-            // by whichever thread claims it: results do not depend on who.
-            let n = team.threads();
-            let b = envs.len();
-            let p = SharedRows {
-                envs: envs.as_mut_ptr(),
-                obs: obs.as_mut_ptr(),
-                reward: reward.as_mut_ptr(),
-                terminated: terminated.as_mut_ptr(),
-                truncated: truncated.as_mut_ptr(),
-                final_obs: final_obs.as_mut_ptr(),
-                terms: terms.as_mut_ptr(),
-                failure: failure.as_mut_ptr(),
-            };
-            cursors.resize_with(n, Default::default);
-            for (k, c) in cursors.iter().enumerate() {
-                c.store(k * b / n, Ordering::Relaxed);
-            }
-            let cursors = &cursors[..];
-            let chunk = |k: usize| {
-                for j in 0..n {
-                    let c = (k + j) % n;
-                    let end = (c + 1) * b / n;
-                    loop {
-                        let i = cursors[c].fetch_add(1, Ordering::Relaxed);
-                        if i >= end {
-                            break;
-                        }
-                        // SAFETY: each index i < b is claimed by exactly one call (an
-                        // atomic counter per chunk), row i lies inside the arrays
-                        // (their lengths were checked above: b rows of d, N_TERMS
-                        // and 1 values), and `run` returns only after every call
-                        // has, while this function holds `envs` and the outputs
-                        let r = unsafe { p.rows(i, 1, d) };
-                        body((
-                            i,
-                            (
-                                (
-                                    (((&mut r.envs[0], r.obs), &mut r.reward[0]), &mut r.terminated[0]),
-                                    &mut r.truncated[0],
-                                ),
-                                (r.final_obs, (r.terms, &mut r.failure[0])),
-                            ),
-                        ));
-                    }
-                }
-            };
-            team.run(&chunk);
-        } else if serial {
-            envs.iter_mut()
-                .zip(obs.chunks_mut(d))
-                .zip(reward.iter_mut())
-                .zip(terminated.iter_mut())
-                .zip(truncated.iter_mut())
-                .zip(
-                    final_obs
-                        .chunks_mut(d)
-                        .zip(terms.chunks_mut(N_TERMS).zip(failure.iter_mut())),
-                )
-                .enumerate()
-                .for_each(body);
-        } else {
-            self.threads.pool().install(|| {
-                envs.par_iter_mut()
-                    .zip(obs.par_chunks_mut(d))
-                    .zip(reward.par_iter_mut())
-                    .zip(terminated.par_iter_mut())
-                    .zip(truncated.par_iter_mut())
-                    .zip(
-                        final_obs
-                            .par_chunks_mut(d)
-                            .zip(terms.par_chunks_mut(N_TERMS).zip(failure.par_iter_mut())),
-                    )
-                    .enumerate()
-                    .with_min_len(4)
-                    .for_each(body)
-            });
-        }
+        self.threads.for_each(b, &body);
         let new_failures = failure.iter().filter(|&&f| f != 0).count() as u64;
         self.failures += new_failures;
         Ok(())
@@ -570,20 +440,18 @@ impl Batch {
     /// faster than one. It uses a core while it spins, so it is for machines with
     /// a core to spare. Results do not depend on it.
     pub fn set_spin_wait(&mut self, on: bool) {
-        let t = &mut self.threads;
-        t.team = if on {
-            let n = t
-                .requested
-                .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
-            (n > 1).then(|| SpinTeam::new(n, std::time::Duration::from_millis(2)))
-        } else {
-            None
-        };
+        self.threads.set_spin_wait(on);
+    }
+
+    /// The thread count of the step (resolved from `num_threads` by the thread
+    /// policy of [`crate::parallel`]).
+    pub fn num_threads(&self) -> usize {
+        self.threads.count()
     }
 
     /// Whether [`Batch::set_spin_wait`] is on (and there is more than one thread).
     pub fn spin_wait(&self) -> bool {
-        self.threads.team.is_some()
+        self.threads.spin_wait()
     }
 
     /// Test hook: the next step of environment `i` fails numerically.
@@ -654,62 +522,16 @@ pub struct RenderState {
     pub valves: Vec<f64>,
 }
 
-/// One environment with its rows of the output arrays, as the zipped iterators yield them.
-/// The output arrays of a step as raw pointers, for the spinning team's calls,
-/// each of which takes its own disjoint rows.
-struct SharedRows {
-    envs: *mut Env,
-    obs: *mut f32,
-    reward: *mut f32,
-    terminated: *mut u8,
-    truncated: *mut u8,
-    final_obs: *mut f32,
-    terms: *mut f32,
-    failure: *mut u8,
-}
-
-// SAFETY: the pointers are only turned into slices of disjoint rows (`rows`)
-unsafe impl Sync for SharedRows {}
-
-/// The rows `[i0, i0 + len)` of every array of [`SharedRows`].
-struct Rows<'a> {
-    envs: &'a mut [Env],
+/// One environment's rows of the step's outputs.
+struct OutRow<'a> {
     obs: &'a mut [f32],
-    reward: &'a mut [f32],
-    terminated: &'a mut [u8],
-    truncated: &'a mut [u8],
+    reward: &'a mut f32,
+    terminated: &'a mut u8,
+    truncated: &'a mut u8,
     final_obs: &'a mut [f32],
     terms: &'a mut [f32],
-    failure: &'a mut [u8],
+    failure: &'a mut u8,
 }
-
-impl SharedRows {
-    /// # Safety
-    /// The rows must lie inside the arrays, and no other live slice may overlap
-    /// them.
-    #[allow(clippy::mut_from_ref)]
-    unsafe fn rows(&self, i0: usize, len: usize, d: usize) -> Rows<'_> {
-        use std::slice::from_raw_parts_mut as part;
-        Rows {
-            envs: part(self.envs.add(i0), len),
-            obs: part(self.obs.add(i0 * d), len * d),
-            reward: part(self.reward.add(i0), len),
-            terminated: part(self.terminated.add(i0), len),
-            truncated: part(self.truncated.add(i0), len),
-            final_obs: part(self.final_obs.add(i0 * d), len * d),
-            terms: part(self.terms.add(i0 * N_TERMS), len * N_TERMS),
-            failure: part(self.failure.add(i0), len),
-        }
-    }
-}
-
-type RowItem<'a> = (
-    usize,
-    (
-        ((((&'a mut Env, &'a mut [f32]), &'a mut f32), &'a mut u8), &'a mut u8),
-        (&'a mut [f32], (&'a mut [f32], &'a mut u8)),
-    ),
-);
 
 #[derive(Clone, Copy)]
 enum ActRow<'a> {
@@ -785,19 +607,16 @@ impl Ctx {
         env.poisoned = false;
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn step_env(
-        &self,
-        env: &mut Env,
-        act: ActRow<'_>,
-        obs: &mut [f32],
-        reward: &mut f32,
-        terminated: &mut u8,
-        truncated: &mut u8,
-        final_obs: &mut [f32],
-        terms: &mut [f32],
-        failure: &mut u8,
-    ) {
+    fn step_env(&self, env: &mut Env, act: ActRow<'_>, out: OutRow<'_>) {
+        let OutRow {
+            obs,
+            reward,
+            terminated,
+            truncated,
+            final_obs,
+            terms,
+            failure,
+        } = out;
         let n_valves = env.valves.len();
         let mut switched = 0.0;
         let mut ok = true;
@@ -994,7 +813,7 @@ fn circ_dist(a: f64, b: f64) -> f64 {
 }
 
 impl TaskState {
-    fn clone_view(&self, kind: TaskKind, sim: &Simulator) -> crate::task::TargetView {
+    fn clone_view(&self, kind: TaskKind, sim: &Simulator) -> crate::env::task::TargetView {
         let y = sim.state();
         self.view(kind, [y[idx::PX], y[idx::PY]], y[idx::PSI])
     }

@@ -31,8 +31,8 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{check_positive, check_range, Result, SnakeError};
-use crate::ground::{FrictionPatch, Ground};
-use crate::params::SnakeModel;
+use crate::model::ground::{FrictionPatch, Ground};
+use crate::model::params::SnakeModel;
 
 /// How the policy acts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]

@@ -1,19 +1,18 @@
 //! One snake in time: the mutable state, its preallocated workspace, the drive
 //! (a prescribed gait or valves), and the stepping loop for every solver.
-//! [`rollout`] records a trajectory.
 
-use crate::actuator::{
+use crate::error::{check_positive, check_range, Result, SnakeError};
+use crate::model::actuator::{
     actuator_curvatures, actuator_rates, ActuatorDecay, Serpentine, SquareWaveValves, ValveSchedule,
     ACT_STATE_PER_SEGMENT,
 };
-use crate::dynamics::{
+use crate::model::geometry::{Shape, Vec2};
+use crate::model::ground::{Ground, NoGround};
+use crate::model::params::{FrictionLaw, Model};
+use crate::solver::dynamics::{
     angular_momentum, angular_momentum_parts, body_rhs, idx, implicit_velocity, kinetic_energy, ImplicitWorkspace,
 };
-use crate::error::{check_positive, check_range, Result, SnakeError};
-use crate::geometry::{Shape, Vec2};
-use crate::ground::{Ground, NoGround};
-use crate::integrators::{dopri5_integrate, euler_step, rk4_step, OdeBuffers, Solver};
-use crate::params::{FrictionLaw, Model};
+use crate::solver::integrators::{dopri5_integrate, euler_step, rk4_step, OdeBuffers, Solver};
 
 /// What moves the segments.
 #[derive(Debug, Clone, PartialEq)]
@@ -325,7 +324,7 @@ impl Simulator {
     /// Advances only the actuator states (chamber pressures and curvatures, which
     /// the body does not act back on) to `t_end`, with exactly the steps the implicit
     /// solver's [`Simulator::advance`] takes; the body state stays as it is. Finds
-    /// the actuators' periodic orbit cheaply ([`crate::periodic`]).
+    /// the actuators' periodic orbit cheaply ([`crate::sim::periodic`]).
     pub fn advance_actuators(&mut self, t_end: f64, h_max: f64) -> Result<()> {
         check_positive("dt", h_max)?;
         let tiny = event_tol(t_end, h_max);
@@ -717,159 +716,4 @@ fn implicit_step(
     y[idx::VX] = w[0];
     y[idx::VY] = w[1];
     y[idx::PSI_DOT] = w[2];
-}
-
-/// Options of [`rollout`].
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct RolloutOptions {
-    /// Simulated time, s.
-    pub duration: f64,
-    /// Step (fixed-step solvers) or largest step (dopri5), s.
-    pub dt: f64,
-    /// Solver.
-    pub solver: Solver,
-    /// Interval between records, s.
-    pub record_dt: f64,
-}
-
-/// A recorded trajectory, row-major arrays of `T` records.
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct Trajectory {
-    /// Number of links N.
-    pub n_links: usize,
-    /// Record times, s (T).
-    pub t: Vec<f64>,
-    /// CoM, m (T x 2).
-    pub com: Vec<Vec2>,
-    /// CoM velocity, m/s (T x 2).
-    pub com_vel: Vec<Vec2>,
-    /// Heading (mean link angle, unwrapped), rad (T).
-    pub heading: Vec<f64>,
-    /// Heading rate, rad/s (T).
-    pub heading_rate: Vec<f64>,
-    /// Link angles, rad (T x N).
-    pub theta: Vec<f64>,
-    /// Segment curvatures, 1/m (T x (N-1)).
-    pub kappa: Vec<f64>,
-    /// Link centres, m (T x N x 2).
-    pub links: Vec<Vec2>,
-    /// Kinetic energy, J (T).
-    pub kinetic_energy: Vec<f64>,
-    /// Angular momentum about the CoM, kg m^2/s (T).
-    pub angular_momentum: Vec<f64>,
-    /// Steps taken.
-    pub steps: u64,
-    /// Right-hand-side evaluations (explicit solvers).
-    pub rhs_evals: u64,
-    /// Implicit steps whose exact Coulomb solve could not be certified (0 in practice).
-    pub contact_uncertified: u64,
-}
-
-impl Trajectory {
-    fn record(&mut self, sim: &mut Simulator) {
-        let t = sim.t();
-        let o = sim.observe();
-        self.t.push(t);
-        self.com.push(o.com);
-        self.com_vel.push(o.com_vel);
-        self.heading.push(o.heading);
-        self.heading_rate.push(o.heading_rate);
-        self.theta.extend_from_slice(&o.shape.theta);
-        self.kappa.extend_from_slice(o.kappa);
-        self.links
-            .extend(o.shape.rho.iter().map(|r| [o.com[0] + r[0], o.com[1] + r[1]]));
-        self.kinetic_energy.push(o.kinetic_energy());
-        self.angular_momentum.push(o.angular_momentum());
-    }
-}
-
-/// Validates rollout options; the error names the argument.
-pub fn validate_options(o: &RolloutOptions) -> Result<usize> {
-    check_positive("duration", o.duration)?;
-    check_range("duration", o.duration, 0.0, 1e6)?;
-    check_positive("dt", o.dt)?;
-    check_range("dt", o.dt, 0.0, 1.0)?;
-    check_positive("record_dt", o.record_dt)?;
-    let n_rec = (o.duration / o.record_dt + 1e-9).floor() + 1.0;
-    if n_rec > 1e7 {
-        return Err(SnakeError::invalid(
-            "record_dt",
-            o.record_dt,
-            format!(
-                "at most 1e7 records: record_dt >= duration / 1e7 = {}",
-                o.duration / 1e7
-            ),
-        ));
-    }
-    if o.duration / o.dt > 1e10 {
-        return Err(SnakeError::invalid("dt", o.dt, "at most 1e10 steps per rollout"));
-    }
-    Ok(n_rec as usize)
-}
-
-/// Simulates one snake from rest and records every `record_dt` (from t = 0).
-pub fn rollout(model: &Model, drive: Drive, opts: &RolloutOptions) -> Result<Trajectory> {
-    let n_rec = validate_options(opts)?;
-    let mut sim = Simulator::new(model.clone(), drive, opts.solver)?;
-    let mut traj = Trajectory {
-        n_links: model.n_links(),
-        ..Default::default()
-    };
-    traj.record(&mut sim);
-    for r in 1..n_rec {
-        let t_r = r as f64 * opts.record_dt;
-        sim.advance(t_r, opts.dt)?;
-        traj.record(&mut sim);
-    }
-    traj.steps = sim.steps();
-    traj.rhs_evals = sim.rhs_evals();
-    traj.contact_uncertified = sim.uncertified_contact_steps();
-    Ok(traj)
-}
-
-/// Many rollouts of one model with different drives, in parallel on a thread
-/// pool of its own (`num_threads`; None: all cores; a fresh pool per call, so it
-/// is safe after `fork`). Each rollout is independent, so the results equal
-/// those of [`rollout`] one at a time, bit for bit, for any thread count. The
-/// Fig. 17 sweep is one call.
-pub fn rollout_many(
-    model: &Model,
-    drives: Vec<Drive>,
-    opts: &RolloutOptions,
-    num_threads: Option<usize>,
-) -> Result<Vec<Result<Trajectory>>> {
-    use rayon::prelude::*;
-    validate_options(opts)?;
-    let pool = rollout_pool(num_threads)?;
-    Ok(pool.install(|| drives.into_par_iter().map(|d| rollout(model, d, opts)).collect()))
-}
-
-/// Many rollouts of one drive with different models (the candidates of a
-/// parameter fit), in parallel on a pool of their own like [`rollout_many`]; the
-/// results equal those of [`rollout`] one at a time, bit for bit, for any
-/// thread count.
-pub fn rollout_models(
-    models: &[Model],
-    drive: &Drive,
-    opts: &RolloutOptions,
-    num_threads: Option<usize>,
-) -> Result<Vec<Result<Trajectory>>> {
-    use rayon::prelude::*;
-    validate_options(opts)?;
-    let pool = rollout_pool(num_threads)?;
-    Ok(pool.install(|| models.par_iter().map(|m| rollout(m, drive.clone(), opts)).collect()))
-}
-
-/// A fresh thread pool of `num_threads` (None: all cores) for a batch of rollouts.
-pub(crate) fn rollout_pool(num_threads: Option<usize>) -> Result<rayon::ThreadPool> {
-    if let Some(t) = num_threads {
-        if !(1..=1024).contains(&t) {
-            return Err(SnakeError::invalid("num_threads", t, "an integer in [1, 1024] or None"));
-        }
-    }
-    let n = num_threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
-    rayon::ThreadPoolBuilder::new()
-        .num_threads(n)
-        .build()
-        .map_err(|e| SnakeError::Unsupported(format!("could not start {n} threads: {e}")))
 }

@@ -19,11 +19,11 @@
 //! periodic as well (the step pattern between valve switches repeats every period),
 //! so what is compared is the solver's own orbit, not an approximation of it.
 
-use crate::dynamics::idx;
 use crate::error::{check_positive, check_range, Result, SnakeError};
-use crate::integrators::Solver;
-use crate::params::Model;
+use crate::model::params::Model;
 use crate::sim::{Drive, Simulator};
+use crate::solver::dynamics::idx;
+use crate::solver::integrators::Solver;
 
 /// Options of [`periodic_gait`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -282,6 +282,6 @@ pub fn periodic_many(
 ) -> Result<Vec<Result<PeriodicGait>>> {
     use rayon::prelude::*;
     validate_periodic_options(opts)?;
-    let pool = crate::sim::rollout_pool(num_threads)?;
+    let pool = crate::parallel::rollout_pool(num_threads)?;
     Ok(pool.install(|| drives.into_par_iter().map(|d| periodic_gait(model, d, opts)).collect()))
 }

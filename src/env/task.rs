@@ -8,8 +8,8 @@
 
 use rand::Rng;
 
-use crate::geometry::{wrap_pi, Vec2};
-use crate::scene::{TaskConfig, TaskKind};
+use crate::env::scene::{TaskConfig, TaskKind};
+use crate::model::geometry::{wrap_pi, Vec2};
 
 /// Names of the reward terms, in order.
 pub const REWARD_TERMS: [&str; 5] = ["progress", "lateral", "heading", "switching", "goal"];

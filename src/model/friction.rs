@@ -5,9 +5,9 @@
 //! `v_t = u(theta) . v` and its normal part `v_n = u_perp(theta) . v`; the force is
 //! `f = -m g (mu_t sgn(v_t) u + mu_n sgn(v_n) u_perp)`. The `tanh` law replaces
 //! `sgn(v)` by `tanh(v / eps)`; the exact set-valued law is solved per time step by
-//! the implicit solver ([`crate::contact`]).
+//! the implicit solver ([`crate::solver::contact`]).
 
-use crate::geometry::Vec2;
+use crate::model::geometry::Vec2;
 
 /// Friction force (N) of the regularised law on a link with unit tangent `u`
 /// moving at velocity `v` (m/s). `mg` is the normal load m g (N), `eps` m/s.
@@ -38,7 +38,7 @@ pub fn tanh_dissipation(mg: f64, mu_t: f64, mu_n: f64, inv_eps: f64, u: Vec2, v:
 /// fast as the C library's (which goes through `expm1`): an odd Taylor polynomial
 /// for `|x| < 1/8` (truncation below 1e-17 relative), `(1 - e) / (1 + e)` with
 /// `e = exp(-2|x|)` up to 19.1, where `tanh` is 1 to the last bit. The Newton
-/// solve of the implicit step ([`crate::dynamics::smooth_velocity_solve`]) calls it
+/// solve of the implicit step ([`crate::solver::dynamics::smooth_velocity_solve`]) calls it
 /// a few hundred times per step; its gradients only need this absolute accuracy.
 #[inline(always)]
 pub fn tanh_fast(x: f64) -> f64 {

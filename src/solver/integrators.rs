@@ -1,12 +1,12 @@
 //! Time integrators of the explicit ODE `y' = f(t, y)`: semi-implicit
 //! (symplectic) Euler, classic RK4 and adaptive Dormand-Prince 5(4) (the method
 //! of Matlab's `ode45`, which the paper used). The implicit per-step solver lives
-//! in [`crate::dynamics::implicit_velocity`] and is driven by [`crate::sim`].
+//! in [`crate::solver::dynamics::implicit_velocity`] and is driven by [`crate::sim`].
 //!
 //! All buffers are preallocated in [`OdeBuffers`]; a step allocates nothing.
 
-use crate::dynamics::idx;
 use crate::error::{Result, SnakeError};
+use crate::solver::dynamics::idx;
 
 /// Which solver a run uses.
 #[derive(Debug, Clone, Copy, PartialEq)]

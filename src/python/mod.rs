@@ -1,6 +1,8 @@
 //! The thin pyo3 shell: check arguments once, release the GIL, call the core,
 //! convert back. No physics here.
 
+mod batch;
+
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
@@ -8,7 +10,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
 use crate::error::SnakeError;
-use crate::params::{FrictionLaw, Model, SnakeModel as Spec};
+use crate::model::params::{FrictionLaw, Model, SnakeModel as Spec};
 use crate::sim::{rollout as core_rollout, Drive, RolloutOptions, Trajectory as CoreTrajectory};
 use crate::{Serpentine as CoreSerpentine, Solver, SquareWaveValves as CoreSquareWave, ValveSchedule as CoreSchedule};
 
@@ -786,25 +788,26 @@ fn periodic_many<'py>(
     num_threads: Option<usize>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (core_model, drives) = model_and_drives(model, gaits)?;
-    let opts = crate::periodic::PeriodicOptions {
+    let opts = crate::sim::periodic::PeriodicOptions {
         dt,
         solver: Solver::parse(solver, rtol, atol).map_err(to_py)?,
         tol,
         max_duration,
     };
     let results = py
-        .detach(move || crate::periodic::periodic_many(&core_model, drives, &opts, num_threads))
+        .detach(move || crate::sim::periodic::periodic_many(&core_model, drives, &opts, num_threads))
         .map_err(to_py)?;
     let b = results.len();
     let mut rows = Vec::with_capacity(b);
     for (i, r) in results.into_iter().enumerate() {
         rows.push(r.map_err(|e| item_err(py, &format!("gaits[{i}]"), e))?);
     }
-    let col = |f: &dyn Fn(&crate::periodic::PeriodicGait) -> f64| rows.iter().map(f).collect::<Vec<f64>>();
+    let col = |f: &dyn Fn(&crate::sim::periodic::PeriodicGait) -> f64| rows.iter().map(f).collect::<Vec<f64>>();
     let d = PyDict::new(py);
     d.set_item("speed", arr(py, col(&|g| g.speed), &[b])?)?;
     d.set_item("period", arr(py, col(&|g| g.period), &[b])?)?;
-    let flat = |f: &dyn Fn(&crate::periodic::PeriodicGait) -> [f64; 2]| rows.iter().flat_map(f).collect::<Vec<f64>>();
+    let flat =
+        |f: &dyn Fn(&crate::sim::periodic::PeriodicGait) -> [f64; 2]| rows.iter().flat_map(f).collect::<Vec<f64>>();
     d.set_item("displacement", arr(py, flat(&|g| g.displacement), &[b, 2])?)?;
     d.set_item("displacement_body", arr(py, flat(&|g| g.displacement_body), &[b, 2])?)?;
     d.set_item("rotation", arr(py, col(&|g| g.rotation), &[b])?)?;
@@ -915,7 +918,7 @@ fn body_outline<'py>(
     }
     let centres: Vec<[f64; 2]> = links.chunks(2).map(|c| [c[0], c[1]]).collect();
     let mut out = Vec::new();
-    crate::geometry::body_outline(model.spec.l1, &theta, &centres, &kappa, samples, &mut out);
+    crate::model::geometry::body_outline(model.spec.l1, &theta, &centres, &kappa, samples, &mut out);
     let m = out.len();
     arr(py, out.into_iter().flatten().collect(), &[m, 2])
 }
@@ -1057,7 +1060,9 @@ fn segment_curvatures<'py>(py: Python<'py>, markers: PyReadonlyArrayDyn<'py, f64
             // link j (head side, end A) and link j + 1 (end B); each marker pair points tail -> head
             let (a_head, a_tail) = (p(2 * j), p(2 * j + 1));
             let (b_head, b_tail) = (p(2 * j + 2), p(2 * j + 3));
-            out.push(crate::geometry::segment_curvature(a_tail, a_head, b_tail, b_head, l));
+            out.push(crate::model::geometry::segment_curvature(
+                a_tail, a_head, b_tail, b_head, l,
+            ));
         }
     }
     if single {
@@ -1074,7 +1079,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<SquareWaveValves>()?;
     m.add_class::<Trajectory>()?;
     m.add_class::<ValveSchedule>()?;
-    m.add_class::<crate::python_batch::BatchEnv>()?;
+    m.add_class::<crate::python::batch::BatchEnv>()?;
     m.add_function(wrap_pyfunction!(rollout, m)?)?;
     m.add_function(wrap_pyfunction!(rollout_many, m)?)?;
     m.add_function(wrap_pyfunction!(periodic_many, m)?)?;

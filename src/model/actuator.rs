@@ -10,7 +10,7 @@
 //! bends it to the right. Both open cancel; both closed vent the segment.
 
 use crate::error::{check_finite, check_per_segment, check_positive, check_range, Result, SnakeError};
-use crate::params::Model;
+use crate::model::params::Model;
 
 /// The serpentine gait of Eq. 21 with per-segment freedoms:
 /// `kappa_j(t) = bias_j + amplitude * scale_j * sin(omega t - j delta + phase_j)`,
@@ -293,7 +293,7 @@ pub fn actuator_rates(
         let asym = model.seg_asym[j];
         let dp = (1.0 + asym) * pr - (1.0 - asym) * pl;
         let ddp = (1.0 + asym) * dpr - (1.0 - asym) * dpl;
-        let th = crate::friction::tanh_fast(dp * inv_psat);
+        let th = crate::model::friction::tanh_fast(dp * inv_psat);
         let gain = model.seg_gain[j];
         let kss = gain * a.kappa_max * th + model.seg_offset[j];
         let dkss = gain * a.kappa_max * inv_psat * (1.0 - th * th);
@@ -382,7 +382,7 @@ impl ActuatorDecay {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::params::SnakeModel;
+    use crate::model::params::SnakeModel;
 
     #[test]
     fn square_wave_switch_times_are_where_valves_change() {

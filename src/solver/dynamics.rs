@@ -14,11 +14,11 @@
 //! friction moments reach the heading and so cannot turn; this form keeps them.
 //! One code path serves the complete (`l1 > 0`) and simplified (`l1 = 0`) model.
 
-use crate::contact;
-use crate::friction::{tanh_fast, tanh_force_scaled};
-use crate::geometry::{Shape, Vec2};
-use crate::ground::FrictionField;
-use crate::params::{FrictionLaw, Model};
+use crate::model::friction::{tanh_fast, tanh_force_scaled};
+use crate::model::geometry::{Shape, Vec2};
+use crate::model::ground::FrictionField;
+use crate::model::params::{FrictionLaw, Model};
+use crate::solver::contact;
 
 /// Layout of the body part of the ODE state vector.
 pub mod idx {

@@ -10,10 +10,10 @@ use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
-use crate::batch::{Actions, Batch, StepOutputs, N_TERMS};
+use crate::env::batch::{Actions, Batch, StepOutputs, N_TERMS};
+use crate::env::scene::{ActionMode, Scene, OBS_GROUPS};
+use crate::env::task::REWARD_TERMS;
 use crate::error::SnakeError;
-use crate::scene::{ActionMode, Scene, OBS_GROUPS};
-use crate::task::REWARD_TERMS;
 
 fn to_py(e: SnakeError) -> PyErr {
     PyValueError::new_err(e.to_string())
@@ -235,9 +235,9 @@ impl BatchEnv {
     #[getter]
     fn task(&self) -> &'static str {
         match self.batch.scene().task.kind {
-            crate::scene::TaskKind::Straight => "straight",
-            crate::scene::TaskKind::Goal => "goal",
-            crate::scene::TaskKind::Speed => "speed",
+            crate::env::scene::TaskKind::Straight => "straight",
+            crate::env::scene::TaskKind::Goal => "goal",
+            crate::env::scene::TaskKind::Speed => "speed",
         }
     }
     /// Number of links N.
@@ -568,7 +568,7 @@ impl BatchEnv {
     }
 }
 
-fn render_dict<'py>(py: Python<'py>, r: &crate::batch::RenderState) -> PyResult<Bound<'py, PyDict>> {
+fn render_dict<'py>(py: Python<'py>, r: &crate::env::batch::RenderState) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("t", r.t)?;
     d.set_item("l1", r.l1)?;

@@ -87,7 +87,7 @@ impl ActuatorParams {
     /// per-segment gain and offset: `kappa_max tanh(dp / p_sat)`.
     #[inline]
     pub fn kappa_sat(&self, dp: f64) -> f64 {
-        self.kappa_max * crate::friction::tanh_fast(dp / self.p_sat)
+        self.kappa_max * crate::model::friction::tanh_fast(dp / self.p_sat)
     }
 }
 
