@@ -1,4 +1,4 @@
-//! Invariants and behaviours of the body dynamics (MODEL.md section 3) and of
+//! Invariants and behaviours of the body dynamics (docs/model.md section 3) and of
 //! the valve gait (the shape of the paper's Fig. 17), for every solver.
 
 use softsnake::{

@@ -1,7 +1,7 @@
 //! Actuation: the prescribed-curvature serpentine gait (paper Eq. 21), the
 //! open-loop square-wave valve gait (the gait of the paper's Fig. 17 sweep), and
 //! the valve -> chamber pressure -> curvature dynamics (paper Eq. 22, Fig. 5;
-//! MODEL.md section 4).
+//! docs/model.md section 4).
 //!
 //! Valve layout: chamber `2 j` is the left chamber of segment `j` (0-based, from
 //! the head), chamber `2 j + 1` its right chamber. A pressurised chamber lengthens

@@ -1,5 +1,5 @@
 //! Anisotropic Coulomb ground friction at each link's contact (paper Eq. 5,
-//! MODEL.md section 2).
+//! docs/model.md section 2).
 //!
 //! In the link frame the velocity splits into its tangential part
 //! `v_t = u(theta) . v` and its normal part `v_n = u_perp(theta) . v`; the force is

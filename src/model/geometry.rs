@@ -1,5 +1,5 @@
 //! Kinematics of the constant-curvature chain (paper Eq. 1-4 and 13-14,
-//! MODEL.md section 1) and the paper's marker Algorithms 1 and 2.
+//! docs/model.md section 1) and the paper's marker Algorithms 1 and 2.
 //!
 //! The chord of segment i is written with `sinc`, never with `1/kappa`:
 //! `c_i = l2 sinc(l2 kappa_i / 2) u((theta_i + theta_{i+1}) / 2)`. The paper's Eq. 3
@@ -61,7 +61,7 @@ pub struct Shape {
     s: Vec<f64>,
     s_dot: Vec<f64>,
     s_ddot: Vec<f64>,
-    /// Link angles `theta_i`, rad (MODEL.md: `theta_i = psi + s_i - mean(s)`).
+    /// Link angles `theta_i`, rad (docs/model.md: `theta_i = psi + s_i - mean(s)`).
     pub theta: Vec<f64>,
     /// Link angular rates, rad/s.
     pub theta_dot: Vec<f64>,

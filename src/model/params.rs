@@ -43,7 +43,7 @@ impl FrictionLaw {
     }
 }
 
-/// Constants of the pneumatic actuator model (MODEL.md section 4, paper Eq. 22).
+/// Constants of the pneumatic actuator model (docs/model.md section 4, paper Eq. 22).
 ///
 /// Each chamber is an RC circuit fed through its tubing, `tau1 p_c' = P v_c - p_c`
 /// (`v_c` in {0, 1} the valve), and the segment's curvature follows the pressure

@@ -606,7 +606,7 @@ struct ImplicitHistory {
     switched: bool,
 }
 
-/// One implicit step (MODEL.md section 5) of size `h` from `t`: BDF2 (second
+/// One implicit step (docs/model.md section 5) of size `h` from `t`: BDF2 (second
 /// order, L-stable; the variable-step form for a step ratio `w = h_n / h_{n-1}`
 /// up to [`BDF2_MAX_RATIO`], so that steps cut short at a valve switch or a
 /// record time keep second order) once two steps lie behind, backward Euler

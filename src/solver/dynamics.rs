@@ -1,5 +1,5 @@
 //! Body dynamics: actuated curvatures, unactuated body (paper Eq. 18-21 in the
-//! Newton-Euler form of MODEL.md section 3).
+//! Newton-Euler form of docs/model.md section 3).
 //!
 //! Given the curvatures and their first two rates, the body's CoM `p` and heading
 //! `psi` follow from the ground friction alone:
@@ -7,7 +7,7 @@
 //!   Eq. 8/17): `N m p_ddot = sum_i f_i`;
 //! - rotation about the CoM (the internal actuator moments and joint forces of
 //!   Eq. 6-7 cancel): `I psi_ddot = sum_i rho_i x f_i - m sum_i rho_i x rho0_ddot_i`
-//!   with `I = N J + m sum_i |rho_i|^2` (the `J sum theta0_ddot` term of MODEL.md
+//!   with `I = N J + m sum_i |rho_i|^2` (the `J sum theta0_ddot` term of docs/model.md
 //!   vanishes identically, since `sum_i theta0_ddot_i = 0` by construction).
 //!
 //! The paper's printed simplified model (Eq. 17, `M_theta = J I_N`) never lets the
@@ -157,7 +157,7 @@ impl ImplicitWorkspace {
     }
 }
 
-/// The per-step implicit (Moreau-type) body velocity update of MODEL.md section 5.
+/// The per-step implicit (Moreau-type) body velocity update of docs/model.md section 5.
 ///
 /// `shape` must hold the shape at `t_{n+1}` computed with the predicted heading
 /// and `psi_dot = 0`, and `p_pred` the predicted CoM (where the ground's friction

@@ -23,7 +23,7 @@ pub enum Solver {
         /// Absolute tolerance.
         atol: f64,
     },
-    /// The implicit per-step solver of MODEL.md section 5: stable at any step,
+    /// The implicit per-step solver of docs/model.md section 5: stable at any step,
     /// exact for the set-valued Coulomb law, and it takes the `tanh` law too.
     Implicit,
 }

@@ -1,7 +1,7 @@
 """Slow, independent reference implementation of the planar soft-snake model.
 
 This module re-implements the curvature-driven ("prescribed-curvature") body
-dynamics of ``shared/MODEL.md`` (sections 1-3) with numpy + scipy only. It is
+dynamics of ``docs/model.md`` (sections 1-3) with numpy + scipy only. It is
 meant to cross-check the fast core, so it deliberately uses a *different*
 formulation from the obvious one:
 
@@ -21,7 +21,7 @@ formulation from the obvious one:
 Units: SI throughout (m, kg, kg m^2, s, rad, 1/m for curvature, m/s^2 for
 gravity, m/s for the friction regularisation ``friction_eps``).
 
-Conventions (MODEL.md):
+Conventions (docs/model.md):
 
 * link 1 is the head, ``u(a) = (cos a, sin a)`` points from tail to head;
 * ``kappa_i = (theta_i - theta_{i+1}) / l2``, i = 1..N-1;
