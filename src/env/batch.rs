@@ -19,11 +19,11 @@
 //! there (SB3's SubprocVecEnv forks). `SOFTSNAKE_NUM_THREADS=1` (or
 //! `SOFTSNAKE_PARALLEL=0`) steps serially.
 
-use rand::{Rng, SeedableRng};
-use rand_distr::StandardNormal;
 use rand_pcg::Pcg64;
 
-use crate::env::scene::{obs_group, ActionMode, Scene, TaskKind, OBS_GROUPS};
+use crate::env::observe::{clock_phase, write_obs, ObsLayout, Reading};
+use crate::env::randomise::{rng_for, sample_model};
+use crate::env::scene::{ActionMode, Scene, TaskKind};
 use crate::env::task::{TaskState, REWARD_TERMS};
 use crate::error::{Result, SnakeError};
 use crate::model::params::{Model, SnakeModel};
@@ -118,33 +118,6 @@ pub struct Batch {
     failures: u64,
 }
 
-/// Splits a 64-bit seed into a well-mixed PCG state (SplitMix64).
-fn rng_for(seed: u64) -> Pcg64 {
-    let mut z = seed.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    let mut next = || {
-        z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut x = z;
-        x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        x ^ (x >> 31)
-    };
-    let mut bytes = [0u8; 32];
-    for chunk in bytes.chunks_mut(8) {
-        chunk.copy_from_slice(&next().to_le_bytes());
-    }
-    Pcg64::from_seed(bytes)
-}
-
-fn group_len(g: usize, n_seg: usize) -> usize {
-    match OBS_GROUPS[g] {
-        "kappa" | "kappa_dot" => n_seg,
-        "velocity" | "heading_error" | "clock" => 2,
-        "heading_rate" | "lateral_offset" | "goal_distance" => 1,
-        "valves" => 2 * n_seg,
-        _ => unreachable!("OBS_GROUPS is closed"),
-    }
-}
-
 impl Batch {
     /// A batch of `n_envs` environments of `scene`, seeded with `seed`
     /// (environment i draws from `seed + i`), stepped on `num_threads` threads
@@ -162,8 +135,8 @@ impl Batch {
         let base = scene.base_model()?;
         let n_links = base.n_links;
         let n_seg = n_links - 1;
-        let groups = scene.obs_groups()?;
-        let obs_dim = groups.iter().map(|&g| group_len(g, n_seg)).sum();
+        let layout = ObsLayout::new(scene.obs_groups()?, n_seg);
+        let obs_dim = layout.dim();
         let substeps = scene.substeps();
         let h = scene.control_period / substeps as f64;
         let nominal = Model::new(base.clone())?;
@@ -194,7 +167,7 @@ impl Batch {
                 scene,
                 base,
                 n_links,
-                groups,
+                layout,
                 obs_dim,
                 substeps,
                 h,
@@ -247,25 +220,12 @@ impl Batch {
 
     /// Names of the observation entries, in order (an `observation_structure`).
     pub fn obs_names(&self) -> Vec<String> {
-        let n_seg = self.cfg.n_links - 1;
-        let mut out = Vec::with_capacity(self.cfg.obs_dim);
-        for &g in &self.cfg.groups {
-            match OBS_GROUPS[g] {
-                "kappa" => out.extend((0..n_seg).map(|j| format!("kappa_{j}"))),
-                "kappa_dot" => out.extend((0..n_seg).map(|j| format!("kappa_dot_{j}"))),
-                "velocity" => out.extend(["v_forward".into(), "v_lateral".into()]),
-                "heading_rate" => out.push("heading_rate".into()),
-                "heading_error" => out.extend(["sin_heading_error".into(), "cos_heading_error".into()]),
-                "lateral_offset" => out.push("lateral_offset".into()),
-                "goal_distance" => out.push("goal_distance".into()),
-                "valves" => {
-                    out.extend((0..n_seg).flat_map(|j| [format!("valve_left_{j}"), format!("valve_right_{j}")]))
-                }
-                "clock" => out.extend(["sin_clock".into(), "cos_clock".into()]),
-                _ => unreachable!(),
-            }
-        }
-        out
+        self.cfg.layout.entry_names()
+    }
+
+    /// The observation's layout: its groups and where each starts.
+    pub fn obs_layout(&self) -> &ObsLayout {
+        &self.cfg.layout
     }
 
     fn check_obs(&self, name: &str, buf: &[f32], rows: usize) -> Result<()> {
@@ -546,7 +506,7 @@ struct Ctx {
     base: SnakeModel,
     body_length: f64,
     n_links: usize,
-    groups: Vec<usize>,
+    layout: ObsLayout,
     obs_dim: usize,
     substeps: usize,
     h: f64,
@@ -554,48 +514,8 @@ struct Ctx {
 }
 
 impl Ctx {
-    /// Draws the episode's snake: the nominal one, or its randomised variant.
-    fn sample_model(&self, rng: &mut Pcg64) -> SnakeModel {
-        let mut spec = self.base.clone();
-        let r = &self.scene.randomize;
-        if !r.enabled {
-            return spec;
-        }
-        let n = self.n_links;
-        let n_seg = n - 1;
-        let mut u = |w: f64| if w > 0.0 { rng.random_range(-w..=w) } else { 0.0 };
-        let gain: Vec<f64> = (0..n_seg).map(|_| 1.0 + u(r.gain)).collect();
-        let tau1: Vec<f64> = (0..n_seg).map(|_| 1.0 + u(r.tau)).collect();
-        let tau2: Vec<f64> = (0..n_seg).map(|_| 1.0 + u(r.tau)).collect();
-        let asym: Vec<f64> = (0..n_seg).map(|_| u(r.asymmetry)).collect();
-        let per_seg: Vec<f64> = (0..n_seg).map(|_| u(r.offset_segment)).collect();
-        let fric: Vec<f64> = (0..n).map(|_| 1.0 + u(r.friction_spread)).collect();
-        let magnitude = if r.offset_common[1] > r.offset_common[0] {
-            rng.random_range(r.offset_common[0]..=r.offset_common[1])
-        } else {
-            r.offset_common[0]
-        };
-        let sign = if rng.random_bool(0.5) { 1.0 } else { -1.0 };
-        let drag = if r.tail_drag > 0.0 {
-            rng.random_range(0.0..=r.tail_drag)
-        } else {
-            0.0
-        };
-        let base_offset = |j: usize| spec.segments.offset.get(j).copied().unwrap_or(0.0);
-        spec.segments.offset = (0..n_seg)
-            .map(|j| base_offset(j) + sign * magnitude + per_seg[j])
-            .collect();
-        spec.segments.gain = gain;
-        spec.segments.tau1_scale = tau1;
-        spec.segments.tau2_scale = tau2;
-        spec.segments.asymmetry = asym;
-        spec.link_friction_scale = fric;
-        spec.tail_drag += drag * spec.mass * spec.gravity;
-        spec
-    }
-
     fn reset_env(&self, env: &mut Env) {
-        let spec = self.sample_model(&mut env.rng);
+        let spec = sample_model(&self.base, &self.scene.randomize, &mut env.rng);
         // the ranges are validated with the scene; a model that still fails
         // (cannot happen by construction) falls back to the nominal one
         let model = Model::new(spec).unwrap_or_else(|_| Model::new(self.base.clone()).expect("validated"));
@@ -722,86 +642,15 @@ impl Ctx {
     }
 
     fn write_obs(&self, env: &mut Env, out: &mut [f32]) {
-        let n_seg = self.n_links - 1;
-        let noise = self.scene.sensor_noise.as_ref();
-        let kind = self.scene.task.kind;
-        let clock_phase = match self.scene.action_mode {
-            ActionMode::Valves => self.scene.clock_frequency * env.sim.t(),
-            ActionMode::Gait => env.gait_phase,
+        let clock_phase = clock_phase(&self.scene, env.sim.t(), env.gait_phase);
+        let task = env.task.clone_view(self.scene.task.kind, &env.sim);
+        let reading = Reading {
+            task,
+            state: env.sim.observe_state(),
+            valves: &env.valves,
+            clock_phase,
         };
-        let task = env.task.clone_view(kind, &env.sim);
-        let rng = &mut env.rng;
-        let mut gauss = |sd: f64| -> f64 {
-            if sd > 0.0 {
-                sd * rng.sample::<f64, _>(StandardNormal)
-            } else {
-                0.0
-            }
-        };
-        let o = env.sim.observe_state();
-        let mut k = 0;
-        let mut put = |out: &mut [f32], v: f64| {
-            out[k] = v as f32;
-            k += 1;
-        };
-        for &g in &self.groups {
-            match g {
-                obs_group::KAPPA => {
-                    let sd = noise.map_or(0.0, |n| n.kappa);
-                    for j in 0..n_seg {
-                        put(out, o.kappa[j] + gauss(sd));
-                    }
-                }
-                obs_group::KAPPA_DOT => {
-                    let sd = noise.map_or(0.0, |n| n.kappa_dot);
-                    for j in 0..n_seg {
-                        put(out, o.kappa_dot[j] + gauss(sd));
-                    }
-                }
-                obs_group::VELOCITY => {
-                    let sd = noise.map_or(0.0, |n| n.velocity);
-                    let (s, c) = o.heading.sin_cos();
-                    let v = o.com_vel;
-                    put(out, c * v[0] + s * v[1] + gauss(sd));
-                    put(out, -s * v[0] + c * v[1] + gauss(sd));
-                }
-                obs_group::HEADING_RATE => {
-                    let sd = noise.map_or(0.0, |n| n.heading_rate);
-                    put(out, o.heading_rate + gauss(sd));
-                }
-                obs_group::HEADING_ERROR => {
-                    let sd = noise.map_or(0.0, |n| n.heading);
-                    // sin and cos are periodic: no wrapping to (-pi, pi]
-                    let (se, ce) = (task.heading_error + gauss(sd)).sin_cos();
-                    put(out, se);
-                    put(out, ce);
-                }
-                obs_group::LATERAL_OFFSET => {
-                    let sd = noise.map_or(0.0, |n| n.position);
-                    put(out, task.lateral_offset + gauss(sd));
-                }
-                obs_group::GOAL_DISTANCE => {
-                    let sd = noise.map_or(0.0, |n| n.position);
-                    let d = if kind == TaskKind::Goal {
-                        task.goal_distance + gauss(sd)
-                    } else {
-                        0.0
-                    };
-                    put(out, d);
-                }
-                obs_group::VALVES => {
-                    for &v in &env.valves {
-                        put(out, v);
-                    }
-                }
-                obs_group::CLOCK => {
-                    let (sa, ca) = (std::f64::consts::TAU * clock_phase.fract()).sin_cos();
-                    put(out, sa);
-                    put(out, ca);
-                }
-                _ => unreachable!(),
-            }
-        }
+        write_obs(&self.layout, &self.scene, &reading, &mut env.rng, out);
     }
 }
 

@@ -3,5 +3,7 @@
 //! environments stepped together ([`batch`]).
 
 pub mod batch;
+pub mod observe;
+pub mod randomise;
 pub mod scene;
 pub mod task;

@@ -30,6 +30,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::env::observe::ObsGroup;
 use crate::error::{check_positive, check_range, Result, SnakeError};
 use crate::model::ground::{FrictionPatch, Ground};
 use crate::model::params::SnakeModel;
@@ -190,32 +191,6 @@ impl Default for GaitActionConfig {
     }
 }
 
-/// Indices into [`OBS_GROUPS`] (the step loop matches these, not the names).
-pub mod obs_group {
-    pub const KAPPA: usize = 0;
-    pub const KAPPA_DOT: usize = 1;
-    pub const VELOCITY: usize = 2;
-    pub const HEADING_RATE: usize = 3;
-    pub const HEADING_ERROR: usize = 4;
-    pub const LATERAL_OFFSET: usize = 5;
-    pub const GOAL_DISTANCE: usize = 6;
-    pub const VALVES: usize = 7;
-    pub const CLOCK: usize = 8;
-}
-
-/// Observation groups, in the order they appear in the observation vector.
-pub const OBS_GROUPS: [&str; 9] = [
-    "kappa",
-    "kappa_dot",
-    "velocity",
-    "heading_rate",
-    "heading_error",
-    "lateral_offset",
-    "goal_distance",
-    "valves",
-    "clock",
-];
-
 fn default_preset() -> Option<String> {
     Some("paper_simulation".into())
 }
@@ -277,7 +252,7 @@ pub struct Scene {
     /// Domain randomisation.
     #[serde(default)]
     pub randomize: RandomizeConfig,
-    /// Observation groups to compute (absent: all, in [`OBS_GROUPS`] order).
+    /// Observation groups to compute (absent: all, in [`ObsGroup::ALL`] order).
     #[serde(default)]
     pub observations: Option<Vec<String>>,
     /// Optional sensor noise.
@@ -342,20 +317,18 @@ impl Scene {
         (self.episode_seconds / self.control_period).round().max(1.0) as u32
     }
 
-    /// Indices (into [`OBS_GROUPS`]) of the groups in the observation.
-    pub fn obs_groups(&self) -> Result<Vec<usize>> {
+    /// The groups in the observation, in observation order.
+    pub fn obs_groups(&self) -> Result<Vec<ObsGroup>> {
         match &self.observations {
-            None => Ok((0..OBS_GROUPS.len()).collect()),
+            None => Ok(ObsGroup::ALL.to_vec()),
             Some(list) => {
                 let mut out = Vec::new();
                 for name in list {
-                    let i = OBS_GROUPS.iter().position(|g| g == name).ok_or_else(|| {
-                        SnakeError::invalid("observations", name, format!("names among {OBS_GROUPS:?}"))
-                    })?;
-                    if out.contains(&i) {
+                    let g = ObsGroup::parse(name)?;
+                    if out.contains(&g) {
                         return Err(SnakeError::invalid("observations", name, "each group at most once"));
                     }
-                    out.push(i);
+                    out.push(g);
                 }
                 if out.is_empty() {
                     return Err(SnakeError::invalid("observations", "[]", "at least one group"));
@@ -454,24 +427,6 @@ impl Scene {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn group_indices_name_their_groups() {
-        use obs_group::*;
-        for (i, name) in [
-            (KAPPA, "kappa"),
-            (KAPPA_DOT, "kappa_dot"),
-            (VELOCITY, "velocity"),
-            (HEADING_RATE, "heading_rate"),
-            (HEADING_ERROR, "heading_error"),
-            (LATERAL_OFFSET, "lateral_offset"),
-            (GOAL_DISTANCE, "goal_distance"),
-            (VALVES, "valves"),
-            (CLOCK, "clock"),
-        ] {
-            assert_eq!(OBS_GROUPS[i], name);
-        }
-    }
 
     #[test]
     fn empty_scene_is_the_default_and_round_trips() {

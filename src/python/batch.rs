@@ -11,7 +11,8 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
 use crate::env::batch::{Actions, Batch, StepOutputs, N_TERMS};
-use crate::env::scene::{ActionMode, Scene, OBS_GROUPS};
+use crate::env::observe::ObsGroup;
+use crate::env::scene::{ActionMode, Scene};
 use crate::env::task::REWARD_TERMS;
 use crate::error::SnakeError;
 
@@ -250,10 +251,20 @@ impl BatchEnv {
     fn obs_names(&self) -> Vec<String> {
         self.batch.obs_names()
     }
+    /// The observation's groups in order, each with its entries `[start, stop)`.
+    #[getter]
+    fn obs_slices(&self) -> Vec<(&'static str, usize, usize)> {
+        self.batch
+            .obs_layout()
+            .slices()
+            .into_iter()
+            .map(|(g, a, b)| (g.name(), a, b))
+            .collect()
+    }
     /// All observation groups the scene may select, in their order.
     #[staticmethod]
     fn obs_groups() -> Vec<&'static str> {
-        OBS_GROUPS.to_vec()
+        ObsGroup::names()
     }
     /// Names of the reward terms, in the order of the `terms` array.
     #[staticmethod]
@@ -294,6 +305,11 @@ impl BatchEnv {
     #[getter]
     fn num_threads(&self) -> Option<usize> {
         self.num_threads
+    }
+    /// Radius of a goal (goal task), in body lengths.
+    #[getter]
+    fn goal_radius(&self) -> f64 {
+        self.batch.scene().task.goal_radius
     }
     /// The arena radius (m), or None.
     #[getter]
