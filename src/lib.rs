@@ -34,7 +34,7 @@ pub mod solver;
 mod python;
 
 pub use error::{Result, SnakeError};
-pub use model::actuator::{Serpentine, SquareWaveValves, ValveSchedule};
+pub use model::gaits::{Serpentine, SquareWaveValves, ValveSchedule};
 pub use model::params::{ActuatorParams, FrictionLaw, Model, SegmentVariation, SnakeModel};
 pub use sim::periodic::{periodic_gait, periodic_many, PeriodicGait, PeriodicOptions};
 pub use sim::{

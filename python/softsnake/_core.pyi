@@ -80,17 +80,31 @@ class Serpentine:
     def phase(self) -> float | list[float] | None: ...
 
 class SquareWaveValves:
-    """The open-loop square-wave valve gait (frequency in Hz, pressure in psi)."""
+    """The square-wave valve gait (frequency in Hz, pressure in psi; per-segment phase, bias and duty)."""
 
     def __init__(
-        self, frequency: float = ..., pressure: float = 3.75, *, delta: float | None = None, phase: _PerSegment = None
+        self,
+        frequency: float = ...,
+        pressure: float = 3.75,
+        *,
+        delta: float | None = None,
+        phase: _PerSegment = None,
+        bias: _PerSegment = None,
+        duty: _PerSegment = None,
     ) -> None: ...
+    def valves_at(self, t: float, n_links: int) -> npt.NDArray[np.float64]: ...
     @property
     def frequency(self) -> float: ...
     @property
     def pressure(self) -> float: ...
     @property
     def delta(self) -> float | None: ...
+    @property
+    def phase(self) -> float | list[float] | None: ...
+    @property
+    def bias(self) -> float | list[float] | None: ...
+    @property
+    def duty(self) -> float | list[float] | None: ...
 
 class ValveSchedule:
     """A known valve schedule: row k (2 (N-1) valve states, 0/1) at pressure[k] psi from times[k] s."""

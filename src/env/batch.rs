@@ -26,6 +26,7 @@ use crate::env::randomise::{rng_for, sample_model};
 use crate::env::scene::{ActionMode, Scene, TaskKind};
 use crate::env::task::{TaskState, REWARD_TERMS};
 use crate::error::{Result, SnakeError};
+use crate::model::gaits::square_wave_segment;
 use crate::model::params::{Model, SnakeModel};
 use crate::parallel::{Rows, Threads};
 use crate::sim::{Drive, Simulator};
@@ -567,8 +568,7 @@ impl Ctx {
                         let bias = g.bias_max * f64::from(a[1 + j]);
                         let duty = 0.5 * (f64::from(a[1 + n_seg + j]) + 1.0);
                         let s = (phase - j as f64 * delta_cycles).rem_euclid(1.0);
-                        let right = circ_dist(s, 0.25) < 0.25 * duty * (1.0 + bias);
-                        let left = circ_dist(s, 0.75) < 0.25 * duty * (1.0 - bias);
+                        let (left, right) = square_wave_segment(s, bias, duty);
                         env.scratch[2 * j] = if left { 1.0 } else { 0.0 };
                         env.scratch[2 * j + 1] = if right { 1.0 } else { 0.0 };
                     }
@@ -652,13 +652,6 @@ impl Ctx {
         };
         write_obs(&self.layout, &self.scene, &reading, &mut env.rng, out);
     }
-}
-
-/// Distance between two phases on the unit circle of cycles.
-#[inline]
-fn circ_dist(a: f64, b: f64) -> f64 {
-    let d = (a - b).rem_euclid(1.0);
-    d.min(1.0 - d)
 }
 
 impl TaskState {

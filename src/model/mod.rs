@@ -1,10 +1,12 @@
 //! The model: what a snake is, immutable once built. Parameters and their
 //! validation ([`params`]), kinematics ([`geometry`]), the friction laws
 //! ([`friction`]), the ground ([`ground`]: friction patches) and the actuators
-//! with their gaits ([`actuator`]: valves, chamber pressures, curvatures).
+//! ([`actuator`]: valves, chamber pressures, curvatures) and the gaits that
+//! drive them ([`gaits`]).
 
 pub mod actuator;
 pub mod friction;
+pub mod gaits;
 pub mod geometry;
 pub mod ground;
 pub mod params;

@@ -474,9 +474,14 @@ impl Serpentine {
     }
 }
 
-/// The open-loop square-wave valve gait (the gait of the paper's Fig. 17 sweep):
-/// segment j's right valve is open while sin(2 pi frequency t - j delta + phase_j)
-/// > 0 and its left valve while it is < 0; frequency in Hz, supply pressure in psi.
+/// The square-wave valve gait (the gait of the paper's Fig. 17 sweep, and the one
+/// the gait action mode and the baselines modulate): segment j runs at the phase
+/// s_j = frequency t + (phase_j - j delta) / (2 pi) cycles; its right valve is open
+/// while s_j is within duty_j (1 + bias_j) / 4 of 1/4 and its left valve while it is
+/// within duty_j (1 - bias_j) / 4 of 3/4. With no bias and full duty: right open
+/// while sin(2 pi s_j) > 0, left while it is < 0. Frequency in Hz, supply pressure
+/// in psi, delta (default 2 pi / N) and phase in rad; phase, bias (in [-1, 1]) and
+/// duty (in [0, 1]) take one number or a list of N-1.
 #[pyclass(module = "softsnake._core", frozen)]
 #[derive(Clone)]
 pub struct SquareWaveValves {
@@ -484,29 +489,41 @@ pub struct SquareWaveValves {
     pressure: f64,
     delta: Option<f64>,
     phase: PerSegment,
+    bias: PerSegment,
+    duty: PerSegment,
 }
 
 #[pymethods]
 impl SquareWaveValves {
     #[new]
-    #[pyo3(signature = (frequency=1.0/3.0, pressure=3.75, *, delta=None, phase=None))]
-    fn new(frequency: f64, pressure: f64, delta: Option<f64>, phase: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
-        if !(frequency.is_finite() && frequency > 0.0) {
-            return Err(PyValueError::new_err(format!(
-                "invalid value for `frequency`: {frequency} (allowed: a finite number > 0, Hz)"
-            )));
-        }
-        if !(pressure.is_finite() && pressure >= 0.0) {
-            return Err(PyValueError::new_err(format!(
-                "invalid value for `pressure`: {pressure} (allowed: a finite number >= 0, psi)"
-            )));
-        }
-        Ok(SquareWaveValves {
+    #[pyo3(signature = (frequency=1.0/3.0, pressure=3.75, *, delta=None, phase=None, bias=None, duty=None))]
+    fn new(
+        frequency: f64,
+        pressure: f64,
+        delta: Option<f64>,
+        phase: Option<&Bound<'_, PyAny>>,
+        bias: Option<&Bound<'_, PyAny>>,
+        duty: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let g = SquareWaveValves {
             frequency,
             pressure,
             delta,
             phase: PerSegment::parse("phase", phase)?,
-        })
+            bias: PerSegment::parse("bias", bias)?,
+            duty: PerSegment::parse("duty", duty)?,
+        };
+        g.to_core(1).check().map_err(to_py)?;
+        Ok(g)
+    }
+    /// Valve states (2 (N-1) values, 0 closed or 1 open; chamber 2 j is segment j's
+    /// left one) of a snake of `n_links` links at time `t` (s).
+    fn valves_at<'py>(&self, py: Python<'py>, t: f64, n_links: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let v = self
+            .to_core(n_links.saturating_sub(1))
+            .valves_for(n_links, t)
+            .map_err(to_py)?;
+        Ok(PyArray1::from_vec(py, v))
     }
     #[getter]
     fn frequency(&self) -> f64 {
@@ -520,11 +537,36 @@ impl SquareWaveValves {
     fn delta(&self) -> Option<f64> {
         self.delta
     }
+    #[getter]
+    fn phase<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        self.phase.to_object(py)
+    }
+    #[getter]
+    fn bias<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        self.bias.to_object(py)
+    }
+    #[getter]
+    fn duty<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        self.duty.to_object(py)
+    }
     fn __repr__(&self) -> String {
         format!(
             "SquareWaveValves(frequency={}, pressure={})",
             self.frequency, self.pressure
         )
+    }
+}
+
+impl SquareWaveValves {
+    fn to_core(&self, n_seg: usize) -> CoreSquareWave {
+        CoreSquareWave {
+            frequency: self.frequency,
+            pressure: self.pressure,
+            delta: self.delta,
+            phase: self.phase.expand(n_seg),
+            bias: self.bias.expand(n_seg),
+            duty: self.duty.expand(n_seg),
+        }
     }
 }
 
@@ -695,12 +737,7 @@ fn to_drive(model: &SnakeModel, name: &str, gait: &Bound<'_, PyAny>) -> PyResult
     if let Ok(g) = gait.extract::<PyRef<'_, Serpentine>>() {
         Ok(Drive::Curvature(g.to_core(n_seg)))
     } else if let Ok(g) = gait.extract::<PyRef<'_, SquareWaveValves>>() {
-        Ok(Drive::SquareWave(CoreSquareWave {
-            frequency: g.frequency,
-            pressure: g.pressure,
-            delta: g.delta,
-            phase: g.phase.expand(n_seg),
-        }))
+        Ok(Drive::SquareWave(g.to_core(n_seg)))
     } else if let Ok(g) = gait.extract::<PyRef<'_, ValveSchedule>>() {
         Ok(Drive::Schedule(g.core.clone()))
     } else {

@@ -2,10 +2,8 @@
 //! (a prescribed gait or valves), and the stepping loop for every solver.
 
 use crate::error::{check_positive, check_range, Result, SnakeError};
-use crate::model::actuator::{
-    actuator_curvatures, actuator_rates, ActuatorDecay, Serpentine, SquareWaveValves, ValveSchedule,
-    ACT_STATE_PER_SEGMENT,
-};
+use crate::model::actuator::{actuator_curvatures, actuator_rates, ActuatorDecay, ACT_STATE_PER_SEGMENT};
+use crate::model::gaits::{Serpentine, SquareWaveValves, ValveSchedule};
 use crate::model::geometry::{Shape, Vec2};
 use crate::model::ground::{Ground, NoGround};
 use crate::model::params::{FrictionLaw, Model};
