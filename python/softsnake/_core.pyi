@@ -1,22 +1,39 @@
 """Type stubs of the compiled module softsnake._core (the pyo3 layer)."""
 
 from collections.abc import Sequence
-from typing import Any, Literal
+from typing import Any, Literal, final
 
 import numpy as np
 import numpy.typing as npt
 
 __version__: str
+__all__ = [
+    "SnakeModel",
+    "Serpentine",
+    "SquareWaveValves",
+    "Trajectory",
+    "ValveSchedule",
+    "BatchEnv",
+    "rollout",
+    "rollout_many",
+    "periodic_many",
+    "body_outline",
+    "rollout_models",
+    "segment_curvatures",
+    "SimulationError",
+    "__version__",
+]
 
 _PerSegment = float | Sequence[float] | npt.NDArray[np.float64] | None
 
 class SimulationError(RuntimeError):
     """The simulation failed numerically (a non-finite state or a step-size underflow)."""
 
+@final
 class SnakeModel:
     """The parameters of one snake (immutable; `replace` returns a changed copy)."""
 
-    def __init__(self, **kwargs: Any) -> None: ...
+    def __new__(cls, **kwargs: Any) -> SnakeModel: ...
     @staticmethod
     def paper_simulation() -> SnakeModel: ...
     @staticmethod
@@ -51,13 +68,14 @@ class SnakeModel:
     def friction_eps(self) -> float: ...
     @property
     def body_length(self) -> float: ...
-    def __eq__(self, other: object) -> bool: ...
+    def __eq__(self, value: object, /) -> bool: ...
 
+@final
 class Serpentine:
     """The prescribed-curvature serpentine gait (paper Eq. 21)."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         amplitude: float = 21.0,
         omega: float = ...,
         *,
@@ -65,7 +83,7 @@ class Serpentine:
         bias: _PerSegment = None,
         amplitude_scale: _PerSegment = None,
         phase: _PerSegment = None,
-    ) -> None: ...
+    ) -> Serpentine: ...
     @property
     def amplitude(self) -> float: ...
     @property
@@ -79,11 +97,12 @@ class Serpentine:
     @property
     def phase(self) -> float | list[float] | None: ...
 
+@final
 class SquareWaveValves:
     """The square-wave valve gait (frequency in Hz, pressure in psi; per-segment phase, bias and duty)."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         frequency: float = ...,
         pressure: float = 3.75,
         *,
@@ -91,7 +110,7 @@ class SquareWaveValves:
         phase: _PerSegment = None,
         bias: _PerSegment = None,
         duty: _PerSegment = None,
-    ) -> None: ...
+    ) -> SquareWaveValves: ...
     def valves_at(self, t: float, n_links: int) -> npt.NDArray[np.float64]: ...
     @property
     def frequency(self) -> float: ...
@@ -106,15 +125,16 @@ class SquareWaveValves:
     @property
     def duty(self) -> float | list[float] | None: ...
 
+@final
 class ValveSchedule:
     """A known valve schedule: row k (2 (N-1) valve states, 0/1) at pressure[k] psi from times[k] s."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         times: Sequence[float] | npt.NDArray[np.float64],
         valves: Sequence[Sequence[float]] | npt.NDArray[np.float64],
         pressure: float | Sequence[float] | npt.NDArray[np.float64] | None = None,
-    ) -> None: ...
+    ) -> ValveSchedule: ...
     @property
     def times(self) -> npt.NDArray[np.float64]: ...
     @property
@@ -123,6 +143,7 @@ class ValveSchedule:
     def pressure(self) -> npt.NDArray[np.float64]: ...
     def __len__(self) -> int: ...
 
+@final
 class Trajectory:
     """A recorded rollout: numpy arrays of T records."""
 
@@ -159,6 +180,7 @@ def body_outline(
     samples: int = 12,
 ) -> npt.NDArray[np.float64]: ...
 
+@final
 class BatchEnv:
     """B snakes stepped together in Rust (the core of `softsnake.envs` and `softsnake.sb3`).
 
@@ -169,14 +191,14 @@ class BatchEnv:
     actions and buffers raise ValueError/TypeError naming the field.
     """
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         num_envs: int,
         seed: int = 0,
         scene: str | None = None,
         num_threads: int | None = None,
         overrides: dict[str, bool | int | float | str | Sequence[Any]] | None = None,
-    ) -> None: ...
+    ) -> BatchEnv: ...
     @property
     def num_envs(self) -> int: ...
     @property
