@@ -13,6 +13,20 @@ pub enum SnakeError {
         value: String,
         allowed: String,
     },
+    /// A value of the wrong type (a binding's argument, a config's field).
+    #[error("{field} must be {expected}, got {got}")]
+    WrongType {
+        field: String,
+        expected: String,
+        got: String,
+    },
+    /// A name that is not a field of its owner.
+    #[error("{owner} got an unexpected keyword argument '{name}' (fields: {allowed})")]
+    UnknownField {
+        owner: String,
+        name: String,
+        allowed: String,
+    },
     /// A solver was asked for a combination it cannot integrate faithfully.
     #[error("unsupported configuration: {0}")]
     Unsupported(String),
@@ -36,6 +50,17 @@ impl SnakeError {
             field: field.into(),
             value: value.to_string(),
             allowed: allowed.into(),
+        }
+    }
+}
+
+impl SnakeError {
+    /// Builds an [`SnakeError::WrongType`].
+    pub fn wrong_type(field: impl Into<String>, expected: impl Into<String>, got: impl Into<String>) -> Self {
+        SnakeError::WrongType {
+            field: field.into(),
+            expected: expected.into(),
+            got: got.into(),
         }
     }
 }

@@ -10,7 +10,8 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
 use crate::error::SnakeError;
-use crate::model::params::{FrictionLaw, Model, SnakeModel as Spec};
+use crate::model::fields::FieldValue;
+use crate::model::params::{Model, SnakeModel as Spec};
 use crate::sim::{rollout as core_rollout, Drive, RolloutOptions, Trajectory as CoreTrajectory};
 use crate::{Serpentine as CoreSerpentine, Solver, SquareWaveValves as CoreSquareWave, ValveSchedule as CoreSchedule};
 
@@ -24,6 +25,7 @@ create_exception!(
 fn to_py(e: SnakeError) -> PyErr {
     match e {
         SnakeError::NonFinite { .. } | SnakeError::StepUnderflow { .. } => SimulationError::new_err(e.to_string()),
+        SnakeError::WrongType { .. } | SnakeError::UnknownField { .. } => PyTypeError::new_err(e.to_string()),
         _ => PyValueError::new_err(e.to_string()),
     }
 }
@@ -73,83 +75,25 @@ fn get_list(key: &str, v: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
         .collect()
 }
 
-/// Sets one field of a specification from a Python keyword argument.
-fn set_field(spec: &mut Spec, key: &str, v: &Bound<'_, PyAny>) -> PyResult<()> {
-    match key {
-        "n_links" => {
-            if v.is_instance_of::<pyo3::types::PyBool>() {
-                return Err(PyTypeError::new_err("n_links must be an int, got bool"));
-            }
-            let n: i64 = v
-                .extract()
-                .map_err(|_| PyTypeError::new_err(format!("n_links must be an int, got {}", type_name(v))))?;
-            if !(2..=64).contains(&n) {
-                return Err(PyValueError::new_err(format!(
-                    "invalid value for `n_links`: {n} (allowed: an integer in [2, 64])"
-                )));
-            }
-            spec.n_links = n as usize;
-        }
-        "l1" => spec.l1 = get_f64(key, v)?,
-        "l2" => spec.l2 = get_f64(key, v)?,
-        "mass" => spec.mass = get_f64(key, v)?,
-        "inertia" => spec.inertia = get_f64(key, v)?,
-        "gravity" => spec.gravity = get_f64(key, v)?,
-        "mu_t" => spec.mu_t = get_f64(key, v)?,
-        "mu_n" => spec.mu_n = get_f64(key, v)?,
-        "friction" => {
-            let s: String = v
-                .extract()
-                .map_err(|_| PyTypeError::new_err(format!("friction must be a str, got {}", type_name(v))))?;
-            spec.friction = FrictionLaw::parse(&s).map_err(to_py)?;
-        }
-        "friction_eps" => spec.friction_eps = get_f64(key, v)?,
-        "tau1" => spec.actuator.tau1 = get_f64(key, v)?,
-        "tau2" => spec.actuator.tau2 = get_f64(key, v)?,
-        "kappa_max" => spec.actuator.kappa_max = get_f64(key, v)?,
-        "p_sat" => spec.actuator.p_sat = get_f64(key, v)?,
-        "p_max" => spec.actuator.p_max = get_f64(key, v)?,
-        "segment_gain" => spec.segments.gain = get_list(key, v)?,
-        "segment_offset" => spec.segments.offset = get_list(key, v)?,
-        "segment_tau1_scale" => spec.segments.tau1_scale = get_list(key, v)?,
-        "segment_tau2_scale" => spec.segments.tau2_scale = get_list(key, v)?,
-        "segment_asymmetry" => spec.segments.asymmetry = get_list(key, v)?,
-        "link_friction_scale" => spec.link_friction_scale = get_list(key, v)?,
-        "tail_drag" => spec.tail_drag = get_f64(key, v)?,
-        other => {
-            return Err(PyTypeError::new_err(format!(
-                "SnakeModel got an unexpected keyword argument '{other}' (fields: {})",
-                FIELDS.join(", ")
-            )))
-        }
-    }
-    Ok(())
+/// A Python value as a model field value (its checks are the core's).
+fn field_value(key: &str, v: &Bound<'_, PyAny>) -> PyResult<FieldValue> {
+    Ok(if v.is_instance_of::<pyo3::types::PyBool>() {
+        FieldValue::Bool(v.extract()?)
+    } else if v.is_instance_of::<pyo3::types::PyInt>() {
+        v.extract::<i64>().map_or(FieldValue::BigInt, FieldValue::Int)
+    } else if v.is_instance_of::<pyo3::types::PyFloat>() {
+        FieldValue::Float(v.extract()?)
+    } else if v.is_instance_of::<pyo3::types::PyString>() {
+        FieldValue::Str(v.extract()?)
+    } else if let Ok(x) = v.extract::<f64>() {
+        // numpy scalars and other real numbers
+        FieldValue::Float(x)
+    } else if v.try_iter().is_ok() {
+        FieldValue::List(get_list(key, v)?)
+    } else {
+        FieldValue::Other(type_name(v))
+    })
 }
-
-const FIELDS: [&str; 22] = [
-    "n_links",
-    "l1",
-    "l2",
-    "mass",
-    "inertia",
-    "gravity",
-    "mu_t",
-    "mu_n",
-    "friction",
-    "friction_eps",
-    "tau1",
-    "tau2",
-    "kappa_max",
-    "p_sat",
-    "p_max",
-    "segment_gain",
-    "segment_offset",
-    "segment_tau1_scale",
-    "segment_tau2_scale",
-    "segment_asymmetry",
-    "link_friction_scale",
-    "tail_drag",
-];
 
 /// The parameters of one snake (immutable; `replace` returns a changed copy).
 ///
@@ -169,32 +113,21 @@ pub struct SnakeModel {
     model: Model,
 }
 
-impl PartialEq for Model {
-    fn eq(&self, other: &Self) -> bool {
-        self.spec() == other.spec()
-    }
-}
-
 impl SnakeModel {
     fn from_spec(spec: Spec) -> PyResult<Self> {
         let model = Model::new(spec.clone()).map_err(to_py)?;
         Ok(SnakeModel { spec, model })
     }
 
-    fn with_kwargs(mut spec: Spec, kwargs: Option<&Bound<'_, PyDict>>, default_inertia: bool) -> PyResult<Self> {
-        let mut inertia_given = false;
+    fn with_kwargs(spec: Spec, kwargs: Option<&Bound<'_, PyDict>>, rod_inertia: bool) -> PyResult<Self> {
+        let mut fields = Vec::new();
         if let Some(kw) = kwargs {
             for (k, v) in kw.iter() {
                 let key: String = k.extract()?;
-                inertia_given |= key == "inertia";
-                set_field(&mut spec, &key, &v)?;
+                fields.push((key.clone(), field_value(&key, &v)?));
             }
         }
-        if default_inertia && !inertia_given {
-            let pitch = 2.0 * spec.l1 + spec.l2;
-            spec.inertia = spec.mass * pitch * pitch / 12.0;
-        }
-        Self::from_spec(spec)
+        Self::from_spec(Spec::with_fields(spec, fields, rod_inertia).map_err(to_py)?)
     }
 }
 
@@ -250,29 +183,18 @@ impl SnakeModel {
     /// rebuilds the model).
     fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
-        let s = &self.spec;
-        d.set_item("n_links", s.n_links)?;
-        d.set_item("l1", s.l1)?;
-        d.set_item("l2", s.l2)?;
-        d.set_item("mass", s.mass)?;
-        d.set_item("inertia", s.inertia)?;
-        d.set_item("gravity", s.gravity)?;
-        d.set_item("mu_t", s.mu_t)?;
-        d.set_item("mu_n", s.mu_n)?;
-        d.set_item("friction", s.friction.name())?;
-        d.set_item("friction_eps", s.friction_eps)?;
-        d.set_item("tau1", s.actuator.tau1)?;
-        d.set_item("tau2", s.actuator.tau2)?;
-        d.set_item("kappa_max", s.actuator.kappa_max)?;
-        d.set_item("p_sat", s.actuator.p_sat)?;
-        d.set_item("p_max", s.actuator.p_max)?;
-        d.set_item("segment_gain", s.segments.gain.clone())?;
-        d.set_item("segment_offset", s.segments.offset.clone())?;
-        d.set_item("segment_tau1_scale", s.segments.tau1_scale.clone())?;
-        d.set_item("segment_tau2_scale", s.segments.tau2_scale.clone())?;
-        d.set_item("segment_asymmetry", s.segments.asymmetry.clone())?;
-        d.set_item("link_friction_scale", s.link_friction_scale.clone())?;
-        d.set_item("tail_drag", s.tail_drag)?;
+        for (name, v) in self.spec.to_fields() {
+            match v {
+                FieldValue::Int(i) => d.set_item(name, i)?,
+                FieldValue::Float(x) => d.set_item(name, x)?,
+                FieldValue::Str(s) => d.set_item(name, s)?,
+                FieldValue::List(l) => d.set_item(name, l)?,
+                FieldValue::Bool(b) => d.set_item(name, b)?,
+                FieldValue::BigInt | FieldValue::Other(_) => {
+                    return Err(PyRuntimeError::new_err(format!("field {name} has no Python value")))
+                }
+            }
+        }
         Ok(d)
     }
 
