@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from softsnake.envs._common import StepBuffers, make_batch
+from softsnake.envs.base import StepBuffers, make_batch
 
 from .common import TUNING_SEEDS, episode_metrics, eval_env_kwargs, run_episodes, summarise
 

@@ -31,7 +31,7 @@ from typing import Any, Callable, Protocol
 
 import numpy as np
 
-from softsnake.envs._common import REWARD_TERMS, StepBuffers, make_batch, observation_structure
+from softsnake.envs.base import REWARD_TERMS, StepBuffers, make_batch, observation_structure
 
 TRAIN_SEEDS = (0, 9000)
 TUNING_SEEDS = (9000, 9500)

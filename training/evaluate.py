@@ -133,7 +133,7 @@ def evaluate(
     seconds = float(episode_seconds or DEFAULT_SECONDS[task])
     seeds = list(range(seed, seed + episodes))
     baselines = load_baselines()
-    from softsnake.envs._common import make_batch  # noqa: PLC0415
+    from softsnake.envs.base import make_batch  # noqa: PLC0415
 
     probe, _, _ = make_batch(1, 0, None, 1, eval_env_kwargs(task, seconds))
     obs_names = list(probe.obs_names)
@@ -398,15 +398,29 @@ def plot_all(out: Path, eps: dict[str, Any], labels: dict[str, str]) -> None:
     for label, ep in eps.items():
         c = colours[label]
         for i in range(ep.com.shape[1]):
-            axes[0].plot(ep.com[:, i, 0], ep.com[:, i, 1], color=c, lw=0.7, alpha=0.4, zorder=zorder[label],
-                         label=labels[label] if i == 0 else None)
+            axes[0].plot(
+                ep.com[:, i, 0],
+                ep.com[:, i, 1],
+                color=c,
+                lw=0.7,
+                alpha=0.4,
+                zorder=zorder[label],
+                label=labels[label] if i == 0 else None,
+            )
         u = np.stack([np.cos(ep.target_heading), np.sin(ep.target_heading)], -1)
         rel = ep.com - ep.origin[None]
         along = np.einsum("tbc,bc->tb", rel, u)
         lateral = rel[..., 1] * u[None, :, 0] - rel[..., 0] * u[None, :, 1]
         for i in range(ep.com.shape[1]):
-            axes[1].plot(along[:, i], 1e3 * lateral[:, i], color=c, lw=0.7, alpha=0.5, zorder=zorder[label],
-                         label=labels[label] if i == 0 else None)
+            axes[1].plot(
+                along[:, i],
+                1e3 * lateral[:, i],
+                color=c,
+                lw=0.7,
+                alpha=0.5,
+                zorder=zorder[label],
+                label=labels[label] if i == 0 else None,
+            )
     ax = axes[0]
     ax.axhline(0.0, color="k", lw=0.6, ls="--")
     ax.plot([1.0, 1.0], [-0.05, 0.05], "k-", lw=1.5)
@@ -450,8 +464,10 @@ def plot_all(out: Path, eps: dict[str, Any], labels: dict[str, str]) -> None:
         ax.set_ylabel("heading - target (deg)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    lim = max(10.0, min(200.0, 1.1 * max(np.abs(np.degrees(ep.heading[:, 0] - ep.target_heading[0])).max()
-                                          for ep in eps.values())))
+    lim = max(
+        10.0,
+        min(200.0, 1.1 * max(np.abs(np.degrees(ep.heading[:, 0] - ep.target_heading[0])).max() for ep in eps.values())),
+    )
     axes[0].set_ylim(-lim, lim)
     axes[1].set_ylim(-45.0, 45.0)  # the open-loop gait's circling leaves the frame
     fig.tight_layout()

@@ -27,13 +27,10 @@ import gymnasium as gym
 import numpy as np
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
 
-from .envs._common import REWARD_TERMS, SCENE_KEYWORDS, StepBuffers, check_actions, make_batch, observation_structure
+from .envs import base
 from .envs.rendering import SnakeRenderer
-from .envs.soft_snake import _spaces, _Tracker
 
 __all__ = ["SoftSnakeVecEnv"]
-
-_SEED_MASK = (1 << 64) - 1
 
 # action arrays the core loads as they are (anything else goes through check_actions)
 _VALVE_DTYPES = frozenset(np.dtype(t) for t in (np.int64, np.int32, np.uint8, np.bool_, np.float64, np.float32))
@@ -92,11 +89,11 @@ class SoftSnakeVecEnv(VecEnv):
         height: int = 240,
         **task_kwargs: Any,
     ) -> None:
-        unknown = sorted(k for k in task_kwargs if k not in SCENE_KEYWORDS or k == "task")
+        unknown = sorted(k for k in task_kwargs if k not in base.SCENE_KEYWORDS or k == "task")
         if unknown:
             raise TypeError(
                 f"SoftSnakeVecEnv got unexpected keyword argument(s) {unknown}; "
-                f"scene keywords are {[k for k in SCENE_KEYWORDS if k != 'task']}"
+                f"scene keywords are {[k for k in base.SCENE_KEYWORDS if k != 'task']}"
             )
         if render_mode is not None and render_mode != "rgb_array":
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
@@ -109,7 +106,7 @@ class SoftSnakeVecEnv(VecEnv):
             if not isinstance(flag, bool):
                 raise TypeError(f"{name} must be a bool, got {type(flag).__name__}")
         self._info_terms = info_reward_terms
-        batch, text, _ = make_batch(num_envs, int(seed) & _SEED_MASK, scene, num_threads, scene_kwargs)
+        batch, text, _ = base.make_batch(num_envs, int(seed) & base.SEED_MASK, scene, num_threads, scene_kwargs)
         batch.spin_wait = spin_wait
         self._batch = batch
         self._init_kwargs = dict(
@@ -125,17 +122,17 @@ class SoftSnakeVecEnv(VecEnv):
             width=width,
             height=height,
         )
-        self._base_seed = int(seed) & _SEED_MASK
+        self._base_seed = int(seed) & base.SEED_MASK
         self._started = False
-        self._buf = StepBuffers(batch)
+        self._buf = base.StepBuffers(batch)
         self._row = np.zeros(batch.obs_dim, np.float32)
         self._width, self._height = int(width), int(height)
         self._renderer: SnakeRenderer | None = None
-        self._tracker = _Tracker(batch.num_envs) if render_mode is not None else None
+        self._tracker = base.RenderTracker(batch.num_envs) if render_mode is not None else None
         self.render_mode = render_mode
         self._actions_pending = False
         self._native_dtypes = _VALVE_DTYPES if batch.action_mode == "valves" else _GAIT_DTYPES
-        action_space, observation_space = _spaces(batch)
+        action_space, observation_space = base.make_spaces(batch)
         super().__init__(batch.num_envs, observation_space, action_space)
         self.metadata["render_fps"] = max(1, int(round(1.0 / batch.control_period)))
 
@@ -155,12 +152,13 @@ class SoftSnakeVecEnv(VecEnv):
             else:
                 self._batch.reset(obs, seed=self._base_seed)
         elif all(s is not None for s in seeds) and all(
-            (int(s) - int(seeds[0])) == i for i, s in enumerate(seeds)  # type: ignore[arg-type]
+            (int(s) - int(seeds[0])) == i
+            for i, s in enumerate(seeds)  # type: ignore[arg-type]
         ):
-            self._batch.reset(obs, seed=int(seeds[0]) & _SEED_MASK)  # type: ignore[arg-type]
+            self._batch.reset(obs, seed=int(seeds[0]) & base.SEED_MASK)  # type: ignore[arg-type]
         else:
             for i, s in enumerate(seeds):
-                self._batch.reset_one(i, self._row, seed=None if s is None else int(s) & _SEED_MASK)
+                self._batch.reset_one(i, self._row, seed=None if s is None else int(s) & base.SEED_MASK)
                 obs[i] = self._row
         self._started = True
         self._reset_seeds()
@@ -177,7 +175,7 @@ class SoftSnakeVecEnv(VecEnv):
         if not (type(actions) is np.ndarray and actions.dtype in self._native_dtypes):
             # lists, other dtypes: checked and converted in Python (TypeError for
             # a dtype that is not numeric), then loaded from the buffer
-            check_actions(
+            base.check_actions(
                 actions, self._batch.action_mode, (self.num_envs, self._batch.action_dim), self._buf.actions, "actions"
             )
             actions = self._buf.actions
@@ -218,24 +216,11 @@ class SoftSnakeVecEnv(VecEnv):
     # ---- rendering ------------------------------------------------------------------------
     def _get_renderer(self) -> SnakeRenderer:
         if self._renderer is None:
-            from ._core import SnakeModel  # noqa: PLC0415
-            from .envs.soft_snake import _scene_goal_radius  # noqa: PLC0415
-
-            model = SnakeModel.from_toml(self._batch.env_model_toml(0))
-            self._renderer = SnakeRenderer(
-                model,
-                self._batch.task,
-                goal_radius=_scene_goal_radius(self._batch.scene_toml),
-                width=self._width,
-                height=self._height,
-            )
+            self._renderer = base.make_renderer(self._batch, self._width, self._height)
         return self._renderer
 
     def _render_one(self, i: int) -> np.ndarray:
-        renderer = self._get_renderer()
-        if self._tracker is not None:
-            return renderer.frame(self._tracker.state(self._batch, i), self._tracker.trails[i])
-        return renderer.frame(self._batch.render_state(i))
+        return base.render_frame(self._get_renderer(), self._batch, self._tracker, i)
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         """One (height, width, 3) uint8 image per environment (render_mode
@@ -293,7 +278,7 @@ class SoftSnakeVecEnv(VecEnv):
         return [method(*method_args, **method_kwargs) for _ in idx]
 
     def _reset_env(self, i: int, seed: int | None = None) -> np.ndarray:
-        self._batch.reset_one(i, self._row, seed=None if seed is None else int(seed) & _SEED_MASK)
+        self._batch.reset_one(i, self._row, seed=None if seed is None else int(seed) & base.SEED_MASK)
         self._buf.obs[i] = self._row
         if self._tracker is not None:
             self._tracker.restart(self._batch, i)
@@ -317,12 +302,12 @@ class SoftSnakeVecEnv(VecEnv):
     @property
     def observation_structure(self) -> dict[str, slice]:
         """Observation groups and their slices."""
-        return observation_structure(self._batch.obs_names)
+        return base.observation_structure(self._batch.obs_names)
 
     @property
     def reward_terms(self) -> tuple[str, ...]:
         """Names of the reward terms in ``info["reward_terms"]``."""
-        return REWARD_TERMS
+        return base.REWARD_TERMS
 
     @property
     def step_reward_terms(self) -> np.ndarray:
@@ -346,4 +331,3 @@ class SoftSnakeVecEnv(VecEnv):
     def __setstate__(self, state: dict[str, Any]) -> None:
         """Rebuilds a fresh VecEnv from the constructor arguments."""
         self.__init__(**state["init_kwargs"])  # type: ignore[misc]
-

@@ -21,13 +21,16 @@ Each id has an ``entry_point`` (:class:`SoftSnakeEnv`) and a
 The environments truncate themselves at the episode length, so the ids carry no
 ``max_episode_steps`` (no TimeLimit wrapper); ``env.unwrapped.episode_steps``
 tells the length.
+
+:mod:`softsnake.envs.base` holds what the environments, the SB3 ``VecEnv`` and
+the training scripts share (scenes, the scene keywords, stepping a batch).
 """
 
 from __future__ import annotations
 
 import gymnasium as gym
 
-from ._common import available_presets, observation_structure
+from .base import available_presets, observation_structure
 from .recording import SquareWaveGaitPolicy, default_policy, record_episode
 from .soft_snake import SoftSnakeEnv, SoftSnakeVectorEnv
 

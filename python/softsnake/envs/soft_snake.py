@@ -12,25 +12,31 @@ in the style of Gymnasium's MuJoCo environments), the timing, and rendering.
 from __future__ import annotations
 
 import os
-from collections import deque
 from typing import Any, Union
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .._core import BatchEnv, SnakeModel
-from ._common import REWARD_TERMS, StepBuffers, check_actions, make_batch, observation_structure
+from .._core import BatchEnv
+from .base import (
+    REWARD_TERMS,
+    SEED_MASK,
+    RenderTracker,
+    StepBuffers,
+    check_actions,
+    make_batch,
+    make_renderer,
+    make_spaces,
+    observation_structure,
+    render_frame,
+)
 from .rendering import SnakeRenderer
 
 __all__ = ["SoftSnakeEnv", "SoftSnakeVectorEnv"]
 
 SceneArg = Union[str, "os.PathLike[str]", None]
-
-_SEED_MASK = (1 << 64) - 1
-_TRAIL_MAX = 20_000
 
 
 def _check_seed(seed: Any, name: str = "seed") -> int:
@@ -38,7 +44,7 @@ def _check_seed(seed: Any, name: str = "seed") -> int:
         raise TypeError(f"{name} must be a non-negative int or None, got {type(seed).__name__}")
     if seed < 0:
         raise ValueError(f"{name} must be a non-negative int, got {seed}")
-    return int(seed) & _SEED_MASK
+    return int(seed) & SEED_MASK
 
 
 def _check_options(options: dict[str, Any] | None, allowed: tuple[str, ...] = ()) -> None:
@@ -49,55 +55,6 @@ def _check_options(options: dict[str, Any] | None, allowed: tuple[str, ...] = ()
     unknown = [k for k in options if k not in allowed]
     if unknown:
         raise ValueError(f"unknown reset option(s) {unknown}; allowed: {list(allowed) or 'none'}")
-
-
-class _Tracker:
-    """Per-environment render snapshots and CoM trails (only while rendering)."""
-
-    def __init__(self, n: int) -> None:
-        self.snapshots: list[dict[str, Any] | None] = [None] * n
-        self.trails: list[deque[tuple[float, float]]] = [deque(maxlen=_TRAIL_MAX) for _ in range(n)]
-
-    def restart(self, batch: BatchEnv, i: int) -> None:
-        st = batch.render_state(i)
-        self.snapshots[i] = st
-        self.trails[i].clear()
-        self.trails[i].append(tuple(st["com"]))
-
-    def advance(self, batch: BatchEnv, i: int, ended: bool = False) -> None:
-        """After a step; for an ended episode, the final state the core kept."""
-        st = batch.final_render_state(i) if ended else None
-        if st is None:
-            st = batch.render_state(i)
-        self.snapshots[i] = st
-        self.trails[i].append(tuple(st["com"]))
-
-    def state(self, batch: BatchEnv, i: int) -> dict[str, Any]:
-        st = self.snapshots[i]
-        return st if st is not None else batch.render_state(i)
-
-
-def _spaces(batch: BatchEnv) -> tuple[spaces.Space, spaces.Box]:
-    if batch.action_mode == "valves":
-        action_space: spaces.Space = spaces.MultiBinary(batch.action_dim)
-    else:
-        action_space = spaces.Box(-1.0, 1.0, (batch.action_dim,), np.float32)
-    observation_space = spaces.Box(-np.inf, np.inf, (batch.obs_dim,), np.float32)
-    return action_space, observation_space
-
-
-def _scene_goal_radius(scene_toml: str) -> float:
-    """``task.goal_radius`` of an effective scene (as the core writes it)."""
-    in_task = False
-    for line in scene_toml.splitlines():
-        line = line.strip()
-        if line.startswith("["):
-            in_task = line == "[task]"
-            continue
-        key, _, value = line.partition("=")
-        if in_task and key.strip() == "goal_radius":
-            return float(value.strip())
-    return 0.5
 
 
 class _SnakeBase:
@@ -129,7 +86,7 @@ class _SnakeBase:
         self.render_mode = render_mode
         self._width, self._height = int(width), int(height)
         self._renderer: SnakeRenderer | None = None
-        self._tracker = _Tracker(batch.num_envs) if render_mode is not None else None
+        self._tracker = RenderTracker(batch.num_envs) if render_mode is not None else None
         self._seeded = False
         self.metadata = dict(type(self).metadata)
         self.metadata["render_fps"] = max(1, int(round(1.0 / batch.control_period)))
@@ -189,21 +146,11 @@ class _SnakeBase:
     # ---- rendering -----------------------------------------------------------------------
     def _get_renderer(self) -> SnakeRenderer:
         if self._renderer is None:
-            model = SnakeModel.from_toml(self._batch.env_model_toml(0))
-            self._renderer = SnakeRenderer(
-                model,
-                self._batch.task,
-                goal_radius=_scene_goal_radius(self._batch.scene_toml),
-                width=self._width,
-                height=self._height,
-            )
+            self._renderer = make_renderer(self._batch, self._width, self._height)
         return self._renderer
 
     def _frame(self, i: int) -> np.ndarray:
-        renderer = self._get_renderer()
-        if self._tracker is not None:
-            return renderer.frame(self._tracker.state(self._batch, i), self._tracker.trails[i])
-        return renderer.frame(self._batch.render_state(i))
+        return render_frame(self._get_renderer(), self._batch, self._tracker, i)
 
 
 class SoftSnakeEnv(_SnakeBase, gym.Env):
@@ -309,7 +256,7 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
             width=width,
             height=height,
         )
-        self.action_space, self.observation_space = _spaces(self._batch)
+        self.action_space, self.observation_space = make_spaces(self._batch)
         self._action_shape = (self._batch.action_dim,)
         self._pending = False  # the core started the next episode; reset() returns it
 
@@ -484,7 +431,7 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
         )
         self.num_envs = self._batch.num_envs
         self.metadata["autoreset_mode"] = AutoresetMode.SAME_STEP
-        self.single_action_space, self.single_observation_space = _spaces(self._batch)
+        self.single_action_space, self.single_observation_space = make_spaces(self._batch)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._action_shape = (self.num_envs, self._batch.action_dim)
@@ -517,7 +464,7 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
         elif isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
             base = _check_seed(seed)
             super().reset(seed=int(seed))
-            seeds = [(base + i) & _SEED_MASK for i in range(n)]
+            seeds = [(base + i) & SEED_MASK for i in range(n)]
         else:
             seed_list = list(seed)
             if len(seed_list) != n:
@@ -525,10 +472,16 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
             seeds = [None if s is None else _check_seed(s, f"seed[{i}]") for i, s in enumerate(seed_list)]
         if seeds is None and not self._seeded:
             first = int(self.np_random.integers(0, 2**63))
-            seeds = [(first + i) & _SEED_MASK for i in range(n)]
+            seeds = [(first + i) & SEED_MASK for i in range(n)]
         obs = self._buf.obs
-        if mask is None and seeds is not None and all(s is not None for s in seeds) and all(
-            s == (seeds[0] + i) & _SEED_MASK for i, s in enumerate(seeds)  # type: ignore[operator]
+        if (
+            mask is None
+            and seeds is not None
+            and all(s is not None for s in seeds)
+            and all(
+                s == (seeds[0] + i) & SEED_MASK
+                for i, s in enumerate(seeds)  # type: ignore[operator]
+            )
         ):
             self._batch.reset(obs, seed=seeds[0])
         elif mask is None and seeds is None:
@@ -617,4 +570,3 @@ def _terms_info(terms: np.ndarray, failure: np.ndarray, mask: np.ndarray) -> dic
         "numerical_failure": failure & mask,
         "_numerical_failure": mask.copy(),
     }
-

@@ -456,7 +456,7 @@ def calibrated_scene(model: SnakeModel | str, preset: str = "straight") -> str:
     ``preset`` with the calibrated model (a ``SnakeModel`` or its TOML) as its
     ``[model]``; the scene's randomisation stays as the preset has it (pass
     ``randomize=False`` for the calibrated snake itself)."""
-    from ..envs._common import PRESETS_DIR
+    from ..envs.base import PRESETS_DIR
 
     m = SnakeModel.from_toml(model) if isinstance(model, str) else model
     lines = [

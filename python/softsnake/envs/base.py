@@ -1,28 +1,51 @@
-"""Shared plumbing of the Gymnasium and SB3 environments: scene resolution, the
-keyword arguments that map onto scene overrides, action checks and the output
-buffers of :class:`softsnake._core.BatchEnv`."""
+"""The building blocks of the soft-snake environments over
+:class:`softsnake._core.BatchEnv`, public for every front that steps a batch:
+the Gymnasium environments (:mod:`softsnake.envs.soft_snake`), the SB3
+``VecEnv`` (:mod:`softsnake.sb3`) and the training scripts (``training/``).
+
+- scenes: :data:`PRESETS_DIR`, :func:`available_presets`, :func:`resolve_scene`;
+- the constructor keywords that override scene keys: :func:`scene_overrides`,
+  :data:`SCENE_KEYWORDS`;
+- building a batch and stepping it: :func:`make_batch`, :class:`StepBuffers`,
+  :func:`check_actions`, :data:`SEED_MASK`;
+- what a batch looks like: :data:`REWARD_TERMS`, :func:`observation_structure`,
+  :func:`make_spaces`;
+- rendering: :class:`RenderTracker`, :func:`make_renderer`, :func:`render_frame`,
+  :func:`scene_goal_radius`.
+"""
 
 from __future__ import annotations
 
 import numbers
 import os
+from collections import deque
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from gymnasium import spaces
 
-from .._core import BatchEnv
+from .._core import BatchEnv, SnakeModel
+from .rendering import SnakeRenderer
 
 __all__ = [
+    "ACTION_MODES",
     "PRESETS_DIR",
     "REWARD_TERMS",
     "SCENE_KEYWORDS",
+    "SEED_MASK",
+    "TASKS",
+    "RenderTracker",
     "StepBuffers",
     "available_presets",
     "check_actions",
     "make_batch",
+    "make_renderer",
+    "make_spaces",
     "observation_structure",
+    "render_frame",
     "resolve_scene",
+    "scene_goal_radius",
     "scene_overrides",
 ]
 
@@ -31,6 +54,11 @@ PRESETS_DIR = Path(__file__).resolve().parent / "presets"
 
 #: Names of the reward terms, in the order of the ``terms`` array.
 REWARD_TERMS: tuple[str, ...] = tuple(BatchEnv.reward_terms())
+
+#: Seeds are taken modulo 2**64 (the core's streams are u64).
+SEED_MASK = (1 << 64) - 1
+#: Longest CoM trail a :class:`RenderTracker` keeps, in steps.
+TRAIL_MAX = 20_000
 
 #: Tasks of the core.
 TASKS = ("straight", "goal", "speed")
@@ -329,3 +357,81 @@ class StepBuffers:
             self.terms,
             self.failure,
         )
+
+
+def make_spaces(batch: BatchEnv) -> tuple[spaces.Space, spaces.Box]:
+    """``(action_space, observation_space)`` of one snake of ``batch``:
+    ``MultiBinary(A)`` in valve mode, ``Box(-1, 1, (A,))`` in gait mode, and
+    ``Box(-inf, inf, (D,), float32)``."""
+    if batch.action_mode == "valves":
+        action_space: spaces.Space = spaces.MultiBinary(batch.action_dim)
+    else:
+        action_space = spaces.Box(-1.0, 1.0, (batch.action_dim,), np.float32)
+    observation_space = spaces.Box(-np.inf, np.inf, (batch.obs_dim,), np.float32)
+    return action_space, observation_space
+
+
+# ---- rendering ---------------------------------------------------------------------------
+
+
+class RenderTracker:
+    """Per-environment render snapshots and CoM trails (only while rendering)."""
+
+    def __init__(self, n: int) -> None:
+        self.snapshots: list[dict[str, Any] | None] = [None] * n
+        self.trails: list[deque[tuple[float, float]]] = [deque(maxlen=TRAIL_MAX) for _ in range(n)]
+
+    def restart(self, batch: BatchEnv, i: int) -> None:
+        """At the start of environment ``i``'s episode."""
+        st = batch.render_state(i)
+        self.snapshots[i] = st
+        self.trails[i].clear()
+        self.trails[i].append(tuple(st["com"]))
+
+    def advance(self, batch: BatchEnv, i: int, ended: bool = False) -> None:
+        """After a step; for an ended episode, the final state the core kept."""
+        st = batch.final_render_state(i) if ended else None
+        if st is None:
+            st = batch.render_state(i)
+        self.snapshots[i] = st
+        self.trails[i].append(tuple(st["com"]))
+
+    def state(self, batch: BatchEnv, i: int) -> dict[str, Any]:
+        """The snapshot to draw for environment ``i``."""
+        st = self.snapshots[i]
+        return st if st is not None else batch.render_state(i)
+
+
+def scene_goal_radius(scene_toml: str) -> float:
+    """``task.goal_radius`` of an effective scene (as the core writes it)."""
+    in_task = False
+    for line in scene_toml.splitlines():
+        line = line.strip()
+        if line.startswith("["):
+            in_task = line == "[task]"
+            continue
+        key, _, value = line.partition("=")
+        if in_task and key.strip() == "goal_radius":
+            return float(value.strip())
+    return 0.5
+
+
+def make_renderer(batch: BatchEnv, width: int, height: int) -> SnakeRenderer:
+    """A renderer of ``batch``'s snakes (the model of environment 0, the task and
+    the goal radius of the effective scene)."""
+    model = SnakeModel.from_toml(batch.env_model_toml(0))
+    return SnakeRenderer(
+        model,
+        batch.task,
+        goal_radius=scene_goal_radius(batch.scene_toml),
+        width=width,
+        height=height,
+    )
+
+
+def render_frame(renderer: SnakeRenderer, batch: BatchEnv, tracker: RenderTracker | None, i: int) -> np.ndarray:
+    """The image of environment ``i``: its tracked snapshot and CoM trail, or its
+    current state when nothing is tracked."""
+    if tracker is not None:
+        return renderer.frame(tracker.state(batch, i), tracker.trails[i])
+    return renderer.frame(batch.render_state(i))
