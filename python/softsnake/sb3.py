@@ -37,6 +37,7 @@ _VALVE_DTYPES = frozenset(np.dtype(t) for t in (np.int64, np.int32, np.uint8, np
 _GAIT_DTYPES = frozenset(np.dtype(t) for t in (np.float64, np.float32))
 
 
+@base.document_scene_keywords
 class SoftSnakeVecEnv(VecEnv):
     """B soft snakes as one SB3 ``VecEnv`` over :class:`softsnake._core.BatchEnv`.
 
@@ -60,10 +61,12 @@ class SoftSnakeVecEnv(VecEnv):
         render_mode: None or ``"rgb_array"`` (then :meth:`get_images` and
             ``render()`` draw the snakes with their CoM trails).
         width, height: size of one rendered image.
-        **task_kwargs: the scene keywords of :class:`softsnake.envs.SoftSnakeEnv`
-            (``randomize``, ``action_mode``, ``control_period``, ``episode_seconds``,
-            the reward weights, the task parameters, ``overrides``). An unknown
-            keyword raises ``TypeError``.
+        **scene_kwargs: the other scene keywords of :class:`softsnake.envs.SoftSnakeEnv`;
+            each overrides one scene key, None or left out keeps the scene's value,
+            an unknown keyword raises ``TypeError`` (the table
+            :data:`softsnake.envs.base.SCENE_KEYWORDS`):
+
+            <scene keywords>
 
     Attributes reached through :meth:`get_attr` are this object's (there are no
     per-environment Python objects): ``get_attr(name, indices)`` returns the value
@@ -87,30 +90,26 @@ class SoftSnakeVecEnv(VecEnv):
         render_mode: str | None = None,
         width: int = 240,
         height: int = 240,
-        **task_kwargs: Any,
+        **scene_kwargs: Any,
     ) -> None:
-        unknown = sorted(k for k in task_kwargs if k not in base.SCENE_KEYWORDS or k == "task")
-        if unknown:
-            raise TypeError(
-                f"SoftSnakeVecEnv got unexpected keyword argument(s) {unknown}; "
-                f"scene keywords are {[k for k in base.SCENE_KEYWORDS if k != 'task']}"
-            )
+        base.check_scene_keywords("SoftSnakeVecEnv", scene_kwargs)
         if render_mode is not None and render_mode != "rgb_array":
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         if seed is None:
             seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> np.uint64(1))
         elif isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"seed must be a non-negative int or None, got {seed!r}")
-        scene_kwargs = dict(task_kwargs, task=task)
         for name, flag in (("spin_wait", spin_wait), ("info_reward_terms", info_reward_terms)):
             if not isinstance(flag, bool):
                 raise TypeError(f"{name} must be a bool, got {type(flag).__name__}")
         self._info_terms = info_reward_terms
-        batch, text, _ = base.make_batch(num_envs, int(seed) & base.SEED_MASK, scene, num_threads, scene_kwargs)
+        batch, text, _ = base.make_batch(
+            num_envs, int(seed) & base.SEED_MASK, scene, num_threads, dict(scene_kwargs, task=task)
+        )
         batch.spin_wait = spin_wait
         self._batch = batch
         self._init_kwargs = dict(
-            task_kwargs,
+            scene_kwargs,
             num_envs=num_envs,
             seed=seed,
             task=task,

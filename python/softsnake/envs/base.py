@@ -4,8 +4,10 @@ the Gymnasium environments (:mod:`softsnake.envs.soft_snake`), the SB3
 ``VecEnv`` (:mod:`softsnake.sb3`) and the training scripts (``training/``).
 
 - scenes: :data:`PRESETS_DIR`, :func:`available_presets`, :func:`resolve_scene`;
-- the constructor keywords that override scene keys: :func:`scene_overrides`,
-  :data:`SCENE_KEYWORDS`;
+- the constructor keywords that override scene keys, one table of them with
+  their scene keys, checks and docs: :data:`SCENE_KEYWORDS`,
+  :func:`scene_overrides`, :func:`check_scene_keywords`,
+  :func:`document_scene_keywords`;
 - building a batch and stepping it: :func:`make_batch`, :class:`StepBuffers`,
   :func:`check_actions`, :data:`SEED_MASK`;
 - what a batch looks like: :data:`REWARD_TERMS`, :func:`observation_structure`,
@@ -19,8 +21,10 @@ from __future__ import annotations
 import numbers
 import os
 from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 from gymnasium import spaces
@@ -33,12 +37,16 @@ __all__ = [
     "PRESETS_DIR",
     "REWARD_TERMS",
     "SCENE_KEYWORDS",
+    "SCENE_KEYWORDS_MARKER",
     "SEED_MASK",
     "TASKS",
     "RenderTracker",
+    "SceneKeyword",
     "StepBuffers",
     "available_presets",
     "check_actions",
+    "check_scene_keywords",
+    "document_scene_keywords",
     "make_batch",
     "make_renderer",
     "make_spaces",
@@ -46,6 +54,7 @@ __all__ = [
     "render_frame",
     "resolve_scene",
     "scene_goal_radius",
+    "scene_keywords_doc",
     "scene_overrides",
 ]
 
@@ -64,31 +73,6 @@ TRAIL_MAX = 20_000
 TASKS = ("straight", "goal", "speed")
 #: Action modes of the core.
 ACTION_MODES = ("valves", "gait")
-
-_FLOAT_TASK_KEYS = (
-    "progress_weight",
-    "lateral_weight",
-    "heading_weight",
-    "switch_weight",
-    "goal_bonus",
-    "goal_angle",
-    "goal_radius",
-    "target_heading_range",
-)
-
-#: Every keyword that :func:`scene_overrides` accepts (the constructor keywords
-#: of the environments that shape the scene).
-SCENE_KEYWORDS: tuple[str, ...] = (
-    "task",
-    "randomize",
-    "action_mode",
-    "control_period",
-    "episode_seconds",
-    *_FLOAT_TASK_KEYS[:5],
-    "goal_distance",
-    *_FLOAT_TASK_KEYS[5:],
-    "overrides",
-)
 
 # observation entry name -> observation group (the core's OBS_GROUPS)
 _GROUP_OF_NAME = {
@@ -152,87 +136,199 @@ def resolve_scene(scene: str | os.PathLike[str] | None, task: str | None = None)
     return scene, "scene TOML text"
 
 
+# ---- the scene keywords ------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SceneKeyword:
+    """One constructor keyword of the environments that overrides a scene key
+    (an entry of :data:`SCENE_KEYWORDS`)."""
+
+    #: The keyword.
+    name: str
+    #: The dotted scene key it sets; None for ``overrides``, which sets any keys.
+    key: str | None
+    #: Checks a value (never None) and returns what the scene key gets; raises
+    #: ``TypeError`` for a wrong type and ``ValueError`` for a value outside a set
+    #: of choices (ranges are checked by the core, whose ``ValueError`` names the field).
+    check: Callable[[str, Any], Any]
+    #: The accepted types, for the docs.
+    annotation: str
+    #: What the keyword does, for the docs.
+    doc: str
+
+
 def _real(name: str, value: Any) -> float:
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise TypeError(f"{name} must be a real number, got {type(value).__name__} ({value!r})")
     return float(value)
 
 
-def scene_overrides(
-    *,
-    task: str | None = None,
-    randomize: bool | None = None,
-    action_mode: str | None = None,
-    control_period: float | None = None,
-    episode_seconds: float | None = None,
-    progress_weight: float | None = None,
-    lateral_weight: float | None = None,
-    heading_weight: float | None = None,
-    switch_weight: float | None = None,
-    goal_bonus: float | None = None,
-    goal_distance: float | tuple[float, float] | None = None,
-    goal_angle: float | None = None,
-    goal_radius: float | None = None,
-    target_heading_range: float | None = None,
-    overrides: dict[str, Any] | None = None,
-) -> dict[str, Any]:
-    """Maps the environments' keyword arguments onto dotted scene keys (in the
-    style of Gymnasium's MuJoCo environments, each keyword is one parameter).
+def _one_of(choices: tuple[str, ...]) -> Callable[[str, Any], Any]:
+    def check(name: str, value: Any) -> Any:
+        if value not in choices:
+            raise ValueError(f"{name} must be one of {list(choices)}, got {value!r}")
+        return value
+
+    return check
+
+
+def _flag(name: str, value: Any) -> bool:
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be a bool, got {type(value).__name__}")
+    return bool(value)
+
+
+def _distance_range(name: str, value: Any) -> list[float]:
+    if isinstance(value, numbers.Real) and not isinstance(value, bool):
+        d = float(value)
+        return [d, d]
+    try:
+        lo, hi = value
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a number or a (min, max) pair in body lengths, got {value!r}") from None
+    return [_real(f"{name}[0]", lo), _real(f"{name}[1]", hi)]
+
+
+def _dotted_keys(name: str, value: Any) -> dict[str, Any]:
+    if not isinstance(value, dict):
+        raise TypeError(f"{name} must be a dict of dotted scene keys, got {type(value).__name__}")
+    out: dict[str, Any] = {}
+    for key, v in value.items():
+        if not isinstance(key, str) or not key:
+            raise TypeError(f"{name} keys must be dotted scene keys (str), got {key!r}")
+        out[key] = v.item() if isinstance(v, np.generic) else v
+    return out
+
+
+def _weight(name: str, what: str) -> SceneKeyword:
+    return SceneKeyword(name, f"task.{name}", _real, "float", f"weight of the {what} (None: the scene's).")
+
+
+#: The environments' constructor keywords that override scene keys, each with its
+#: scene key, its check and its doc, in the order the overrides are applied
+#: (``overrides`` last, so that its keys win). :class:`SoftSnakeEnv`,
+#: :class:`SoftSnakeVectorEnv` and :class:`softsnake.sb3.SoftSnakeVecEnv` take
+#: all of them (in the style of Gymnasium's MuJoCo environments, each keyword is
+#: one parameter); a keyword left at None keeps the scene's value.
+SCENE_KEYWORDS: dict[str, SceneKeyword] = {
+    kw.name: kw
+    for kw in (
+        SceneKeyword(
+            "task",
+            "task.kind",
+            _one_of(TASKS),
+            "str",
+            '``"straight"`` (hold a heading: the drift-correction task), ``"goal"`` or ``"speed"``. '
+            'None: the scene\'s own task; with no scene, ``"straight"`` (and the preset of the task).',
+        ),
+        SceneKeyword(
+            "randomize",
+            "randomize.enabled",
+            _flag,
+            "bool",
+            "per-episode domain randomisation of the fabrication non-uniformities "
+            "(None: the scene's value; the presets: True).",
+        ),
+        SceneKeyword(
+            "action_mode",
+            "action_mode",
+            _one_of(ACTION_MODES),
+            "str",
+            '``"valves"`` (MultiBinary) or ``"gait"`` (Box in [-1, 1]; None: the scene\'s).',
+        ),
+        SceneKeyword("control_period", "control_period", _real, "float", "seconds per step (None: the scene's, 0.05)."),
+        SceneKeyword(
+            "episode_seconds", "episode_seconds", _real, "float", "episode length in seconds (None: the scene's, 30)."
+        ),
+        _weight("progress_weight", "progress term"),
+        _weight("lateral_weight", "lateral-offset term"),
+        _weight("heading_weight", "heading-error term"),
+        _weight("switch_weight", "valve-switching term"),
+        SceneKeyword("goal_bonus", "task.goal_bonus", _real, "float", "reward of a reached goal (None: the scene's)."),
+        SceneKeyword("goal_angle", "task.goal_angle", _real, "float", "largest goal angle off the start heading, rad."),
+        SceneKeyword(
+            "goal_radius", "task.goal_radius", _real, "float", "a goal is reached within this many body lengths."
+        ),
+        SceneKeyword(
+            "target_heading_range",
+            "task.target_heading_range",
+            _real,
+            "float",
+            "straight task: random target heading in +- this, rad.",
+        ),
+        SceneKeyword(
+            "goal_distance",
+            "task.goal_distance",
+            _distance_range,
+            "float | tuple[float, float]",
+            "``(min, max)`` distance of random goals in body lengths (a number: both).",
+        ),
+        SceneKeyword(
+            "overrides",
+            None,
+            _dotted_keys,
+            "dict[str, Any]",
+            'any other dotted scene keys, e.g. ``{"arena.radius": 1.0, "sensor_noise.kappa": 0.5}``.',
+        ),
+    )
+}
+
+
+def check_scene_keywords(owner: str, scene_kwargs: Mapping[str, Any], explicit: tuple[str, ...] = ("task",)) -> None:
+    """Raises ``TypeError`` naming the keywords of ``scene_kwargs`` that are not in
+    :data:`SCENE_KEYWORDS` (or are among ``owner``'s ``explicit`` parameters) and
+    listing the allowed ones."""
+    allowed = [k for k in SCENE_KEYWORDS if k not in explicit]
+    unknown = sorted(k for k in scene_kwargs if k not in allowed)
+    if unknown:
+        raise TypeError(f"{owner} got unexpected keyword argument(s) {unknown}; scene keywords are {allowed}")
+
+
+def scene_keywords_doc() -> str:
+    """The docs of :data:`SCENE_KEYWORDS`, one ``name (type): doc`` item a line."""
+    return "\n".join(f"- ``{kw.name}`` ({kw.annotation}): {kw.doc}" for kw in SCENE_KEYWORDS.values())
+
+
+#: The line of a docstring that :func:`document_scene_keywords` replaces.
+SCENE_KEYWORDS_MARKER = "<scene keywords>"
+
+
+def document_scene_keywords(cls: type) -> type:
+    """Class decorator: puts :func:`scene_keywords_doc` (indented as the marker
+    line) where the class docstring has the line :data:`SCENE_KEYWORDS_MARKER`."""
+    if cls.__doc__:  # None under python -OO
+        lines = []
+        for line in cls.__doc__.splitlines():
+            if line.strip() == SCENE_KEYWORDS_MARKER:
+                indent = line[: len(line) - len(line.lstrip())]
+                lines += [indent + item for item in scene_keywords_doc().splitlines()]
+            else:
+                lines.append(line)
+        cls.__doc__ = "\n".join(lines)
+    return cls
+
+
+def scene_overrides(**scene_kwargs: Any) -> dict[str, Any]:
+    """Maps the keywords of :data:`SCENE_KEYWORDS` onto dotted scene keys.
 
     A keyword left at None keeps the scene's value. ``overrides`` adds any other
     dotted scene keys (``{"arena.radius": 1.0, "sensor_noise.kappa": 0.5}``)
-    and is applied last. Types are checked here; ranges are checked by the core,
-    whose ``ValueError`` names the field.
+    and is applied last. Types are checked here (an unknown keyword raises
+    ``TypeError``); ranges are checked by the core, whose ``ValueError`` names
+    the field.
     """
+    check_scene_keywords("scene_overrides()", scene_kwargs, explicit=())
     out: dict[str, Any] = {}
-    if task is not None:
-        if task not in TASKS:
-            raise ValueError(f"task must be one of {list(TASKS)}, got {task!r}")
-        out["task.kind"] = task
-    if randomize is not None:
-        if not isinstance(randomize, (bool, np.bool_)):
-            raise TypeError(f"randomize must be a bool, got {type(randomize).__name__}")
-        out["randomize.enabled"] = bool(randomize)
-    if action_mode is not None:
-        if action_mode not in ACTION_MODES:
-            raise ValueError(f"action_mode must be one of {list(ACTION_MODES)}, got {action_mode!r}")
-        out["action_mode"] = action_mode
-    if control_period is not None:
-        out["control_period"] = _real("control_period", control_period)
-    if episode_seconds is not None:
-        out["episode_seconds"] = _real("episode_seconds", episode_seconds)
-    values = {
-        "progress_weight": progress_weight,
-        "lateral_weight": lateral_weight,
-        "heading_weight": heading_weight,
-        "switch_weight": switch_weight,
-        "goal_bonus": goal_bonus,
-        "goal_angle": goal_angle,
-        "goal_radius": goal_radius,
-        "target_heading_range": target_heading_range,
-    }
-    for key, value in values.items():
-        if value is not None:
-            out[f"task.{key}"] = _real(key, value)
-    if goal_distance is not None:
-        if isinstance(goal_distance, numbers.Real) and not isinstance(goal_distance, bool):
-            d = float(goal_distance)
-            out["task.goal_distance"] = [d, d]
+    for name, kw in SCENE_KEYWORDS.items():
+        value = scene_kwargs.get(name)
+        if value is None:
+            continue
+        checked = kw.check(name, value)
+        if kw.key is None:
+            out.update(checked)
         else:
-            try:
-                lo, hi = goal_distance  # type: ignore[misc]
-            except (TypeError, ValueError):
-                raise TypeError(
-                    f"goal_distance must be a number or a (min, max) pair in body lengths, got {goal_distance!r}"
-                ) from None
-            out["task.goal_distance"] = [_real("goal_distance[0]", lo), _real("goal_distance[1]", hi)]
-    if overrides is not None:
-        if not isinstance(overrides, dict):
-            raise TypeError(f"overrides must be a dict of dotted scene keys, got {type(overrides).__name__}")
-        for key, value in overrides.items():
-            if not isinstance(key, str) or not key:
-                raise TypeError(f"overrides keys must be dotted scene keys (str), got {key!r}")
-            out[key] = value.item() if isinstance(value, np.generic) else value
+            out[kw.key] = checked
     return out
 
 

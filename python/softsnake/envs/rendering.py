@@ -102,8 +102,14 @@ class SnakeRenderer:
             # the part of the line near the camera: project the CoM onto it
             t0 = (cx - ox) * ux + (cy - oy) * uy
             reach = 2.0 * math.hypot(half_w, half_h)
-            draw.line([px(ox + (t0 - reach) * ux, oy + (t0 - reach) * uy),
-                       px(ox + (t0 + reach) * ux, oy + (t0 + reach) * uy)], fill=_TARGET, width=2)
+            draw.line(
+                [
+                    px(ox + (t0 - reach) * ux, oy + (t0 - reach) * uy),
+                    px(ox + (t0 + reach) * ux, oy + (t0 + reach) * uy),
+                ],
+                fill=_TARGET,
+                width=2,
+            )
             draw.ellipse(self._disc(px(ox, oy), 4), fill=_TARGET)
         elif self.task == "goal":
             gx, gy = state["goal"]

@@ -26,6 +26,8 @@ from .base import (
     RenderTracker,
     StepBuffers,
     check_actions,
+    check_scene_keywords,
+    document_scene_keywords,
     make_batch,
     make_renderer,
     make_spaces,
@@ -153,6 +155,7 @@ class _SnakeBase:
         return render_frame(self._get_renderer(), self._batch, self._tracker, i)
 
 
+@document_scene_keywords
 class SoftSnakeEnv(_SnakeBase, gym.Env):
     """One soft robotic snake (Luo, Agheli & Onal 2014) as a Gymnasium environment.
 
@@ -171,26 +174,18 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
     failure (``info["numerical_failure"]``, reward 0).
 
     Args:
-        task: ``"straight"`` (hold a heading: the drift-correction task), ``"goal"``
-            or ``"speed"``. None: the scene's own task; with no scene, ``"straight"``.
+        task: the task (a scene keyword, see below).
         scene: a preset name (``"straight"``, ``"goal"``, ``"speed"``,
             ``"straight_gait"``), a path to a TOML scene file, or TOML text. None:
             the preset named after ``task``.
-        randomize: per-episode domain randomisation of the fabrication
-            non-uniformities (None: the scene's value; the presets: True).
         render_mode: None or ``"rgb_array"``.
-        action_mode: ``"valves"`` or ``"gait"`` (None: the scene's).
-        control_period: seconds per step (None: the scene's, 0.05).
-        episode_seconds: episode length in seconds (None: the scene's, 30).
         num_threads: core threads (None: 1, a single snake is stepped serially).
-        progress_weight, lateral_weight, heading_weight, switch_weight, goal_bonus:
-            reward weights (None: the scene's).
-        goal_distance: ``(min, max)`` distance of random goals in body lengths.
-        goal_angle: largest goal angle off the start heading, rad.
-        goal_radius: a goal is reached within this many body lengths.
-        target_heading_range: straight task: random target heading in +- this, rad.
-        overrides: any other dotted scene keys, e.g. ``{"arena.radius": 1.0}``.
         width, height: size of the rendered image in pixels.
+        **scene_kwargs: the other scene keywords. Each of them (and ``task``)
+            overrides one scene key; None or left out keeps the scene's value
+            (the table :data:`softsnake.envs.base.SCENE_KEYWORDS`):
+
+            <scene keywords>
 
     Bad values raise ``ValueError`` (or ``TypeError`` for a wrong type) naming the
     field; an unknown keyword raises ``TypeError``.
@@ -211,42 +206,15 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
         self,
         task: str | None = None,
         scene: SceneArg = None,
-        randomize: bool | None = None,
+        *,
         render_mode: str | None = None,
-        action_mode: str | None = None,
-        control_period: float | None = None,
-        episode_seconds: float | None = None,
         num_threads: int | None = None,
-        progress_weight: float | None = None,
-        lateral_weight: float | None = None,
-        heading_weight: float | None = None,
-        switch_weight: float | None = None,
-        goal_bonus: float | None = None,
-        goal_distance: float | tuple[float, float] | None = None,
-        goal_angle: float | None = None,
-        goal_radius: float | None = None,
-        target_heading_range: float | None = None,
-        overrides: dict[str, Any] | None = None,
         width: int = 480,
         height: int = 480,
+        **scene_kwargs: Any,
     ) -> None:
-        scene_kwargs = dict(
-            task=task,
-            randomize=randomize,
-            action_mode=action_mode,
-            control_period=control_period,
-            episode_seconds=episode_seconds,
-            progress_weight=progress_weight,
-            lateral_weight=lateral_weight,
-            heading_weight=heading_weight,
-            switch_weight=switch_weight,
-            goal_bonus=goal_bonus,
-            goal_distance=goal_distance,
-            goal_angle=goal_angle,
-            goal_radius=goal_radius,
-            target_heading_range=target_heading_range,
-            overrides=overrides,
-        )
+        check_scene_keywords("SoftSnakeEnv", scene_kwargs)
+        scene_kwargs = dict(task=task, **scene_kwargs)
         self._build(1, scene, 1 if num_threads is None else num_threads, render_mode, width, height, scene_kwargs)
         self._init_kwargs: dict[str, Any] = dict(
             scene_kwargs,
@@ -345,7 +313,8 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
 class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
     """B soft snakes stepped together in Rust: a ``gymnasium.vector.VectorEnv``.
 
-    Same keywords as :class:`SoftSnakeEnv` plus ``num_envs``; ``num_threads=None``
+    Same keywords as :class:`SoftSnakeEnv` (the scene keywords of
+    :data:`softsnake.envs.base.SCENE_KEYWORDS`) plus ``num_envs``; ``num_threads=None``
     uses all cores (results are bit-identical for any thread count);
     ``spin_wait=True`` keeps the core's helper threads spinning for 2 ms after a
     step instead of sleeping (as :class:`softsnake.sb3.SoftSnakeVecEnv`). Autoreset is
@@ -378,43 +347,16 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
         num_envs: int = 1,
         task: str | None = None,
         scene: SceneArg = None,
-        randomize: bool | None = None,
+        *,
         render_mode: str | None = None,
-        action_mode: str | None = None,
-        control_period: float | None = None,
-        episode_seconds: float | None = None,
         num_threads: int | None = None,
         spin_wait: bool = False,
-        progress_weight: float | None = None,
-        lateral_weight: float | None = None,
-        heading_weight: float | None = None,
-        switch_weight: float | None = None,
-        goal_bonus: float | None = None,
-        goal_distance: float | tuple[float, float] | None = None,
-        goal_angle: float | None = None,
-        goal_radius: float | None = None,
-        target_heading_range: float | None = None,
-        overrides: dict[str, Any] | None = None,
         width: int = 480,
         height: int = 480,
+        **scene_kwargs: Any,
     ) -> None:
-        scene_kwargs = dict(
-            task=task,
-            randomize=randomize,
-            action_mode=action_mode,
-            control_period=control_period,
-            episode_seconds=episode_seconds,
-            progress_weight=progress_weight,
-            lateral_weight=lateral_weight,
-            heading_weight=heading_weight,
-            switch_weight=switch_weight,
-            goal_bonus=goal_bonus,
-            goal_distance=goal_distance,
-            goal_angle=goal_angle,
-            goal_radius=goal_radius,
-            target_heading_range=target_heading_range,
-            overrides=overrides,
-        )
+        check_scene_keywords("SoftSnakeVectorEnv", scene_kwargs)
+        scene_kwargs = dict(task=task, **scene_kwargs)
         if not isinstance(spin_wait, bool):
             raise TypeError(f"spin_wait must be a bool, got {type(spin_wait).__name__}")
         self._build(num_envs, scene, num_threads, render_mode, width, height, scene_kwargs)
