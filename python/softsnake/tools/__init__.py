@@ -7,7 +7,10 @@ schedule (system identification). Needs the ``tools`` extra
 - :mod:`softsnake.tools.recording`: the CSV layouts, ``read_recording``, ``read_schedule``;
 - :mod:`softsnake.tools.measure`: the measurements (``python -m softsnake.tools.measure``);
 - :mod:`softsnake.tools.synthetic`: synthetic recordings (``python -m softsnake.tools.synthetic``);
-- :mod:`softsnake.tools.fit`: the fit (``python -m softsnake.tools.fit``).
+- :mod:`softsnake.tools.fit`: the fit (``python -m softsnake.tools.fit``);
+- :mod:`softsnake.tools.cli`: the command lines of the fit and the measurements
+  (``fit/__main__.py`` and ``measure/__main__.py`` run them, so that neither
+  module imports its command line back).
 """
 
 import importlib

@@ -40,9 +40,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._core import SnakeModel, Trajectory, ValveSchedule, rollout_models
-from .measure import Measurements, align_path, compare, measure_recording, measure_trajectory
-from .recording import Recording
+from ..._core import SnakeModel, Trajectory, ValveSchedule, rollout_models
+from ..measure import Measurements, align_path, compare, measure_recording, measure_trajectory
+from ..recording import Recording
 
 #: Parameter groups and the model fields they set.
 PARAM_GROUPS = ("friction", "tau", "saturation", "segment_gain", "segment_offset", "segment_phase")
@@ -456,7 +456,7 @@ def calibrated_scene(model: SnakeModel | str, preset: str = "straight") -> str:
     ``preset`` with the calibrated model (a ``SnakeModel`` or its TOML) as its
     ``[model]``; the scene's randomisation stays as the preset has it (pass
     ``randomize=False`` for the calibrated snake itself)."""
-    from ..envs.base import PRESETS_DIR
+    from ...envs.base import PRESETS_DIR
 
     m = SnakeModel.from_toml(model) if isinstance(model, str) else model
     lines = [
@@ -471,13 +471,3 @@ def calibrated_scene(model: SnakeModel | str, preset: str = "straight") -> str:
         else:
             sub.append(ln)
     return "\n".join(lines) + "\n\n[model]\n" + "\n".join(sub) + "\n"
-
-
-def main(argv: list[str] | None = None) -> int:
-    from .cli import fit_main
-
-    return fit_main(argv)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

@@ -18,8 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._core import SnakeModel, Trajectory, body_outline, segment_curvatures
-from .recording import Recording
+from ..._core import SnakeModel, Trajectory, body_outline, segment_curvatures
+from ..recording import Recording
 
 #: Half window of the paper's moving line fit for the CoM velocity, frames.
 HALF_WINDOW = 5
@@ -277,13 +277,3 @@ def summary(m: Measurements) -> dict[str, float]:
             float(x) for x in 0.5 * (np.percentile(m.kappa, 95, axis=0) - np.percentile(m.kappa, 5, axis=0))
         ],
     }
-
-
-def main(argv: list[str] | None = None) -> int:
-    from .cli import measure_main
-
-    return measure_main(argv)
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())
