@@ -33,9 +33,13 @@ import numpy as np
 
 from softsnake.envs.base import StepBuffers, make_batch
 
-from .common import TUNING_SEEDS, episode_metrics, eval_env_kwargs, run_episodes, summarise
+from .episodes import eval_env_kwargs, run_episodes
+from .metrics import episode_metrics, summarise
+from .seeds import TUNING_SEEDS
 
 BASELINES_JSON = Path(__file__).resolve().parent / "baselines.json"
+#: The names of the baselines (:func:`make_baseline`).
+BASELINE_NAMES = ("open-loop", "heading-controller")
 
 
 def square_wave_valves(

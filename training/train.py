@@ -17,23 +17,13 @@ Writes into ``--out``:
   ``validation.csv`` (drift and speed on validation snakes during training),
   ``tb/`` (TensorBoard), ``learning_curve.png``.
 
-Config (one top-level key, the environment id, as in rl-baselines3-zoo): the PPO
-keywords (``n_steps``, ``batch_size``, ``n_epochs``, ``gamma``, ``gae_lambda``,
-``learning_rate`` (a number or ``lin_<x>``), ``ent_coef``, ``vf_coef``,
-``clip_range``, ``max_grad_norm``, ``target_kl``), ``policy``, ``policy_kwargs``
-(a dict or the zoo's ``"dict(...)"`` string), ``n_timesteps``, ``n_envs``,
-``normalize`` (bool or dict of VecNormalize keywords), ``env_kwargs`` (scene
-keywords of ``SoftSnakeVecEnv``: reward weights, ``episode_seconds``,
-``overrides`` ...), and softsnake's own: ``seed``, ``checkpoint_freq``,
-``eval_freq`` and ``eval_episodes`` (validation), ``eval_seconds``,
-``torch_threads``, ``env_threads``, ``env_spin_wait`` (the core's helper
-threads spin between steps instead of sleeping; see ``SoftSnakeVecEnv``).
+The config (``--config``) is a zoo-style YAML file; ``training/config.py``
+lists its keys and their defaults (:class:`training.config.TrainConfig`).
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import platform
@@ -44,103 +34,11 @@ from pathlib import Path
 from typing import Any, Callable
 
 import numpy as np
-import yaml
 
-from .common import (
-    ENV_IDS,
-    HELD_OUT_MIN,
-    TRAIN_SEEDS,
-    VALIDATION_SEEDS,
-    check_training_seeds,
-    episode_metrics,
-    eval_env_kwargs,
-    run_episodes,
-    summarise,
-)
-
-PPO_KEYS = (
-    "n_steps",
-    "batch_size",
-    "n_epochs",
-    "gamma",
-    "gae_lambda",
-    "learning_rate",
-    "ent_coef",
-    "vf_coef",
-    "clip_range",
-    "max_grad_norm",
-    "target_kl",
-)
-OWN_KEYS = (
-    "policy",
-    "policy_kwargs",
-    "n_timesteps",
-    "n_envs",
-    "normalize",
-    "env_kwargs",
-    "seed",
-    "checkpoint_freq",
-    "eval_freq",
-    "eval_episodes",
-    "eval_seconds",
-    "torch_threads",
-    "env_threads",
-    "env_spin_wait",
-)
-TASK_OF_ID = {v: k for k, v in ENV_IDS.items()}
-
-
-# ---------------------------------------------------------------------------------------------
-# config
-
-
-def load_config(path: str | Path) -> tuple[str, dict[str, Any]]:
-    """``(env_id, hyperparameters)`` of a zoo-style YAML file."""
-    data = yaml.safe_load(Path(path).read_text())
-    if not isinstance(data, dict) or len(data) != 1:
-        raise ValueError(f"{path}: a config has exactly one top-level key, the environment id ({list(TASK_OF_ID)})")
-    env_id, hp = next(iter(data.items()))
-    if env_id not in TASK_OF_ID:
-        raise ValueError(f"{path}: unknown environment id {env_id!r}; known: {list(TASK_OF_ID)}")
-    unknown = sorted(k for k in hp if k not in PPO_KEYS + OWN_KEYS)
-    if unknown:
-        raise ValueError(f"{path}: unknown config keys {unknown}")
-    return env_id, dict(hp)
-
-
-def _linear(x0: float):
-    def schedule(progress_remaining: float) -> float:
-        return progress_remaining * x0
-
-    return schedule
-
-
-def ppo_kwargs(hp: dict[str, Any]) -> dict[str, Any]:
-    import torch.nn as nn  # noqa: PLC0415
-
-    kw = {k: hp[k] for k in PPO_KEYS if k in hp}
-    for k in ("learning_rate", "clip_range"):
-        v = kw.get(k)
-        if isinstance(v, str):
-            m = re.fullmatch(r"lin_([0-9.eE+-]+)", v)
-            if not m:
-                raise ValueError(f"{k} must be a number or 'lin_<number>', got {v!r}")
-            kw[k] = _linear(float(m.group(1)))
-    pk = hp.get("policy_kwargs")
-    if isinstance(pk, str):
-        pk = eval(pk, {"__builtins__": {}}, {"dict": dict, "nn": nn})  # the zoo's convention
-    elif isinstance(pk, dict):
-        pk = dict(pk)
-        act = pk.get("activation_fn")
-        if isinstance(act, str):
-            pk["activation_fn"] = {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU}[act.lower()]
-    if pk:
-        kw["policy_kwargs"] = pk
-    return kw
-
-
-# ---------------------------------------------------------------------------------------------
-# the environment, with its step timed
+from .callbacks import make_callbacks
+from .config import OWN_KEYS, PPO_KEYS, TrainConfig, load_config, ppo_kwargs
+from .plots import plot_learning_curve
+from .seeds import HELD_OUT_MIN, TRAIN_SEEDS, VALIDATION_SEEDS, check_training_seeds
 
 
 def make_timed_vec_env_class():
@@ -181,252 +79,29 @@ def make_timed_vec_env_class():
     return TimedSoftSnakeVecEnv
 
 
-def build_env(task: str, hp: dict[str, Any], env_seed: int, monitor: Path | None):
+def build_env(cfg: TrainConfig, env_seed: int, monitor: Path | None):
+    """The timed ``SoftSnakeVecEnv`` of ``cfg`` (the snakes' streams from
+    ``env_seed``) and the ``VecMonitor`` (and ``VecNormalize``) around it."""
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize  # noqa: PLC0415
 
     cls = make_timed_vec_env_class()
     raw = cls(
-        num_envs=int(hp.get("n_envs", 16)),
+        num_envs=int(cfg.n_envs),
         seed=int(env_seed),
-        task=task,
-        num_threads=hp.get("env_threads"),
-        spin_wait=bool(hp.get("env_spin_wait", False)),
+        task=cfg.task,
+        num_threads=cfg.env_threads,
+        spin_wait=bool(cfg.env_spin_wait),
         # the callback sums the terms from the batch array, not from the infos
         info_reward_terms=False,
-        **dict(hp.get("env_kwargs") or {}),
+        **dict(cfg.env_kwargs or {}),
     )
     venv = VecMonitor(raw, filename=str(monitor) if monitor else None, info_keywords=())
-    norm = hp.get("normalize", True)
+    norm = cfg.normalize
     if norm:
         nkw = dict(norm) if isinstance(norm, dict) else {}
-        nkw.setdefault("gamma", hp.get("gamma", 0.99))
+        nkw.setdefault("gamma", 0.99 if cfg.gamma is None else cfg.gamma)
         venv = VecNormalize(venv, **nkw)
     return raw, venv
-
-
-# ---------------------------------------------------------------------------------------------
-# callbacks
-
-
-class _LivePolicy:
-    """The model being trained as a deterministic batch policy (observations
-    normalised with the current VecNormalize statistics)."""
-
-    name = "training policy"
-
-    def __init__(self, model: Any, vecnorm: Any) -> None:
-        self.model, self.vecnorm = model, vecnorm
-
-    def reset(self, n: int) -> None:
-        pass
-
-    def __call__(self, obs: np.ndarray, t: float) -> np.ndarray:
-        if self.vecnorm is not None:
-            obs = self.vecnorm.normalize_obs(obs)
-        a, _ = self.model.predict(obs, deterministic=True)
-        return np.asarray(a, np.uint8)
-
-
-def make_callbacks(
-    out: Path,
-    task: str,
-    hp: dict[str, Any],
-    venv: Any,
-    raw: Any,
-    state: dict[str, Any],
-    on_validation: Callable[[dict[str, Any]], None] | None = None,
-):
-    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, CheckpointCallback  # noqa: PLC0415
-    from stable_baselines3.common.vec_env import VecNormalize  # noqa: PLC0415
-
-    n_envs = int(hp.get("n_envs", 16))
-    cbs: list[Any] = []
-    ck = int(hp.get("checkpoint_freq", 0) or 0)
-    if ck > 0:
-        cbs.append(
-            CheckpointCallback(
-                save_freq=max(1, ck // n_envs),
-                save_path=str(out / "checkpoints"),
-                name_prefix="ckpt",
-                save_vecnormalize=True,
-            )
-        )
-
-    class Extras(BaseCallback):
-        """Logs the mean weighted reward terms and the environment time fraction
-        to TensorBoard, and (every ``eval_freq`` steps) drift and speed on the
-        validation snakes, which also pick the best model (``best_model.zip``)."""
-
-        def __init__(self) -> None:
-            super().__init__()
-            self.terms: dict[str, float] = {}
-            self.count = 0
-            self.next_eval = 0
-            self.eval_freq = int(hp.get("eval_freq", 0) or 0)
-            self.print_validation = True
-
-        def _on_training_start(self) -> None:
-            self.next_eval = (self.num_timesteps // self.eval_freq + 1) * self.eval_freq if self.eval_freq else 0
-            self.t_start = time.perf_counter()
-            self.env0 = raw.env_time
-
-        def _on_step(self) -> bool:
-            # the batch's terms array (what the infos hold, without a loop over them)
-            sums = raw.step_reward_terms.sum(axis=0, dtype=np.float64)
-            for k, v in zip(raw.reward_terms, sums.tolist()):
-                self.terms[k] = self.terms.get(k, 0.0) + v
-            self.count += raw.num_envs
-            if self.eval_freq and self.num_timesteps >= self.next_eval:
-                self.next_eval += self.eval_freq
-                self.validate()
-            return True
-
-        def _on_rollout_end(self) -> None:
-            if self.count:
-                for k, v in self.terms.items():
-                    self.logger.record(f"reward_terms/{k}", v / self.count)
-            self.terms, self.count = {}, 0
-            wall = time.perf_counter() - self.t_start
-            if wall > 0:
-                self.logger.record("time/env_fraction", (raw.env_time - self.env0) / wall)
-
-        def validate(self) -> None:
-            t0 = time.perf_counter()
-            n = int(hp.get("eval_episodes", 16))
-            secs = float(hp.get("eval_seconds", 40.0))
-            seeds = list(range(VALIDATION_SEEDS[0], VALIDATION_SEEDS[0] + n))
-            vn = venv if isinstance(venv, VecNormalize) else None
-            kw = eval_env_kwargs(task, secs, hp.get("env_kwargs"))
-            ep = run_episodes(
-                _LivePolicy(self.model, vn),
-                seeds,
-                kw,
-                secs,
-                num_threads=hp.get("env_threads"),
-                spin_wait=bool(hp.get("env_spin_wait", False)),
-            )
-            s = summarise(episode_metrics(ep), task)
-            row = {
-                "timesteps": self.num_timesteps,
-                "drift_deg_per_m": s["heading_drift_deg_per_m"]["mean"],
-                "lateral_m": s["lateral_deviation_m"]["mean"],
-                "speed_mm_s": s["speed_mm_s"]["mean"],
-                "switches_per_s": s["valve_switches_per_s"]["mean"],
-                "return": s["return"]["mean"],
-            }
-            if task == "goal":
-                row["success_rate"] = s["success_rate"]["mean"]
-            for k, v in row.items():
-                if k != "timesteps":
-                    self.logger.record(f"validation/{k}", v)
-            path = out / "validation.csv"
-            new = not path.exists()
-            with open(path, "a", newline="") as f:
-                w = csv.DictWriter(f, fieldnames=list(row))
-                if new:
-                    w.writeheader()
-                w.writerow(row)
-            score = validation_score(row, task)
-            row["score"] = score
-            state["validation"].append(row)
-            if state.get("best") is None or score < state["best"]["score"]:
-                state["best"] = row
-                self.model.save(out / "best_model.zip")
-                if vn is not None:
-                    vn.save(str(out / "best_vecnormalize.pkl"))
-            state["validation_time"] += time.perf_counter() - t0
-            if on_validation is not None:
-                on_validation(dict(row))
-            if self.print_validation:
-                print(
-                    f"[validation {self.num_timesteps}] drift {row['drift_deg_per_m']:.2f} deg/m, "
-                    f"lateral {row['lateral_m'] * 1e3:.0f} mm, speed {row['speed_mm_s']:.1f} mm/s, "
-                    f"switches {row['switches_per_s']:.1f}/s"
-                    + (f", success {100 * row['success_rate']:.0f} %" if "success_rate" in row else "")
-                    + f" ({time.perf_counter() - t0:.1f} s)",
-                    flush=True,
-                )
-
-    cbs.append(Extras())
-    return CallbackList(cbs)
-
-
-def validation_score(row: dict[str, float], task: str) -> float:
-    """Lower is better: for ``straight``, drift (deg/m) + 20 x lateral (m) minus
-    speed / 10 (mm/s); for ``speed`` minus speed; for ``goal`` minus success."""
-    if task == "speed":
-        return -row["speed_mm_s"]
-    if task == "goal":
-        return -row.get("success_rate", 0.0) * 100 + row["drift_deg_per_m"]
-    return row["drift_deg_per_m"] + 20.0 * row["lateral_m"] - 0.1 * row["speed_mm_s"]
-
-
-# ---------------------------------------------------------------------------------------------
-# learning curve
-
-
-def plot_learning_curve(run_dir: Path, path: Path | None = None) -> Path | None:
-    """Episode return (VecMonitor) and validation drift/speed against
-    environment steps, from a run directory."""
-    import matplotlib  # noqa: PLC0415
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    run_dir = Path(run_dir)
-    mon = run_dir / "monitor.csv"
-    val = run_dir / "validation.csv"
-    if not mon.exists() and not val.exists():
-        return None
-    run = json.loads((run_dir / "run.json").read_text()) if (run_dir / "run.json").exists() else {}
-    n_envs = int(run.get("config", {}).get("n_envs", 1))
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-    starts = [int(sg.get("start_steps", 0)) for sg in run.get("segments", [])] or [0]
-    r_all, s_all = [], []
-    for block, start in enumerate(starts):
-        f = run_dir / ("monitor.csv" if block == 0 else f"monitor_{block}.csv")
-        if not f.exists():
-            continue
-        with open(f) as fh:
-            data = [r for r in list(csv.reader(fh))[2:] if len(r) >= 3]
-        if data:
-            r_all.append(np.array([float(x[0]) for x in data]))
-            # the episodes of all environments in completion order
-            s_all.append(start + np.cumsum([float(x[1]) for x in data]))
-    if r_all:
-        r, steps = np.concatenate(r_all), np.concatenate(s_all)
-        w = max(1, min(len(r) // 10, 4 * n_envs))
-        axes[0].plot(steps, r, ".", ms=2, alpha=0.3, color="C0")
-        if len(r) >= w:
-            axes[0].plot(steps[w - 1 :], np.convolve(r, np.ones(w) / w, "valid"), color="C0", label=f"mean of {w}")
-            axes[0].legend(fontsize=8)
-    axes[0].set_title("episode return (training snakes)")
-    axes[0].set_xlabel("environment steps")
-    if val.exists():
-        with open(val) as fh:
-            rows = list(csv.DictReader(fh))
-        if rows:
-            ts = np.array([float(r["timesteps"]) for r in rows])
-            axes[1].plot(ts, [float(r["drift_deg_per_m"]) for r in rows], "o-", color="C3")
-            axes[1].axhline(3.0, ls="--", color="k", lw=0.8, label="target 3 deg/m")
-            axes[1].set_yscale("log")
-            axes[1].legend(fontsize=8)
-            axes[2].plot(ts, [float(r["speed_mm_s"]) for r in rows], "o-", color="C2")
-    axes[1].set_title("heading drift (validation snakes), deg/m")
-    axes[2].set_title("speed (validation snakes), mm/s")
-    for ax in axes:
-        ax.set_xlabel("environment steps")
-        ax.grid(alpha=0.3)
-    fig.suptitle(f"PPO learning curve: {run_dir.name}")
-    fig.tight_layout()
-    path = path or run_dir / "learning_curve.png"
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
-
-
-# ---------------------------------------------------------------------------------------------
-# main
 
 
 def versions() -> dict[str, str]:
@@ -494,15 +169,16 @@ def train(
         if unknown:
             raise ValueError(f"overrides: unknown config keys {unknown}; known: {sorted(PPO_KEYS + OWN_KEYS)}")
         hp.update(overrides)
-    task = TASK_OF_ID[env_id]
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     if seed is not None:
         hp["seed"] = int(seed)
-    seed = int(hp.get("seed", 0))
-    total = int(float(timesteps if timesteps is not None else hp.get("n_timesteps", 100_000)))
-    n_envs = int(hp.get("n_envs", 16))
-    torch.set_num_threads(int(hp.get("torch_threads", 1)))
+    cfg = TrainConfig.from_hyperparameters(env_id, hp)
+    task = cfg.task
+    seed = int(cfg.seed)
+    total = int(float(timesteps if timesteps is not None else cfg.n_timesteps))
+    n_envs = int(cfg.n_envs)
+    torch.set_num_threads(int(cfg.torch_threads))
     tb_dir: str | None = str(out / "tb")
     try:
         import tensorboard  # noqa: F401, PLC0415
@@ -525,7 +201,7 @@ def train(
     env_seed = seed + block * n_envs
     check_training_seeds(env_seed, n_envs)
     monitor = out / ("monitor.csv" if block == 0 else f"monitor_{block}.csv")
-    raw, venv = build_env(task, hp, env_seed, monitor)
+    raw, venv = build_env(cfg, env_seed, monitor)
     if start is not None:
         model_path, vn_path, done = start
         if vn_path is not None and isinstance(venv, VecNormalize):
@@ -536,20 +212,20 @@ def train(
         print(f"resuming from {model_path} at {model.num_timesteps} steps")
     else:
         model = PPO(
-            hp.get("policy", "MlpPolicy"),
+            cfg.policy,
             venv,
             seed=seed,
             device="cpu",
             verbose=verbose,
             tensorboard_log=tb_dir,
-            **ppo_kwargs(hp),
+            **ppo_kwargs(cfg),
         )
     state: dict[str, Any] = {
         "validation": list(prev.get("validation", [])),
         "best": prev.get("best_validation"),
         "validation_time": 0.0,
     }
-    callbacks = make_callbacks(out, task, hp, venv, raw, state, on_validation)
+    callbacks = make_callbacks(out, cfg, venv, raw, state, on_validation)
     remaining = max(0, total - model.num_timesteps)
     t0 = time.perf_counter()
     steps0 = model.num_timesteps
@@ -584,13 +260,13 @@ def train(
         "task": task,
         "config_path": str(config),
         "config": hp,
-        "env_kwargs": dict(hp.get("env_kwargs") or {}),
+        "env_kwargs": dict(cfg.env_kwargs or {}),
         "seeds": {
             "seed": seed,
             "ppo_seed": seed,
             "training_streams": [s["env_seed_streams"] for s in segments],
             "training_range": list(TRAIN_SEEDS),
-            "validation_streams": [VALIDATION_SEEDS[0], VALIDATION_SEEDS[0] + int(hp.get("eval_episodes", 16)) - 1],
+            "validation_streams": [VALIDATION_SEEDS[0], VALIDATION_SEEDS[0] + int(cfg.eval_episodes) - 1],
             "held_out_from": HELD_OUT_MIN,
         },
         "versions": versions(),

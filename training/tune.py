@@ -47,8 +47,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from .common import REPO
-from .train import TASK_OF_ID, load_config
+from .config import REPO, TASK_OF_ID, TrainConfig, load_config
 
 #: The search space's keys and their defaults (the values of straight.yaml).
 SPACE_KEYS = ("learning_rate", "n_steps", "ent_coef", "net")
@@ -71,7 +70,7 @@ def _lr(text: str) -> float | str:
 def trial_overrides(config: dict[str, Any], hp: dict[str, Any]) -> dict[str, Any]:
     """The ``train.train`` overrides of a Tune config over the base config ``hp``.
     ``batch_size`` keeps the base config's number of minibatches per rollout."""
-    n_envs = int(hp.get("n_envs", 16))
+    n_envs = int(hp.get("n_envs", TrainConfig.n_envs))
     minibatches = max(1, round(int(hp.get("n_steps", 2048)) * n_envs / int(hp.get("batch_size", 64))))
     over: dict[str, Any] = {"seed": int(config["seed"])}
     if "learning_rate" in config:
@@ -122,7 +121,7 @@ def trainable(config: dict[str, Any], config_yaml: str, timesteps: int, validati
     # as many busy threads as the trial's CPUs
     over["env_spin_wait"] = cpus > 1
     over["torch_threads"] = 1
-    n_envs = int(hp.get("n_envs", 16))
+    n_envs = int(hp.get("n_envs", TrainConfig.n_envs))
     over["eval_freq"], steps = validation_schedule(int(timesteps), over["n_steps"] * n_envs, int(validations))
     over["checkpoint_freq"] = 0
     best: dict[str, Any] = {}
@@ -211,7 +210,7 @@ def run_tune(
     out.mkdir(parents=True, exist_ok=True)
     env_id, hp = load_config(config)
     if TASK_OF_ID[env_id] != "straight":
-        print(f"note: {env_id} is not the straight task; the score is train.validation_score's for it")
+        print(f"note: {env_id} is not the straight task; the score is metrics.validation_score's for it")
     if not isinstance(cpus_per_trial, int) or cpus_per_trial < 1:
         raise ValueError(f"cpus_per_trial must be a positive integer, got {cpus_per_trial!r}")
     if not isinstance(seeds, int) or seeds < 1:
@@ -219,9 +218,9 @@ def run_tune(
     if n_envs is not None:
         hp["n_envs"] = int(n_envs)
     text = yaml.safe_dump({env_id: hp}, sort_keys=False)
-    n = int(hp.get("n_envs", 16))
+    n = int(hp.get("n_envs", TrainConfig.n_envs))
     seed_list = [k * n for k in range(seeds)]
-    total = int(float(timesteps if timesteps is not None else hp.get("n_timesteps", 100_000)))
+    total = int(float(timesteps if timesteps is not None else hp.get("n_timesteps", TrainConfig.n_timesteps)))
     ps, num_samples = param_space(seed_list, dict(space or {}), samples)
     where = ray_util.init(address, num_cpus=num_cpus, runtime_env=runtime_env())
     tuner = tune.Tuner(

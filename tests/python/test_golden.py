@@ -141,12 +141,12 @@ def _policy_summary(tmp: Path) -> dict[str, Any]:
     pytest.importorskip("stable_baselines3")
     if str(REPO) not in sys.path:
         sys.path.insert(0, str(REPO))
-    from training import common, evaluate
+    from training import evaluate, sb3_policy, seeds
 
     summary = evaluate.evaluate(
-        [str(common.COMMITTED_POLICY)],
+        [str(sb3_policy.COMMITTED_POLICY)],
         episodes=3,
-        seed=common.DEFAULT_EVAL_SEED,
+        seed=seeds.DEFAULT_EVAL_SEED,
         out=tmp,
         episode_seconds=20.0,
         gif=False,

@@ -27,7 +27,7 @@ REPO = Path(__file__).resolve().parents[2]
 if str(REPO) not in sys.path:  # `pytest` alone does not put the repository root on the path
     sys.path.insert(0, str(REPO))
 
-from training import common, tune  # noqa: E402
+from training import sb3_policy, tune  # noqa: E402
 
 TINY = """
 SoftSnake-v0:
@@ -165,7 +165,7 @@ def test_tune_two_trials_table_and_best_checkpoint(local_ray, tmp_path):
     assert run["config"]["env_threads"] == 1 and run["config"]["torch_threads"] == 1  # the trial's 1 CPU
     assert run["config"]["policy_kwargs"]["net_arch"] == {"pi": [16, 16], "vf": [16, 16]}
     assert run["env_steps"] >= 2048
-    policy = common.SB3Policy(best / "model.zip")
+    policy = sb3_policy.SB3Policy(best / "model.zip")
     assert policy.vecnormalize is not None and policy.env_kwargs["overrides"] == {"clock_frequency": 0.675}
     a = policy(np.zeros((3, 25), np.float32), 0.0)
     assert a.shape == (3, 8) and set(np.unique(a)) <= {0, 1}

@@ -19,7 +19,7 @@ REPO = Path(__file__).resolve().parents[2]
 if str(REPO) not in sys.path:  # `pytest` alone does not put the repository root on the path
     sys.path.insert(0, str(REPO))
 
-from training import baselines, common, evaluate, train  # noqa: E402
+from training import baselines, config, evaluate, sb3_policy, seeds, train  # noqa: E402
 
 CONTRACT_KEYS = ("heading_drift_deg_per_m", "lateral_deviation_m", "speed_mm_s", "valve_switches_per_s")
 
@@ -64,7 +64,7 @@ def test_tiny_training_writes_model_stats_and_run_json(tiny_run):
     saved = json.loads((out / "run.json").read_text())
     assert saved["env_steps"] == run["env_steps"] >= 1024
     assert saved["seeds"]["seed"] == 7 and saved["seeds"]["training_streams"] == [[7, 10]]
-    assert saved["seeds"]["held_out_from"] == common.HELD_OUT_MIN
+    assert saved["seeds"]["held_out_from"] == seeds.HELD_OUT_MIN
     assert 0.0 < saved["env_time_fraction"] < 1.0 and saved["wall_time_s"] > 0
     assert saved["env_core_time_fraction"] <= saved["env_time_fraction"]
     assert {"python", "stable_baselines3", "torch", "softsnake"} <= set(saved["versions"])
@@ -99,25 +99,35 @@ def test_evaluation_end_to_end(tiny_run, tmp_path):
         for k in CONTRACT_KEYS:
             assert np.isfinite(r[k]["mean"]) and np.isfinite(r[k]["std"]), k
     assert str(out / "model.zip") in saved["targets"]
-    for f in ("summary.md", "summary.csv", "per_snake.csv", "trajectories.png", "heading.png", "curvatures.png",
-              "learning_curve.png", "gait_open-loop.gif", "gait_heading-controller.gif", "gait_run.gif"):
+    for f in (
+        "summary.md",
+        "summary.csv",
+        "per_snake.csv",
+        "trajectories.png",
+        "heading.png",
+        "curvatures.png",
+        "learning_curve.png",
+        "gait_open-loop.gif",
+        "gait_heading-controller.gif",
+        "gait_run.gif",
+    ):
         assert (tmp_path / f).is_file(), f
     assert (tmp_path / "per_snake.csv").read_text().count("\n") == 1 + 3 * 3
 
 
 def test_committed_policy_drifts_less_than_the_open_loop_gait(tmp_path):
-    assert common.COMMITTED_POLICY.is_file()
-    assert (common.COMMITTED_POLICY.parent / "vecnormalize.pkl").is_file()
+    assert sb3_policy.COMMITTED_POLICY.is_file()
+    assert (sb3_policy.COMMITTED_POLICY.parent / "vecnormalize.pkl").is_file()
     summary = evaluate.evaluate(
-        [str(common.COMMITTED_POLICY), "open-loop"],
+        [str(sb3_policy.COMMITTED_POLICY), "open-loop"],
         episodes=6,
-        seed=common.DEFAULT_EVAL_SEED,
+        seed=seeds.DEFAULT_EVAL_SEED,
         out=tmp_path,
         episode_seconds=40.0,
         gif=False,
         plots=False,
     )
-    pol = summary["policies"][str(common.COMMITTED_POLICY)]
+    pol = summary["policies"][str(sb3_policy.COMMITTED_POLICY)]
     ol = summary["policies"]["open-loop"]
     assert pol["heading_drift_deg_per_m"]["mean"] < ol["heading_drift_deg_per_m"]["mean"]
     assert pol["heading_drift_deg_per_m"]["mean"] < 5.0
@@ -151,29 +161,46 @@ def test_committed_baselines_and_configs_load():
     assert 0.4 <= params["open_loop"]["frequency_hz"] <= 1.0
     assert {"kp", "kd", "los_delta", "filter_tau", "frequency"} <= set(params["heading_controller"])
     for cfg in sorted((REPO / "training" / "configs").glob("*.yaml")):
-        env_id, hp = train.load_config(cfg)
-        assert env_id in train.TASK_OF_ID, cfg
-        kw = train.ppo_kwargs(hp)
+        env_id, hp = config.load_config(cfg)
+        assert env_id in config.TASK_OF_ID, cfg
+        kw = config.ppo_kwargs(config.TrainConfig.from_hyperparameters(env_id, hp))
         assert kw["n_steps"] * hp["n_envs"] % kw["batch_size"] == 0, cfg
-        common.check_training_seeds(int(hp.get("seed", 0)), int(hp["n_envs"]))
+        seeds.check_training_seeds(int(hp.get("seed", 0)), int(hp["n_envs"]))
     names = {p.stem for p in (REPO / "training" / "configs").glob("*.yaml")}
     assert {"straight", "goal", "speed", "straight_short"} <= names
 
 
 def test_seed_ranges_do_not_overlap():
-    assert common.TRAIN_SEEDS[1] <= common.TUNING_SEEDS[0] < common.TUNING_SEEDS[1] <= common.VALIDATION_SEEDS[0]
-    assert common.VALIDATION_SEEDS[1] <= common.HELD_OUT_MIN <= common.DEFAULT_EVAL_SEED
+    assert seeds.TRAIN_SEEDS[1] <= seeds.TUNING_SEEDS[0] < seeds.TUNING_SEEDS[1] <= seeds.VALIDATION_SEEDS[0]
+    assert seeds.VALIDATION_SEEDS[1] <= seeds.HELD_OUT_MIN <= seeds.DEFAULT_EVAL_SEED
     with pytest.raises(ValueError, match="overlap"):
-        common.check_held_out(9999, 5)
+        seeds.check_held_out(9999, 5)
     with pytest.raises(ValueError, match="training streams"):
-        common.check_training_seeds(8990, 32)
+        seeds.check_training_seeds(8990, 32)
 
 
 def test_evaluate_command_line_contract(tmp_path):
     out = tmp_path / "cli"
-    cmd = [sys.executable, "-m", "training.evaluate", "--policy", "open-loop", "--policy", "heading-controller",
-           "--task", "straight", "--episodes", "2", "--seed", "12345", "--out", str(out),
-           "--episode-seconds", "6", "--no-gif"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "training.evaluate",
+        "--policy",
+        "open-loop",
+        "--policy",
+        "heading-controller",
+        "--task",
+        "straight",
+        "--episodes",
+        "2",
+        "--seed",
+        "12345",
+        "--out",
+        str(out),
+        "--episode-seconds",
+        "6",
+        "--no-gif",
+    ]
     res = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=120)
     assert res.returncode == 0, res.stderr
     saved = json.loads((out / "summary.json").read_text())
@@ -183,10 +210,16 @@ def test_evaluate_command_line_contract(tmp_path):
         assert set(CONTRACT_KEYS) <= set(r)
     for f in ("summary.md", "summary.csv", "trajectories.png", "heading.png", "curvatures.png"):
         assert (out / f).is_file(), f
-    bad = subprocess.run(cmd[:-7] + ["--seed", "5", "--out", str(tmp_path / "bad")], cwd=REPO,
-                         capture_output=True, text=True, timeout=120)
+    bad = subprocess.run(
+        cmd[:-7] + ["--seed", "5", "--out", str(tmp_path / "bad")],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert bad.returncode == 2 and "10000" in bad.stderr
-    helptext = subprocess.run([sys.executable, "-m", "training.evaluate", "--help"], cwd=REPO,
-                              capture_output=True, text=True, timeout=60).stdout
+    helptext = subprocess.run(
+        [sys.executable, "-m", "training.evaluate", "--help"], cwd=REPO, capture_output=True, text=True, timeout=60
+    ).stdout
     for arg in ("--policy", "--task", "--episodes", "--seed", "--out"):
         assert arg in helptext
