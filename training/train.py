@@ -35,6 +35,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from . import config as config_module
 from .callbacks import make_callbacks
 from .config import OWN_KEYS, PPO_KEYS, TrainConfig, load_config, ppo_kwargs
 from .plots import plot_learning_curve
@@ -291,7 +292,9 @@ def train(
 
 
 def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    # the help ends with the config's keys (config.py's docstring)
+    description = f"{__doc__}\n{config_module.__doc__}"
+    p = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--config", required=True, type=Path, help="zoo-style YAML (training/configs/*.yaml)")
     p.add_argument("--out", required=True, type=Path, help="run directory")
     p.add_argument("--timesteps", type=int, default=None, help="total environment steps (default: the config's)")
