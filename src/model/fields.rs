@@ -222,11 +222,14 @@ mod tests {
                 .unwrap_err()
                 .to_string()
         };
-        assert!(e("mass", FieldValue::Bool(true)).contains("`mass`"));
+        assert_eq!(e("mass", FieldValue::Bool(true)), "mass must be a number, got bool");
         assert!(e("n_links", FieldValue::BigInt).contains("`n_links`"));
-        assert!(e("n_links", FieldValue::Float(5.0)).contains("`n_links`"));
+        assert_eq!(
+            e("n_links", FieldValue::Float(5.0)),
+            "n_links must be an int, got float"
+        );
         assert!(e("friction", FieldValue::Str("sticky".into())).contains("tanh"));
-        assert!(e("segment_gain", FieldValue::Float(1.0)).contains("`segment_gain`"));
+        assert!(e("segment_gain", FieldValue::Float(1.0)).starts_with("segment_gain must be a sequence"));
         assert!(e("colour", FieldValue::Int(1)).contains("n_links, l1"));
         // the rod inertia follows the geometry unless given
         let long = SnakeModel::with_fields(paper.clone(), vec![("l2".into(), FieldValue::Float(0.05))], true).unwrap();
