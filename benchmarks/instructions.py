@@ -40,16 +40,11 @@ def run_steps(mode: str, k: int) -> None:
     import softsnake._core as core
 
     b = core.BatchEnv(N_SNAKES, seed=0, num_threads=1)
-    d, a = b.obs_dim, b.action_dim
-    obs = np.zeros((N_SNAKES, d), np.float32)
-    fo = np.zeros((N_SNAKES, d), np.float32)
-    rew = np.zeros(N_SNAKES, np.float32)
-    terms = np.zeros((N_SNAKES, 5), np.float32)
-    te, tr, fa = (np.zeros(N_SNAKES, np.uint8) for _ in range(3))
-    b.reset(obs, seed=0)
+    a = b.action_dim
+    b.reset(seed=0)
     acts = np.random.default_rng(0).integers(0, 2, (64, N_SNAKES, a)).astype(np.uint8)
     for i in range(k):
-        b.step(acts[i % 64], obs, rew, te, tr, fo, terms, fa)
+        b.step(acts[i % 64])
 
 
 def count(mode: str, k: int) -> int:

@@ -35,21 +35,14 @@ import softsnake._core as core
 def softsnake_rate(num_envs: int, num_threads: int | None, seconds: float, spin: bool = False) -> float:
     b = core.BatchEnv(num_envs, seed=0, num_threads=num_threads)
     b.spin_wait = spin
-    d, a = b.obs_dim, b.action_dim
-    obs = np.zeros((num_envs, d), np.float32)
-    rew = np.zeros(num_envs, np.float32)
-    te = np.zeros(num_envs, np.uint8)
-    tr = np.zeros(num_envs, np.uint8)
-    fo = np.zeros((num_envs, d), np.float32)
-    terms = np.zeros((num_envs, 5), np.float32)
-    fa = np.zeros(num_envs, np.uint8)
-    b.reset(obs, seed=0)
+    a = b.action_dim
+    b.reset(seed=0)
     rng = np.random.default_rng(0)
     actions = rng.integers(0, 2, (64, num_envs, a)).astype(np.uint8)
     steps = 0
     t0 = time.perf_counter()
     while time.perf_counter() - t0 < seconds:
-        b.step(actions[steps % 64], obs, rew, te, tr, fo, terms, fa)
+        b.step(actions[steps % 64])
         steps += 1
     return steps * num_envs / (time.perf_counter() - t0)
 

@@ -2,45 +2,9 @@
 //! splits, isolation of a numerical failure, the circling drift of randomised
 //! snakes, and input checks.
 
-use softsnake::env::batch::{Actions, Batch, StepOutputs, N_TERMS};
+use softsnake::env::batch::{Actions, Batch, StepBuffers};
 use softsnake::env::scene::Scene;
 use softsnake::SquareWaveValves;
-
-struct Buffers {
-    obs: Vec<f32>,
-    reward: Vec<f32>,
-    terminated: Vec<u8>,
-    truncated: Vec<u8>,
-    final_obs: Vec<f32>,
-    terms: Vec<f32>,
-    failure: Vec<u8>,
-}
-
-impl Buffers {
-    fn new(b: &Batch) -> Self {
-        let (n, d) = (b.num_envs(), b.obs_dim());
-        Buffers {
-            obs: vec![0.0; n * d],
-            reward: vec![0.0; n],
-            terminated: vec![0; n],
-            truncated: vec![0; n],
-            final_obs: vec![0.0; n * d],
-            terms: vec![0.0; n * N_TERMS],
-            failure: vec![0; n],
-        }
-    }
-    fn out(&mut self) -> StepOutputs<'_> {
-        StepOutputs {
-            obs: &mut self.obs,
-            reward: &mut self.reward,
-            terminated: &mut self.terminated,
-            truncated: &mut self.truncated,
-            final_obs: &mut self.final_obs,
-            terms: &mut self.terms,
-            failure: &mut self.failure,
-        }
-    }
-}
 
 /// Pseudo-random valve actions that depend only on (env, step).
 fn actions(first_env: usize, n: usize, a_dim: usize, step: usize) -> Vec<u8> {
@@ -71,11 +35,11 @@ fn run_with(
     let mut b = Batch::new(scene, n_envs, seed, threads).unwrap();
     b.set_spin_wait(spin_wait);
     assert_eq!(b.spin_wait(), spin_wait && threads != Some(1));
-    let mut buf = Buffers::new(&b);
+    let mut buf = StepBuffers::new(&b);
     let (mut all_obs, mut all_rew) = (Vec::new(), Vec::new());
     for s in 0..steps {
         let a = actions(first_env, n_envs, b.action_dim(), s);
-        b.step(Actions::Valves(&a), buf.out()).unwrap();
+        b.step(Actions::Valves(&a), buf.outputs()).unwrap();
         all_obs.extend_from_slice(&buf.obs);
         all_rew.extend_from_slice(&buf.reward);
     }
@@ -116,14 +80,14 @@ fn a_numerical_failure_resets_only_its_environment() {
     let scene = Scene::default();
     let mut a = Batch::new(scene.clone(), 6, 3, Some(2)).unwrap();
     let mut b = Batch::new(scene, 6, 3, Some(2)).unwrap();
-    let (mut ba, mut bb) = (Buffers::new(&a), Buffers::new(&b));
+    let (mut ba, mut bb) = (StepBuffers::new(&a), StepBuffers::new(&b));
     for s in 0..30 {
         if s == 10 {
             b.poison(4).unwrap();
         }
         let act = actions(0, 6, a.action_dim(), s);
-        a.step(Actions::Valves(&act), ba.out()).unwrap();
-        b.step(Actions::Valves(&act), bb.out()).unwrap();
+        a.step(Actions::Valves(&act), ba.outputs()).unwrap();
+        b.step(Actions::Valves(&act), bb.outputs()).unwrap();
         let d = a.obs_dim();
         for e in 0..6 {
             if e == 4 && s >= 10 {
@@ -159,7 +123,7 @@ fn randomised_snakes_circle_under_the_open_loop_gait_and_the_nominal_one_does_no
     let measure = |scene: &str, n: usize| -> Vec<(f64, f64)> {
         let scene = Scene::from_toml(scene).unwrap();
         let mut b = Batch::new(scene, n, 11, None).unwrap();
-        let mut buf = Buffers::new(&b);
+        let mut buf = StepBuffers::new(&b);
         let n_links = b.base_model().n_links;
         let period = b.scene().control_period;
         let mut heading0 = vec![0.0; n];
@@ -169,7 +133,7 @@ fn randomised_snakes_circle_under_the_open_loop_gait_and_the_nominal_one_does_no
             let a: Vec<u8> = (0..n)
                 .flat_map(|_| square_wave_actions(n_links, t, 1.0 / 3.0))
                 .collect();
-            b.step(Actions::Valves(&a), buf.out()).unwrap();
+            b.step(Actions::Valves(&a), buf.outputs()).unwrap();
             // measure over whole gait periods (3 s): from t = 3 s to t = 27 s
             if s == 59 {
                 for e in 0..n {
@@ -221,20 +185,23 @@ fn randomised_snakes_circle_under_the_open_loop_gait_and_the_nominal_one_does_no
 #[test]
 fn bad_actions_and_buffers_are_rejected_with_names() {
     let mut b = Batch::new(Scene::default(), 2, 0, Some(1)).unwrap();
-    let mut buf = Buffers::new(&b);
-    let e = b.step(Actions::Valves(&[0; 3]), buf.out()).unwrap_err().to_string();
+    let mut buf = StepBuffers::new(&b);
+    let e = b.step(Actions::Valves(&[0; 3]), buf.outputs()).unwrap_err().to_string();
     assert!(e.contains("actions"), "{e}");
     let mut a = vec![0u8; 16];
     a[9] = 2;
-    let e = b.step(Actions::Valves(&a), buf.out()).unwrap_err().to_string();
+    let e = b.step(Actions::Valves(&a), buf.outputs()).unwrap_err().to_string();
     assert!(e.contains("actions[1, 1]"), "{e}");
-    let e = b.step(Actions::Gait(&[0.0; 18]), buf.out()).unwrap_err().to_string();
+    let e = b
+        .step(Actions::Gait(&[0.0; 18]), buf.outputs())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("action_mode"), "{e}");
     let mut g = Batch::new(Scene::from_toml("action_mode = \"gait\"").unwrap(), 2, 0, Some(1)).unwrap();
-    let mut gbuf = Buffers::new(&g);
+    let mut gbuf = StepBuffers::new(&g);
     let mut ga = vec![0.0f32; 18];
     ga[4] = f32::NAN;
-    let e = g.step(Actions::Gait(&ga), gbuf.out()).unwrap_err().to_string();
+    let e = g.step(Actions::Gait(&ga), gbuf.outputs()).unwrap_err().to_string();
     assert!(e.contains("actions[0, 4]"), "{e}");
     assert!(Batch::new(Scene::default(), 0, 0, None)
         .unwrap_err()
@@ -250,7 +217,7 @@ fn bad_actions_and_buffers_are_rejected_with_names() {
 fn gait_mode_moves_the_snake_and_its_bias_steers() {
     let scene = Scene::from_toml("action_mode = \"gait\"\n[randomize]\nenabled = false").unwrap();
     let mut b = Batch::new(scene, 3, 0, Some(1)).unwrap();
-    let mut buf = Buffers::new(&b);
+    let mut buf = StepBuffers::new(&b);
     let a_dim = b.action_dim();
     // frequency action -0.5 (0.45 Hz), full duty, bias 0 / +0.5 / -0.5
     let mut a = vec![0.0f32; 3 * a_dim];
@@ -262,7 +229,7 @@ fn gait_mode_moves_the_snake_and_its_bias_steers() {
         }
     }
     for _ in 0..400 {
-        b.step(Actions::Gait(&a), buf.out()).unwrap();
+        b.step(Actions::Gait(&a), buf.outputs()).unwrap();
     }
     let h: Vec<f64> = (0..3).map(|e| b.render_state(e).unwrap().heading).collect();
     let x = b.render_state(0).unwrap().com[0];
@@ -278,10 +245,10 @@ fn friction_patches_change_the_ground_and_a_neutral_patch_changes_nothing() {
     let run_scene = |extra: &str| -> f64 {
         let scene = Scene::from_toml(&format!("[randomize]\nenabled = false\n{extra}")).unwrap();
         let mut b = Batch::new(scene, 1, 0, Some(1)).unwrap();
-        let mut buf = Buffers::new(&b);
+        let mut buf = StepBuffers::new(&b);
         for s in 0..400 {
             let a = square_wave_actions(5, (s as f64 + 0.5) * 0.05, 0.7);
-            b.step(Actions::Valves(&a), buf.out()).unwrap();
+            b.step(Actions::Valves(&a), buf.outputs()).unwrap();
         }
         b.render_state(0).unwrap().com[0]
     };

@@ -12,7 +12,7 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use softsnake::env::batch::{Actions, Batch, StepOutputs, N_TERMS};
+use softsnake::env::batch::{Actions, Batch, StepBuffers};
 use softsnake::env::scene::Scene;
 use softsnake::{
     periodic_many, rollout, Drive, FrictionLaw, Model, PeriodicOptions, RolloutOptions, Serpentine, SnakeModel, Solver,
@@ -180,8 +180,7 @@ fn gait_actions(n: usize, a_dim: usize, step: usize) -> Vec<f32> {
 }
 
 fn scene_file(name: &str) -> String {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("python/softsnake/envs/presets/{name}.toml"));
-    std::fs::read_to_string(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+    softsnake::env::presets::scene_preset(name).unwrap().toml.to_string()
 }
 
 fn env_hashes(out: &mut BTreeMap<String, String>) {
@@ -195,16 +194,10 @@ fn env_hashes(out: &mut BTreeMap<String, String>) {
         let n = 6;
         let mut b = Batch::new(scene, n, 7, Some(2)).unwrap();
         let (d, a) = (b.obs_dim(), b.action_dim());
-        let mut obs = vec![0.0f32; n * d];
-        let mut reward = vec![0.0f32; n];
-        let mut terminated = vec![0u8; n];
-        let mut truncated = vec![0u8; n];
-        let mut final_obs = vec![0.0f32; n * d];
-        let mut terms = vec![0.0f32; n * N_TERMS];
-        let mut failure = vec![0u8; n];
-        b.reset(Some(7), &mut obs).unwrap();
+        let mut buf = StepBuffers::new(&b);
+        b.reset(Some(7), &mut buf.obs).unwrap();
         let mut h = Fnv::new();
-        h.f32s(&obs);
+        h.f32s(&buf.obs);
         for step in 0..200 {
             let va;
             let ga;
@@ -215,30 +208,18 @@ fn env_hashes(out: &mut BTreeMap<String, String>) {
                 ga = gait_actions(n, a, step);
                 Actions::Gait(&ga)
             };
-            b.step(
-                actions,
-                StepOutputs {
-                    obs: &mut obs,
-                    reward: &mut reward,
-                    terminated: &mut terminated,
-                    truncated: &mut truncated,
-                    final_obs: &mut final_obs,
-                    terms: &mut terms,
-                    failure: &mut failure,
-                },
-            )
-            .unwrap();
-            h.f32s(&obs);
-            h.f32s(&reward);
-            h.bytes(&terminated);
-            h.bytes(&truncated);
+            b.step(actions, buf.outputs()).unwrap();
+            h.f32s(&buf.obs);
+            h.f32s(&buf.reward);
+            h.bytes(&buf.terminated);
+            h.bytes(&buf.truncated);
             for i in 0..n {
-                if terminated[i] != 0 || truncated[i] != 0 {
-                    h.f32s(&final_obs[i * d..(i + 1) * d]);
+                if buf.terminated[i] != 0 || buf.truncated[i] != 0 {
+                    h.f32s(&buf.final_obs[i * d..(i + 1) * d]);
                 }
             }
-            h.f32s(&terms);
-            h.bytes(&failure);
+            h.f32s(&buf.terms);
+            h.bytes(&buf.failure);
         }
         h.u64(b.failures());
         out.insert(format!("env/{name}"), h.hex());

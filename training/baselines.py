@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from softsnake.envs.base import StepBuffers, make_batch
+from softsnake.envs.base import make_batch
 
 from .episodes import eval_env_kwargs, run_episodes
 from .metrics import episode_metrics, summarise
@@ -190,15 +190,13 @@ def open_loop_sweep(
     n = len(frequencies)
     kw = {"randomize": False, "episode_seconds": seconds + 1.0, "overrides": {"pressure": float(pressure)}}
     batch, _, _ = make_batch(n, 0, scene, None, kw)
-    buf = StepBuffers(batch)
-    batch.reset(buf.obs, seed=0)
+    batch.reset(seed=0)
     dt = batch.control_period
     steps = int(round(seconds / dt))
     k0 = int(round(settle / dt))
     p0 = None
     for k in range(steps):
-        buf.actions[:] = square_wave_valves((k + 0.5) * dt, frequencies, np.zeros(n), batch.n_links)
-        buf.step(batch)
+        batch.step(square_wave_valves((k + 0.5) * dt, frequencies, np.zeros(n), batch.n_links))
         if k + 1 == k0:
             p0 = np.array([batch.render_state(i)["com"] for i in range(n)])
     p1 = np.array([batch.render_state(i)["com"] for i in range(n)])

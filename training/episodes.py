@@ -10,7 +10,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from softsnake.envs.base import REWARD_TERMS, StepBuffers, make_batch
+from softsnake.envs.base import REWARD_TERMS, make_batch
 
 __all__ = ["BatchPolicy", "Episodes", "eval_env_kwargs", "run_episodes"]
 
@@ -91,15 +91,7 @@ def run_episodes(
     n = len(seeds)
     batch, _, _ = make_batch(n, int(seeds[0]), None, num_threads, dict(env_kwargs))
     batch.spin_wait = spin_wait
-    buf = StepBuffers(batch)
-    row = np.zeros(batch.obs_dim, np.float32)
-    contiguous = all(int(s) == int(seeds[0]) + i for i, s in enumerate(seeds))
-    if contiguous:
-        batch.reset(buf.obs, seed=int(seeds[0]))
-    else:
-        for i, s in enumerate(seeds):
-            batch.reset_one(i, row, seed=int(s))
-            buf.obs[i] = row
+    obs = batch.reset(seed=[int(s) for s in seeds])
     dt = batch.control_period
     steps = int(round(seconds / dt))
     if steps + 1 > batch.episode_steps + 1:
@@ -132,15 +124,14 @@ def run_episodes(
     goal_times: list[list[float]] = [[] for _ in range(n)]
     failures0 = batch.failures
     for k in range(steps):
-        a = np.asarray(policy(buf.obs.copy(), k * dt))
-        buf.actions[:] = a
-        buf.step(batch)
-        if buf.terminated.any() or buf.truncated.any():
+        a = np.asarray(policy(obs, k * dt))
+        obs, reward, terminated, truncated, _, step_terms, _ = batch.step(a)
+        if terminated.any() or truncated.any():
             raise RuntimeError(f"an episode ended at step {k + 1} of {steps} (arena or numerical failure)")
-        valves[k + 1] = buf.actions
-        ret += buf.reward
-        terms += buf.terms
-        for i in np.flatnonzero(buf.terms[:, 4] > 0):
+        valves[k + 1] = a
+        ret += reward
+        terms += step_terms
+        for i in np.flatnonzero(step_terms[:, 4] > 0):
             goal_times[i].append((k + 1) * dt)
         record(k + 1)
     return Episodes(

@@ -22,6 +22,8 @@ __all__ = [
     "segment_curvatures",
     "SimulationError",
     "__version__",
+    "scene_presets",
+    "scene_preset",
 ]
 
 _PerSegment = float | Sequence[float] | npt.NDArray[np.float64] | None
@@ -187,14 +189,16 @@ class BatchEnv:
     `scene` is a TOML document (None: the default scene); `overrides` maps dotted
     scene keys to values (`{"task.kind": "goal"}`). Environment i draws from the
     random stream `seed + i`; results are bit-identical for any thread count and
-    any split of the batch. The GIL is released while stepping. Bad scenes,
-    actions and buffers raise ValueError/TypeError naming the field.
+    any split of the batch. Threads may share a batch: calls take turns (the GIL
+    released while a call waits and while the core steps) and each returns its
+    own arrays. Bad scenes, seeds and actions raise ValueError/TypeError naming
+    the argument or the entry.
     """
 
     def __new__(
         cls,
         num_envs: int,
-        seed: int = 0,
+        seed: int | None = None,
         scene: str | None = None,
         num_threads: int | None = None,
         overrides: dict[str, bool | int | float | str | Sequence[Any]] | None = None,
@@ -237,44 +241,51 @@ class BatchEnv:
     def num_threads(self) -> int | None: ...
     @property
     def arena_radius(self) -> float | None: ...
-    def reset(self, obs: npt.NDArray[np.float32], seed: int | None = None) -> None:
-        """Resets every environment into `obs` (B x obs_dim); with `seed`, environment i reseeds from seed + i."""
-    def reset_one(self, index: int, obs: npt.NDArray[np.float32], seed: int | None = None) -> None:
-        """Resets environment `index` into `obs` (obs_dim values); with `seed`, it reseeds from `seed`."""
+    @property
+    def closed(self) -> bool: ...
+    def reset(
+        self, seed: int | Sequence[int | None] | None = None, mask: Sequence[bool] | npt.NDArray[np.bool_] | None = None
+    ) -> npt.NDArray[np.float32]:
+        """Resets the environments of `mask` (None: all); returns the observations (B x obs_dim).
+        `seed`: None (streams go on), an int (environment i reseeds from seed + i) or one per environment."""
+    def reset_one(self, index: int, seed: int | None = None) -> npt.NDArray[np.float32]:
+        """Resets environment `index`; returns its observation. With `seed`, it reseeds from `seed`."""
     def step(
-        self,
-        actions: npt.NDArray[np.uint8] | npt.NDArray[np.float32],
-        obs: npt.NDArray[np.float32],
-        reward: npt.NDArray[np.float32],
-        terminated: npt.NDArray[np.uint8],
-        truncated: npt.NDArray[np.uint8],
-        final_obs: npt.NDArray[np.float32],
-        terms: npt.NDArray[np.float32],
-        failure: npt.NDArray[np.uint8],
-    ) -> None:
-        """One control period for every environment (same-step autoreset): `actions`
-        uint8 B x A (valves, 0/1) or float32 B x A (gait, [-1, 1]); writes obs (B x D),
-        reward (B), terminated (B), truncated (B), final_obs (B x D, rows of the ended
-        environments), terms (B x 5, weighted reward terms) and failure (B)."""
-    def load_actions(self, actions: npt.NDArray[Any]) -> None:
-        """Checks and stores the actions of the next `step_sb3`: B x A, int64, int32,
-        uint8, bool, float64 or float32 (valves: exactly 0 or 1; gait: float32/float64
-        in [-1, 1]). ValueError naming the entry or the shape, TypeError for another dtype."""
+        self, actions: npt.ArrayLike, single: bool = False
+    ) -> tuple[
+        npt.NDArray[np.float32],
+        npt.NDArray[np.float32],
+        npt.NDArray[np.bool_],
+        npt.NDArray[np.bool_],
+        npt.NDArray[np.float32],
+        npt.NDArray[np.float32],
+        npt.NDArray[np.bool_],
+    ]:
+        """One control period for every environment (same-step autoreset); actions B x A
+        (valves 0/1, gait [-1, 1]). Returns new arrays (obs, reward, terminated, truncated,
+        final_obs, terms, failure)."""
     def step_sb3(
-        self, terms: npt.NDArray[np.float32], info_terms: bool = True
-    ) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.bool_], list[dict[str, Any]]]:
-        """One control period with the loaded actions; returns SB3's (obs, rewards,
-        dones, infos) as new arrays and one dict per environment (reward_terms unless
-        info_terms is False, numerical_failure, TimeLimit.truncated,
-        terminal_observation where it ended); writes the weighted terms into `terms` (B x 5)."""
+        self, actions: npt.ArrayLike, info_terms: bool = True
+    ) -> tuple[
+        npt.NDArray[np.float32],
+        npt.NDArray[np.float32],
+        npt.NDArray[np.bool_],
+        list[dict[str, Any]],
+        npt.NDArray[np.float32],
+    ]:
+        """One SB3 VecEnv step; returns (obs, rewards, dones, infos, terms): new arrays and one
+        dict per environment (reward_terms unless info_terms is False, numerical_failure,
+        TimeLimit.truncated, terminal_observation where it ended)."""
     @property
     def core_seconds(self) -> float:
-        """Wall time spent in the Rust core's step by `step_sb3` so far, s."""
+        """Wall time spent in the Rust core's step so far, s."""
     @property
     def spin_wait(self) -> bool:
         """Helper threads spin for 2 ms after each step instead of sleeping (False with one thread)."""
     @spin_wait.setter
     def spin_wait(self, on: bool) -> None: ...
+    def close(self) -> None:
+        """Stops the helper threads; later calls that need the batch raise RuntimeError."""
     def render_state(self, index: int) -> dict[str, Any]:
         """t, l1, theta, links (N x 2), kappa, com, heading, origin, target_heading, goal, valves."""
     def final_render_state(self, index: int) -> dict[str, Any] | None:
@@ -283,6 +294,12 @@ class BatchEnv:
         """The (randomised) model of environment `index` in its current episode, as TOML."""
     def _poison(self, index: int) -> None:
         """Test hook: the next step of environment `index` fails numerically."""
+
+def scene_presets() -> list[str]:
+    """The names of the scene presets (the registered environments' scenes)."""
+
+def scene_preset(name: str) -> str:
+    """The TOML text of scene preset `name`."""
 
 def rollout_many(
     model: SnakeModel,

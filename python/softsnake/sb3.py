@@ -32,9 +32,6 @@ from .envs.rendering import SnakeRenderer
 
 __all__ = ["SoftSnakeVecEnv"]
 
-# action arrays the core loads as they are (anything else goes through check_actions)
-_VALVE_DTYPES = frozenset(np.dtype(t) for t in (np.int64, np.int32, np.uint8, np.bool_, np.float64, np.float32))
-_GAIT_DTYPES = frozenset(np.dtype(t) for t in (np.float64, np.float32))
 
 
 @base.document_scene_keywords
@@ -97,14 +94,12 @@ class SoftSnakeVecEnv(VecEnv):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         if seed is None:
             seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> np.uint64(1))
-        elif isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-            raise ValueError(f"seed must be a non-negative int or None, got {seed!r}")
         for name, flag in (("spin_wait", spin_wait), ("info_reward_terms", info_reward_terms)):
             if not isinstance(flag, bool):
                 raise TypeError(f"{name} must be a bool, got {type(flag).__name__}")
         self._info_terms = info_reward_terms
         batch, text, _ = base.make_batch(
-            num_envs, int(seed) & base.SEED_MASK, scene, num_threads, dict(scene_kwargs, task=task)
+            num_envs, seed, scene, num_threads, dict(scene_kwargs, task=task)
         )
         batch.spin_wait = spin_wait
         self._batch = batch
@@ -121,16 +116,14 @@ class SoftSnakeVecEnv(VecEnv):
             width=width,
             height=height,
         )
-        self._base_seed = int(seed) & base.SEED_MASK
+        self._base_seed = batch.seed
         self._started = False
-        self._buf = base.StepBuffers(batch)
-        self._row = np.zeros(batch.obs_dim, np.float32)
+        self._terms = np.zeros((batch.num_envs, len(base.REWARD_TERMS)), np.float32)
+        self._actions: Any = None
         self._width, self._height = int(width), int(height)
         self._renderer: SnakeRenderer | None = None
         self._tracker = base.RenderTracker(batch.num_envs) if render_mode is not None else None
         self.render_mode = render_mode
-        self._actions_pending = False
-        self._native_dtypes = _VALVE_DTYPES if batch.action_mode == "valves" else _GAIT_DTYPES
         action_space, observation_space = base.make_spaces(batch)
         super().__init__(batch.num_envs, observation_space, action_space)
         self.metadata["render_fps"] = max(1, int(round(1.0 / batch.control_period)))
@@ -143,22 +136,11 @@ class SoftSnakeVecEnv(VecEnv):
         for opts in self._options:
             if opts:
                 raise ValueError(f"SoftSnakeVecEnv defines no reset options, got {opts}")
-        obs = self._buf.obs
         seeds = list(self._seeds)
         if all(s is None for s in seeds):
-            if self._started:
-                self._batch.reset(obs)
-            else:
-                self._batch.reset(obs, seed=self._base_seed)
-        elif all(s is not None for s in seeds) and all(
-            (int(s) - int(seeds[0])) == i
-            for i, s in enumerate(seeds)  # type: ignore[arg-type]
-        ):
-            self._batch.reset(obs, seed=int(seeds[0]) & base.SEED_MASK)  # type: ignore[arg-type]
+            obs = self._batch.reset(seed=None if self._started else self._base_seed)
         else:
-            for i, s in enumerate(seeds):
-                self._batch.reset_one(i, self._row, seed=None if s is None else int(s) & base.SEED_MASK)
-                obs[i] = self._row
+            obs = self._batch.reset(seed=seeds)
         self._started = True
         self._reset_seeds()
         self._reset_options()
@@ -166,29 +148,22 @@ class SoftSnakeVecEnv(VecEnv):
         if self._tracker is not None:
             for i in range(self.num_envs):
                 self._tracker.restart(self._batch, i)
-        return obs.copy()
+        return obs
 
     def step_async(self, actions: np.ndarray) -> None:
-        """Checks the actions (shape (B, A); 0/1 in valve mode, [-1, 1] in gait
-        mode; ValueError/TypeError naming the entry) and stores them."""
-        if not (type(actions) is np.ndarray and actions.dtype in self._native_dtypes):
-            # lists, other dtypes: checked and converted in Python (TypeError for
-            # a dtype that is not numeric), then loaded from the buffer
-            base.check_actions(
-                actions, self._batch.action_mode, (self.num_envs, self._batch.action_dim), self._buf.actions, "actions"
-            )
-            actions = self._buf.actions
-        self._batch.load_actions(actions)  # checks shape and values (ValueError naming the entry)
-        self._actions_pending = True
+        """Stores the actions of the next :meth:`step_wait` (shape (B, A); 0/1 in
+        valve mode, [-1, 1] in gait mode; the core checks them there and its
+        ValueError/TypeError names the entry)."""
+        self._actions = actions
 
     def step_wait(self) -> VecEnvStepReturn:
         """Steps every environment (in Rust, GIL released); returns
         ``(obs, rewards, dones, infos)``."""
-        if not self._actions_pending:
+        if self._actions is None:
             raise RuntimeError("step_wait() without step_async()")
-        self._actions_pending = False
+        actions, self._actions = self._actions, None
         # one call: the core's step (GIL released) and SB3's arrays and infos
-        obs, rewards, dones, infos = self._batch.step_sb3(self._buf.terms, self._info_terms)
+        obs, rewards, dones, infos, self._terms = self._batch.step_sb3(actions, self._info_terms)
         if self._tracker is not None:
             for i in range(self.num_envs):
                 if dones[i]:
@@ -198,12 +173,12 @@ class SoftSnakeVecEnv(VecEnv):
         return obs, rewards, dones, infos
 
     def close(self) -> None:
-        """Drops the renderer and stops the spinning helper threads, if any (the
-        core frees itself); safe to call twice."""
+        """Drops the renderer and closes the batch (waiting for a step in progress
+        in another thread; later steps raise RuntimeError); safe to call twice."""
         self._renderer = None
         batch = getattr(self, "_batch", None)  # None when the constructor failed
         if batch is not None:
-            batch.spin_wait = False
+            batch.close()
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Sets the seeds ``seed + i`` for the next :meth:`reset` only (SB3's
@@ -277,11 +252,10 @@ class SoftSnakeVecEnv(VecEnv):
         return [method(*method_args, **method_kwargs) for _ in idx]
 
     def _reset_env(self, i: int, seed: int | None = None) -> np.ndarray:
-        self._batch.reset_one(i, self._row, seed=None if seed is None else int(seed) & base.SEED_MASK)
-        self._buf.obs[i] = self._row
+        row = self._batch.reset_one(i, seed=seed)
         if self._tracker is not None:
             self._tracker.restart(self._batch, i)
-        return self._row.copy()
+        return row
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         """False for every environment: no Gymnasium wrapper is involved."""
@@ -301,7 +275,7 @@ class SoftSnakeVecEnv(VecEnv):
     @property
     def observation_structure(self) -> dict[str, slice]:
         """Observation groups and their slices."""
-        return base.observation_structure(self._batch.obs_names)
+        return base.observation_structure(self._batch)
 
     @property
     def reward_terms(self) -> tuple[str, ...]:
@@ -313,8 +287,8 @@ class SoftSnakeVecEnv(VecEnv):
         """The weighted reward terms of the latest step as one read-only (B, T)
         float32 array, columns in the order of :attr:`reward_terms` (the values
         of ``infos[i]["reward_terms"]``, for code that sums them over the batch);
-        a view that the next step overwrites."""
-        view = self._buf.terms.view()
+        the next step returns a new one."""
+        view = self._terms.view()
         view.flags.writeable = False
         return view
 

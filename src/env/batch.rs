@@ -21,6 +21,8 @@
 
 use rand_pcg::Pcg64;
 
+pub use crate::env::actions::Actions;
+use crate::env::actions::{check_gait, check_valves, ActionBuffer, ActionSource};
 use crate::env::observe::{clock_phase, write_obs, ObsLayout, Reading};
 use crate::env::randomise::{rng_for, sample_model};
 use crate::env::scene::{ActionMode, Scene, TaskKind};
@@ -32,6 +34,31 @@ use crate::parallel::{Rows, Threads};
 use crate::sim::{Drive, Simulator};
 use crate::solver::dynamics::idx;
 use crate::solver::integrators::Solver;
+
+/// Seeds are integers in `[0, SEED_LIMIT)`.
+pub const SEED_LIMIT: u64 = 1 << 63;
+
+/// A seed as a binding hands it over, before it is checked.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SeedArg {
+    /// An integer.
+    Int(i128),
+    /// An integer beyond 128 bits.
+    BigInt,
+    /// Anything else, by its type name.
+    Other(String),
+}
+
+/// Checks a seed: an integer in `[0, 2^63)`; the error names `name`.
+pub fn check_seed(name: &str, seed: SeedArg) -> Result<u64> {
+    let allowed = "an integer in [0, 2**63)";
+    match seed {
+        SeedArg::Int(s) if (0..i128::from(SEED_LIMIT)).contains(&s) => Ok(s as u64),
+        SeedArg::Int(s) => Err(SnakeError::invalid(name, s, allowed)),
+        SeedArg::BigInt => Err(SnakeError::invalid(name, "an int beyond 128 bits", allowed)),
+        SeedArg::Other(t) => Err(SnakeError::wrong_type(name, "an int", t)),
+    }
+}
 
 /// Largest batch.
 pub const MAX_ENVS: usize = 65536;
@@ -101,13 +128,63 @@ pub struct StepOutputs<'a> {
     pub failure: &'a mut [u8],
 }
 
-/// The actions of one step.
+/// How a reset reseeds the environments' random streams.
 #[derive(Debug, Clone, Copy)]
-pub enum Actions<'a> {
-    /// Valve mode: B x 2(N-1) values in {0, 1}.
-    Valves(&'a [u8]),
-    /// Gait mode: B x (2(N-1) + 1) values in [-1, 1].
-    Gait(&'a [f32]),
+pub enum ResetSeeds<'a> {
+    /// The streams go on.
+    Keep,
+    /// Environment i reseeds from `seed + i`.
+    Base(u64),
+    /// Environment i reseeds from its own seed, or goes on for None.
+    Each(&'a [Option<u64>]),
+}
+
+/// Owned output arrays of a batch's steps, sized for it (reused every step).
+#[derive(Debug, Clone, Default)]
+pub struct StepBuffers {
+    /// Observations, B x obs_dim.
+    pub obs: Vec<f32>,
+    /// Rewards, B.
+    pub reward: Vec<f32>,
+    /// Terminations, B.
+    pub terminated: Vec<u8>,
+    /// Truncations, B.
+    pub truncated: Vec<u8>,
+    /// Last observations of the episodes that ended, B x obs_dim.
+    pub final_obs: Vec<f32>,
+    /// Weighted reward terms, B x [`N_TERMS`].
+    pub terms: Vec<f32>,
+    /// Numerical failures, B.
+    pub failure: Vec<u8>,
+}
+
+impl StepBuffers {
+    /// Buffers for `batch`.
+    pub fn new(batch: &Batch) -> Self {
+        let (n, d) = (batch.num_envs(), batch.obs_dim());
+        StepBuffers {
+            obs: vec![0.0; n * d],
+            reward: vec![0.0; n],
+            terminated: vec![0; n],
+            truncated: vec![0; n],
+            final_obs: vec![0.0; n * d],
+            terms: vec![0.0; n * N_TERMS],
+            failure: vec![0; n],
+        }
+    }
+
+    /// The buffers as a step's outputs.
+    pub fn outputs(&mut self) -> StepOutputs<'_> {
+        StepOutputs {
+            obs: &mut self.obs,
+            reward: &mut self.reward,
+            terminated: &mut self.terminated,
+            truncated: &mut self.truncated,
+            final_obs: &mut self.final_obs,
+            terms: &mut self.terms,
+            failure: &mut self.failure,
+        }
+    }
 }
 
 /// The vectorised environment core.
@@ -244,16 +321,52 @@ impl Batch {
     /// `seed + i`, as Gymnasium's vector environments do) and writes the
     /// observations (B x obs_dim).
     pub fn reset(&mut self, seed: Option<u64>, obs: &mut [f32]) -> Result<()> {
-        self.check_obs("obs", obs, self.envs.len())?;
+        let seeds = seed.map_or(ResetSeeds::Keep, ResetSeeds::Base);
+        self.reset_where(seeds, None, obs)
+    }
+
+    /// Resets the environments of `mask` (None: all), reseeding them as `seeds`
+    /// says, and writes their rows of `obs` (B x obs_dim; the other rows are left
+    /// as they are). Errors name `seeds` or `mask` when their length is not B.
+    pub fn reset_where(&mut self, seeds: ResetSeeds<'_>, mask: Option<&[bool]>, obs: &mut [f32]) -> Result<()> {
+        let b = self.envs.len();
+        self.check_obs("obs", obs, b)?;
+        if let ResetSeeds::Each(list) = seeds {
+            if list.len() != b {
+                return Err(SnakeError::invalid(
+                    "seed",
+                    format!("a list of {} seeds", list.len()),
+                    format!("one seed (or None) per environment: {b}"),
+                ));
+            }
+        }
+        if let Some(m) = mask {
+            if m.len() != b {
+                return Err(SnakeError::invalid(
+                    "mask",
+                    format!("{} values", m.len()),
+                    format!("one per environment: {b}"),
+                ));
+            }
+        }
         let ctx = &self.cfg;
-        let (b, d) = (self.envs.len(), self.cfg.obs_dim);
+        let d = self.cfg.obs_dim;
         let (envs, obs) = (Rows::new(&mut self.envs, 1), Rows::new(obs, d));
         let body = |i: usize| {
+            if mask.is_some_and(|m| !m[i]) {
+                return;
+            }
             // SAFETY: `for_each` calls this once for each i < B (the length of obs
             // was checked above), so no row is taken twice
             let (env, row) = unsafe { (&mut envs.row(i)[0], obs.row(i)) };
-            if let Some(s) = seed {
-                env.rng = rng_for(s.wrapping_add(i as u64));
+            match seeds {
+                ResetSeeds::Keep => {}
+                ResetSeeds::Base(s) => env.rng = rng_for(s.wrapping_add(i as u64)),
+                ResetSeeds::Each(list) => {
+                    if let Some(s) = list[i] {
+                        env.rng = rng_for(s);
+                    }
+                }
             }
             ctx.reset_env(env);
             ctx.write_obs(env, row);
@@ -282,52 +395,65 @@ impl Batch {
         Ok(())
     }
 
+    /// Checks `src` (actions of `shape`: `(B, A)`; with `single`, a batch of one
+    /// stepped as one environment, `(A,)`) into `buf` and steps with them; errors
+    /// name the entry (`actions[i, j]`, or `action[j]` with `single`), and a refused
+    /// action leaves every environment as it was.
+    pub fn step_from(
+        &mut self,
+        buf: &mut ActionBuffer,
+        src: ActionSource<'_>,
+        shape: &[usize],
+        single: bool,
+        out: StepOutputs<'_>,
+    ) -> Result<()> {
+        let (b, a) = (self.num_envs(), self.action_dim());
+        let mode = self.cfg.scene.action_mode;
+        if single {
+            if b != 1 {
+                return Err(SnakeError::invalid(
+                    "single",
+                    "True",
+                    format!("a batch of one environment, not {b}"),
+                ));
+            }
+            buf.load("action", mode, src, shape, &[a])?;
+        } else {
+            buf.load("actions", mode, src, shape, &[b, a])?;
+        }
+        let actions = buf.actions().expect("loaded above");
+        self.step(actions, out)
+    }
+
     /// Steps every environment by one control period and resets the ones whose
     /// episode ended (same-step autoreset: `final_obs` holds their last
     /// observation).
     pub fn step(&mut self, actions: Actions<'_>, out: StepOutputs<'_>) -> Result<()> {
         let b = self.envs.len();
         let a_dim = self.action_dim();
-        match (actions, self.cfg.scene.action_mode) {
-            (Actions::Valves(a), ActionMode::Valves) => {
-                if a.len() != b * a_dim {
-                    return Err(SnakeError::invalid(
-                        "actions",
-                        format!("{} values", a.len()),
-                        format!("{b} x {a_dim}"),
-                    ));
-                }
-                if let Some(k) = a.iter().position(|&v| v > 1) {
-                    return Err(SnakeError::invalid(
-                        format!("actions[{}, {}]", k / a_dim, k % a_dim),
-                        a[k],
-                        "0 (valve closed) or 1 (open)",
-                    ));
-                }
-            }
-            (Actions::Gait(a), ActionMode::Gait) => {
-                if a.len() != b * a_dim {
-                    return Err(SnakeError::invalid(
-                        "actions",
-                        format!("{} values", a.len()),
-                        format!("{b} x {a_dim}"),
-                    ));
-                }
-                if let Some(k) = a.iter().position(|v| !(v.is_finite() && (-1.0..=1.0).contains(v))) {
-                    return Err(SnakeError::invalid(
-                        format!("actions[{}, {}]", k / a_dim, k % a_dim),
-                        a[k],
-                        "a finite number in [-1, 1]",
-                    ));
-                }
-            }
+        let shape = [b, a_dim];
+        let mode = self.cfg.scene.action_mode;
+        let len = match (actions, mode) {
+            (Actions::Valves(a), ActionMode::Valves) => a.len(),
+            (Actions::Gait(a), ActionMode::Gait) => a.len(),
             _ => {
                 return Err(SnakeError::invalid(
                     "actions",
                     "the other action mode",
-                    format!("actions of the scene's action_mode {:?}", self.cfg.scene.action_mode),
+                    format!("actions of the scene's action_mode {mode:?}"),
                 ))
             }
+        };
+        if len != b * a_dim {
+            return Err(SnakeError::invalid(
+                "actions",
+                format!("{len} values"),
+                format!("{b} x {a_dim}"),
+            ));
+        }
+        match actions {
+            Actions::Valves(a) => check_valves("actions", a, &shape)?,
+            Actions::Gait(a) => check_gait("actions", a, &shape)?,
         }
         self.check_obs("obs", out.obs, b)?;
         self.check_obs("final_obs", out.final_obs, b)?;

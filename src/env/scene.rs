@@ -267,6 +267,9 @@ pub struct Scene {
     pub friction_patches: Vec<FrictionPatch>,
 }
 
+/// Deepest dotted override key (`a.b.c` has depth 3); scene keys go 3 deep.
+pub const MAX_KEY_DEPTH: usize = 8;
+
 impl Default for Scene {
     fn default() -> Self {
         toml::from_str("").expect("the empty scene is valid")
@@ -278,6 +281,47 @@ impl Scene {
     pub fn from_toml(s: &str) -> Result<Self> {
         let scene: Scene = toml::from_str(s).map_err(|e| SnakeError::Parse {
             format: "scene TOML".into(),
+            message: e.to_string(),
+        })?;
+        scene.validate()?;
+        Ok(scene)
+    }
+
+    /// Parses `text` and applies `overrides`: dotted keys (`task.progress_weight`)
+    /// with their values, in order, each replacing or adding one key. Errors name
+    /// the key. Without overrides the user's own text is parsed, so that errors
+    /// point at its lines.
+    pub fn from_toml_with_overrides(text: &str, overrides: &[(String, toml::Value)]) -> Result<Self> {
+        if overrides.is_empty() {
+            return Scene::from_toml(text);
+        }
+        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| SnakeError::Parse {
+            format: "scene TOML".into(),
+            message: e.to_string(),
+        })?;
+        for (key, value) in overrides {
+            let parts: Vec<&str> = key.split('.').collect();
+            if parts.len() > MAX_KEY_DEPTH || parts.iter().any(|p| p.is_empty()) {
+                let shown: String = key.chars().take(60).collect();
+                return Err(SnakeError::invalid(
+                    "overrides",
+                    format!("the key {shown:?}{}", if key.len() > 60 { "..." } else { "" }),
+                    format!("a dotted scene key of at most {MAX_KEY_DEPTH} non-empty parts"),
+                ));
+            }
+            let mut t = &mut table;
+            for p in &parts[..parts.len() - 1] {
+                let entry = t
+                    .entry(p.to_string())
+                    .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+                t = entry.as_table_mut().ok_or_else(|| {
+                    SnakeError::invalid(format!("overrides[{key:?}]"), p, "a key whose parts are tables")
+                })?;
+            }
+            t.insert(parts[parts.len() - 1].to_string(), value.clone());
+        }
+        let scene: Scene = table.try_into().map_err(|e: toml::de::Error| SnakeError::Parse {
+            format: "scene overrides".into(),
             message: e.to_string(),
         })?;
         scene.validate()?;

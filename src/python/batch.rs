@@ -1,23 +1,25 @@
 //! The pyo3 shell of the vectorised environment: `softsnake._core.BatchEnv`.
-//! Checks shapes once, releases the GIL, steps the Rust batch, which writes
-//! straight into the caller's numpy arrays.
+//! It converts Python values for the core (which checks them), holds the batch
+//! behind a lock that Python threads share (one call at a time, the GIL
+//! released while waiting and while the core steps) and returns each call's
+//! results as new arrays.
 
-use numpy::{
-    Element, PyArray1, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyReadwriteArrayDyn, PyUntypedArrayMethods,
-};
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
-use crate::env::batch::{Actions, Batch, StepOutputs, N_TERMS};
+use super::lock::{ForkLock, Guard};
+use crate::env::actions::{ActionBuffer, ActionSource};
+use crate::env::batch::{check_seed, Batch, ResetSeeds, SeedArg, StepBuffers, N_TERMS};
 use crate::env::observe::ObsGroup;
-use crate::env::scene::{ActionMode, Scene};
+use crate::env::scene::{ActionMode, Scene, TaskKind};
 use crate::env::task::REWARD_TERMS;
 use crate::error::SnakeError;
 
 fn to_py(e: SnakeError) -> PyErr {
-    PyValueError::new_err(e.to_string())
+    super::to_py(e)
 }
 
 fn to_toml_value(key: &str, v: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
@@ -54,212 +56,352 @@ fn to_toml_value(key: &str, v: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
     )))
 }
 
-/// Parses a scene and applies dotted-key overrides (`task.progress_weight`).
-fn build_scene(scene: Option<&str>, overrides: Option<&Bound<'_, PyDict>>) -> PyResult<Scene> {
-    let text = scene.unwrap_or("");
-    if overrides.map_or(true, |kw| kw.is_empty()) {
-        // parse the user's own text, so that errors point at its lines
-        return Scene::from_toml(text).map_err(to_py);
-    }
-    let mut table: toml::Table = text
-        .parse()
-        .map_err(|e: toml::de::Error| PyValueError::new_err(format!("could not parse the scene TOML: {e}")))?;
+/// Converts the overrides dict into dotted keys and TOML values (their checks
+/// are the core's `Scene::from_toml_with_overrides`).
+fn override_list(overrides: Option<&Bound<'_, PyDict>>) -> PyResult<Vec<(String, toml::Value)>> {
+    let mut out = Vec::new();
     if let Some(kw) = overrides {
         for (k, v) in kw.iter() {
-            let key: String = k.extract()?;
+            let key: String = k
+                .extract()
+                .map_err(|_| PyTypeError::new_err(format!("override keys must be str, got {}", type_name(&k))))?;
             let value = to_toml_value(&key, &v)?;
-            let parts: Vec<&str> = key.split('.').collect();
-            let mut t = &mut table;
-            for p in &parts[..parts.len() - 1] {
-                let entry = t
-                    .entry(p.to_string())
-                    .or_insert_with(|| toml::Value::Table(toml::Table::new()));
-                t = entry
-                    .as_table_mut()
-                    .ok_or_else(|| PyValueError::new_err(format!("scene key `{p}` is not a table (in `{key}`)")))?;
-            }
-            t.insert(parts[parts.len() - 1].to_string(), value);
+            out.push((key, value));
         }
     }
-    let text = toml::to_string(&table).map_err(|e| PyValueError::new_err(e.to_string()))?;
-    Scene::from_toml(&text).map_err(to_py)
+    Ok(out)
+}
+
+fn type_name(v: &Bound<'_, PyAny>) -> String {
+    v.get_type().name().map(|n| n.to_string()).unwrap_or_default()
+}
+
+/// A seed argument as the core's seed check sees it.
+fn seed_arg(name: &str, v: Option<&Bound<'_, PyAny>>) -> PyResult<Option<u64>> {
+    let Some(v) = v else { return Ok(None) };
+    if v.is_none() {
+        return Ok(None);
+    }
+    let arg = if v.is_instance_of::<PyBool>() || !(v.is_instance_of::<PyInt>() || v.hasattr("__index__")?) {
+        SeedArg::Other(type_name(v))
+    } else {
+        v.extract::<i128>().map_or(SeedArg::BigInt, SeedArg::Int)
+    };
+    check_seed(name, arg).map(Some).map_err(to_py)
+}
+
+/// A sequence of seeds (one int or None per environment), or None when `seed`
+/// is not a sequence.
+fn seed_list(seed: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<Option<u64>>>> {
+    let Some(v) = seed else { return Ok(None) };
+    if v.is_none() || v.is_instance_of::<PyInt>() || v.hasattr("__index__")? || v.is_instance_of::<PyString>() {
+        return Ok(None);
+    }
+    let Ok(items) = v.try_iter() else { return Ok(None) };
+    let mut out = Vec::new();
+    for (i, item) in items.enumerate() {
+        out.push(seed_arg(&format!("seed[{i}]"), Some(&item?))?);
+    }
+    Ok(Some(out))
+}
+
+/// A reset mask: None, or a sequence of bools (a numpy bool array).
+fn mask_arg(mask: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<bool>>> {
+    let Some(v) = mask else { return Ok(None) };
+    if v.is_none() {
+        return Ok(None);
+    }
+    if let Ok(a) = v.extract::<PyReadonlyArrayDyn<'_, bool>>() {
+        return Ok(Some(a.as_array().iter().copied().collect()));
+    }
+    let items = v
+        .try_iter()
+        .map_err(|_| to_py(SnakeError::wrong_type("mask", "a sequence of bools", type_name(v))))?;
+    let mut out = Vec::new();
+    for (i, item) in items.enumerate() {
+        let item = item?;
+        if !item.is_instance_of::<PyBool>() {
+            return Err(to_py(SnakeError::wrong_type(
+                format!("mask[{i}]"),
+                "a bool",
+                type_name(&item),
+            )));
+        }
+        out.push(item.extract()?);
+    }
+    Ok(Some(out))
+}
+
+/// A count argument (`num_envs`, `num_threads`): an int, refused by name when
+/// it is a bool, negative or not an int (its range is the core's).
+fn count_arg(name: &str, v: Option<&Bound<'_, PyAny>>) -> PyResult<Option<usize>> {
+    let Some(v) = v else { return Ok(None) };
+    if v.is_none() {
+        return Ok(None);
+    }
+    if v.is_instance_of::<PyBool>() || !(v.is_instance_of::<PyInt>() || v.hasattr("__index__")?) {
+        return Err(to_py(SnakeError::wrong_type(name, "an int", type_name(v))));
+    }
+    match v.extract::<i128>() {
+        Ok(n) if n >= 0 => Ok(Some(usize::try_from(n).unwrap_or(usize::MAX))),
+        Ok(n) => Err(to_py(SnakeError::invalid(name, n, "an integer >= 1"))),
+        Err(_) => Err(to_py(SnakeError::invalid(
+            name,
+            "an int beyond 128 bits",
+            "an integer >= 1",
+        ))),
+    }
+}
+
+/// Actions as the core's loader sees them: the array (kept alive) and its shape.
+enum Held<'py> {
+    Bool(PyReadonlyArrayDyn<'py, bool>),
+    U8(PyReadonlyArrayDyn<'py, u8>),
+    I64(PyReadonlyArrayDyn<'py, i64>),
+    U64(PyReadonlyArrayDyn<'py, u64>),
+    F32(PyReadonlyArrayDyn<'py, f32>),
+    F64(PyReadonlyArrayDyn<'py, f64>),
+}
+
+impl Held<'_> {
+    fn source(&self) -> PyResult<(ActionSource<'_>, Vec<usize>)> {
+        let contiguous = |_| PyValueError::new_err("actions must be a C-contiguous array");
+        Ok(match self {
+            Held::Bool(a) => (
+                ActionSource::Bool(a.as_slice().map_err(contiguous)?),
+                a.shape().to_vec(),
+            ),
+            Held::U8(a) => (ActionSource::U8(a.as_slice().map_err(contiguous)?), a.shape().to_vec()),
+            Held::I64(a) => (ActionSource::I64(a.as_slice().map_err(contiguous)?), a.shape().to_vec()),
+            Held::U64(a) => (ActionSource::U64(a.as_slice().map_err(contiguous)?), a.shape().to_vec()),
+            Held::F32(a) => (ActionSource::F32(a.as_slice().map_err(contiguous)?), a.shape().to_vec()),
+            Held::F64(a) => (ActionSource::F64(a.as_slice().map_err(contiguous)?), a.shape().to_vec()),
+        })
+    }
+}
+
+/// Any array-like of numbers as a C-contiguous array of an element type the
+/// core loads (other integer and real types are widened without loss).
+fn hold_actions<'py>(py: Python<'py>, actions: &Bound<'py, PyAny>) -> PyResult<Held<'py>> {
+    let np = py.import(intern!(py, "numpy"))?;
+    let a = np.call_method1(intern!(py, "ascontiguousarray"), (actions,))?;
+    let kind: String = a
+        .getattr(intern!(py, "dtype"))?
+        .getattr(intern!(py, "kind"))?
+        .extract()?;
+    let widen = |to: &str| a.call_method1(intern!(py, "astype"), (to,));
+    let held = match kind.as_str() {
+        "b" => Held::Bool(a.extract()?),
+        "u" => match a.extract::<PyReadonlyArrayDyn<'py, u8>>() {
+            Ok(x) => Held::U8(x),
+            Err(_) => Held::U64(widen("uint64")?.extract()?),
+        },
+        "i" => match a.extract::<PyReadonlyArrayDyn<'py, i64>>() {
+            Ok(x) => Held::I64(x),
+            Err(_) => Held::I64(widen("int64")?.extract()?),
+        },
+        "f" => match a.extract::<PyReadonlyArrayDyn<'py, f32>>() {
+            Ok(x) => Held::F32(x),
+            Err(_) => match a.extract::<PyReadonlyArrayDyn<'py, f64>>() {
+                Ok(x) => Held::F64(x),
+                Err(_) => Held::F64(widen("float64")?.extract()?),
+            },
+        },
+        _ => {
+            let dtype: String = a.getattr(intern!(py, "dtype"))?.str()?.extract()?;
+            return Err(to_py(SnakeError::wrong_type(
+                "actions",
+                "a numeric array (bool, integer or float)",
+                format!("an array of dtype {dtype}"),
+            )));
+        }
+    };
+    Ok(held)
+}
+
+/// What a `BatchEnv` call may change: the batch, its action and output buffers.
+struct Inner {
+    batch: Batch,
+    actions: ActionBuffer,
+    buf: StepBuffers,
+    /// Wall time spent in the core's step, s.
+    core_seconds: f64,
+    closed: bool,
+}
+
+/// What never changes after construction (read without the lock).
+struct Meta {
+    num_envs: usize,
+    obs_dim: usize,
+    action_dim: usize,
+    action_mode: &'static str,
+    task: &'static str,
+    n_links: usize,
+    obs_names: Vec<String>,
+    obs_slices: Vec<(&'static str, usize, usize)>,
+    episode_steps: u32,
+    control_period: f64,
+    body_length: f64,
+    goal_radius: f64,
+    arena_radius: Option<f64>,
+    scene_toml: String,
+    seed: u64,
+    num_threads: Option<usize>,
 }
 
 /// B snakes stepped together in Rust (the core of `softsnake.envs` and
 /// `softsnake.sb3`). `scene` is a TOML document (None: the default scene);
 /// `overrides` maps dotted scene keys to values (`{"task.kind": "goal"}`).
-#[pyclass(module = "softsnake._core")]
+/// Threads may share it: calls take turns, and each returns its own arrays.
+#[pyclass(module = "softsnake._core", frozen)]
 pub struct BatchEnv {
-    batch: Batch,
-    scene_toml: String,
-    seed: u64,
-    num_threads: Option<usize>,
-    /// The buffers of `load_actions` / `step_sb3` (sized at the first call).
-    sb3: Sb3Buffers,
+    inner: ForkLock<Inner>,
+    meta: Meta,
 }
 
-/// What the SB3 step path keeps between calls: the loaded actions and the
-/// step's outputs before they become Python objects.
-#[derive(Default)]
-struct Sb3Buffers {
-    valves: Vec<u8>,
-    gait: Vec<f32>,
-    loaded: bool,
-    obs: Vec<f32>,
-    final_obs: Vec<f32>,
-    reward: Vec<f32>,
-    terminated: Vec<u8>,
-    truncated: Vec<u8>,
-    failure: Vec<u8>,
-    terms: Vec<f32>,
-    /// Wall time spent in the Rust core's step by `step_sb3`, s.
-    core_seconds: f64,
-}
-
-/// Copies a (B, A) array of `T` into `out` through `conv`, which refuses a
-/// value with the reason; errors name the entry.
-fn load_rows<T: Element + Copy + std::fmt::Debug>(
-    a: &Bound<'_, PyArrayDyn<T>>,
-    shape: [usize; 2],
-    out: &mut [f32],
-    conv: impl Fn(T) -> Result<f32, &'static str>,
-) -> PyResult<()> {
-    let ro = a.readonly();
-    let view = ro.as_array();
-    if view.shape() != shape {
-        return Err(PyValueError::new_err(format!(
-            "actions must have shape ({}, {}), got {:?}",
-            shape[0],
-            shape[1],
-            view.shape()
-        )));
+impl BatchEnv {
+    /// The lock, for a call that needs the batch; a batch inherited mid-call
+    /// through `fork` is reset first (its state was halfway through a step).
+    fn lock<'a>(&'a self, py: Python<'_>) -> PyResult<Guard<'a, Inner>> {
+        let mut g = self.inner.lock(py)?;
+        if g.closed {
+            return Err(PyRuntimeError::new_err("the BatchEnv is closed"));
+        }
+        if g.inherited {
+            g.inherited = false;
+            let inner = &mut *g;
+            inner.buf = StepBuffers::new(&inner.batch);
+            let Inner { batch, buf, .. } = inner;
+            batch.reset(None, &mut buf.obs).map_err(to_py)?;
+        }
+        Ok(g)
     }
-    for (k, (o, &v)) in out.iter_mut().zip(view.iter()).enumerate() {
-        *o = conv(v).map_err(|why| {
-            PyValueError::new_err(format!("actions[{}, {}] = {v:?}: {why}", k / shape[1], k % shape[1]))
-        })?;
-    }
-    Ok(())
-}
 
-const VALVE_RULE: &str = "a valve action must be 0 (closed) or 1 (open)";
-const GAIT_RULE: &str = "gait actions must be finite numbers in [-1, 1]";
-
-fn valve_f64(v: f64) -> Result<f32, &'static str> {
-    if v == 0.0 || v == 1.0 {
-        Ok(v as f32)
-    } else {
-        Err(VALVE_RULE)
+    /// Steps with `held` (GIL released), timing the core.
+    fn step_locked(py: Python<'_>, inner: &mut Inner, held: &Held<'_>, single: bool) -> PyResult<()> {
+        let (src, shape) = held.source()?;
+        let Inner {
+            batch,
+            actions,
+            buf,
+            core_seconds,
+            ..
+        } = inner;
+        let t0 = std::time::Instant::now();
+        let r = py.detach(|| batch.step_from(actions, src, &shape, single, buf.outputs()));
+        *core_seconds += t0.elapsed().as_secs_f64();
+        r.map_err(to_py)
     }
 }
 
-fn gait_f64(v: f64) -> Result<f32, &'static str> {
-    if v.is_finite() && (-1.0..=1.0).contains(&v) {
-        Ok(v as f32)
-    } else {
-        Err(GAIT_RULE)
-    }
-}
-
-fn slice_f32<'a>(name: &str, a: &'a mut PyReadwriteArrayDyn<'_, f32>, len: usize) -> PyResult<&'a mut [f32]> {
-    let n = a.len();
-    let s = a
-        .as_slice_mut()
-        .map_err(|_| PyValueError::new_err(format!("{name} must be a C-contiguous float32 array")))?;
-    if n != len {
-        return Err(PyValueError::new_err(format!("{name} must hold {len} values, got {n}")));
-    }
-    Ok(s)
-}
-
-fn slice_u8<'a>(name: &str, a: &'a mut PyReadwriteArrayDyn<'_, u8>, len: usize) -> PyResult<&'a mut [u8]> {
-    let n = a.len();
-    let s = a
-        .as_slice_mut()
-        .map_err(|_| PyValueError::new_err(format!("{name} must be a C-contiguous uint8 array")))?;
-    if n != len {
-        return Err(PyValueError::new_err(format!("{name} must hold {len} values, got {n}")));
-    }
-    Ok(s)
+fn bools<'py>(py: Python<'py>, v: &[u8]) -> Bound<'py, PyArray1<bool>> {
+    let b: Vec<bool> = v.iter().map(|&x| x != 0).collect();
+    PyArray1::from_vec(py, b)
 }
 
 #[pymethods]
 impl BatchEnv {
     #[new]
-    #[pyo3(signature = (num_envs, seed=0, scene=None, num_threads=None, overrides=None))]
+    #[pyo3(signature = (num_envs, seed=None, scene=None, num_threads=None, overrides=None))]
     fn new(
         py: Python<'_>,
-        num_envs: usize,
-        seed: u64,
+        num_envs: &Bound<'_, PyAny>,
+        seed: Option<&Bound<'_, PyAny>>,
         scene: Option<&str>,
-        num_threads: Option<usize>,
+        num_threads: Option<&Bound<'_, PyAny>>,
         overrides: Option<&Bound<'_, PyDict>>,
     ) -> PyResult<Self> {
-        let scene = build_scene(scene, overrides)?;
+        let num_envs = count_arg("num_envs", Some(num_envs))?.unwrap_or(0);
+        let num_threads = count_arg("num_threads", num_threads)?;
+        let seed = seed_arg("seed", seed)?.unwrap_or(0);
+        let scene = Scene::from_toml_with_overrides(scene.unwrap_or(""), &override_list(overrides)?).map_err(to_py)?;
         let scene_toml = scene.to_toml();
         let batch = py
             .detach(move || Batch::new(scene, num_envs, seed, num_threads))
             .map_err(to_py)?;
-        Ok(BatchEnv {
-            batch,
+        let sc = batch.scene();
+        let meta = Meta {
+            num_envs: batch.num_envs(),
+            obs_dim: batch.obs_dim(),
+            action_dim: batch.action_dim(),
+            action_mode: match sc.action_mode {
+                ActionMode::Valves => "valves",
+                ActionMode::Gait => "gait",
+            },
+            task: match sc.task.kind {
+                TaskKind::Straight => "straight",
+                TaskKind::Goal => "goal",
+                TaskKind::Speed => "speed",
+            },
+            n_links: batch.base_model().n_links,
+            obs_names: batch.obs_names(),
+            obs_slices: batch
+                .obs_layout()
+                .slices()
+                .into_iter()
+                .map(|(g, a, b)| (g.name(), a, b))
+                .collect(),
+            episode_steps: batch.episode_steps(),
+            control_period: sc.control_period,
+            body_length: batch.body_length(),
+            goal_radius: sc.task.goal_radius,
+            arena_radius: sc.arena.as_ref().map(|a| a.radius),
             scene_toml,
             seed,
             num_threads,
-            sb3: Sb3Buffers::default(),
+        };
+        let buf = StepBuffers::new(&batch);
+        Ok(BatchEnv {
+            inner: ForkLock::new(Inner {
+                batch,
+                actions: ActionBuffer::default(),
+                buf,
+                core_seconds: 0.0,
+                closed: false,
+            }),
+            meta,
         })
     }
 
     /// Number of environments.
     #[getter]
     fn num_envs(&self) -> usize {
-        self.batch.num_envs()
+        self.meta.num_envs
     }
     /// Length of one observation.
     #[getter]
     fn obs_dim(&self) -> usize {
-        self.batch.obs_dim()
+        self.meta.obs_dim
     }
     /// Length of one action.
     #[getter]
     fn action_dim(&self) -> usize {
-        self.batch.action_dim()
+        self.meta.action_dim
     }
     /// "valves" or "gait".
     #[getter]
     fn action_mode(&self) -> &'static str {
-        match self.batch.scene().action_mode {
-            ActionMode::Valves => "valves",
-            ActionMode::Gait => "gait",
-        }
+        self.meta.action_mode
     }
     /// The task: "straight", "goal" or "speed".
     #[getter]
     fn task(&self) -> &'static str {
-        match self.batch.scene().task.kind {
-            crate::env::scene::TaskKind::Straight => "straight",
-            crate::env::scene::TaskKind::Goal => "goal",
-            crate::env::scene::TaskKind::Speed => "speed",
-        }
+        self.meta.task
     }
     /// Number of links N.
     #[getter]
     fn n_links(&self) -> usize {
-        self.batch.base_model().n_links
+        self.meta.n_links
     }
     /// Names of the observation entries, in order.
     #[getter]
     fn obs_names(&self) -> Vec<String> {
-        self.batch.obs_names()
+        self.meta.obs_names.clone()
     }
     /// The observation's groups in order, each with its entries `[start, stop)`.
     #[getter]
     fn obs_slices(&self) -> Vec<(&'static str, usize, usize)> {
-        self.batch
-            .obs_layout()
-            .slices()
-            .into_iter()
-            .map(|(g, a, b)| (g.name(), a, b))
-            .collect()
+        self.meta.obs_slices.clone()
     }
     /// All observation groups the scene may select, in their order.
     #[staticmethod]
@@ -274,232 +416,156 @@ impl BatchEnv {
     /// Control steps per episode.
     #[getter]
     fn episode_steps(&self) -> u32 {
-        self.batch.episode_steps()
+        self.meta.episode_steps
     }
     /// Control period, s.
     #[getter]
     fn control_period(&self) -> f64 {
-        self.batch.scene().control_period
+        self.meta.control_period
     }
     /// Body length of the nominal snake, m.
     #[getter]
     fn body_length(&self) -> f64 {
-        self.batch.body_length()
-    }
-    /// Numerical failures so far (each one reset its environment).
-    #[getter]
-    fn failures(&self) -> u64 {
-        self.batch.failures()
-    }
-    /// The effective scene (with the overrides applied) as TOML.
-    #[getter]
-    fn scene_toml(&self) -> &str {
-        &self.scene_toml
-    }
-    /// The seed the batch was built with.
-    #[getter]
-    fn seed(&self) -> u64 {
-        self.seed
-    }
-    /// The thread count asked for (None: all cores).
-    #[getter]
-    fn num_threads(&self) -> Option<usize> {
-        self.num_threads
+        self.meta.body_length
     }
     /// Radius of a goal (goal task), in body lengths.
     #[getter]
     fn goal_radius(&self) -> f64 {
-        self.batch.scene().task.goal_radius
+        self.meta.goal_radius
     }
     /// The arena radius (m), or None.
     #[getter]
     fn arena_radius(&self) -> Option<f64> {
-        self.batch.scene().arena.as_ref().map(|a| a.radius)
+        self.meta.arena_radius
+    }
+    /// The effective scene (with the overrides applied) as TOML.
+    #[getter]
+    fn scene_toml(&self) -> &str {
+        &self.meta.scene_toml
+    }
+    /// The seed the batch was built with.
+    #[getter]
+    fn seed(&self) -> u64 {
+        self.meta.seed
+    }
+    /// The thread count asked for (None: decided by the thread policy).
+    #[getter]
+    fn num_threads(&self) -> Option<usize> {
+        self.meta.num_threads
+    }
+    /// Numerical failures so far (each one reset its environment).
+    #[getter]
+    fn failures(&self, py: Python<'_>) -> PyResult<u64> {
+        Ok(self.lock(py)?.batch.failures())
+    }
+    /// Wall time spent in the core's step so far, s.
+    #[getter]
+    fn core_seconds(&self, py: Python<'_>) -> PyResult<f64> {
+        Ok(self.lock(py)?.core_seconds)
     }
 
-    /// Resets every environment into `obs` (float32, B x obs_dim); with `seed`,
-    /// environment i reseeds from seed + i.
-    #[pyo3(signature = (obs, seed=None))]
-    fn reset(&mut self, py: Python<'_>, mut obs: PyReadwriteArrayDyn<'_, f32>, seed: Option<u64>) -> PyResult<()> {
-        let len = self.batch.num_envs() * self.batch.obs_dim();
-        let o = slice_f32("obs", &mut obs, len)?;
-        let batch = &mut self.batch;
-        py.detach(|| batch.reset(seed, o)).map_err(to_py)
-    }
-
-    /// Resets environment `index` into `obs` (obs_dim values).
-    #[pyo3(signature = (index, obs, seed=None))]
-    fn reset_one(
-        &mut self,
-        py: Python<'_>,
-        index: usize,
-        mut obs: PyReadwriteArrayDyn<'_, f32>,
-        seed: Option<u64>,
-    ) -> PyResult<()> {
-        let len = self.batch.obs_dim();
-        let o = slice_f32("obs", &mut obs, len)?;
-        let batch = &mut self.batch;
-        py.detach(|| batch.reset_one(index, seed, o)).map_err(to_py)
-    }
-
-    /// Steps every environment by one control period. `actions`: uint8 (valve
-    /// mode) or float32 (gait mode), B x action_dim. Writes obs, reward,
-    /// terminated, truncated, final_obs, terms (B x 5) and failure.
-    #[allow(clippy::too_many_arguments)]
-    fn step(
-        &mut self,
-        py: Python<'_>,
-        actions: &Bound<'_, PyAny>,
-        mut obs: PyReadwriteArrayDyn<'_, f32>,
-        mut reward: PyReadwriteArrayDyn<'_, f32>,
-        mut terminated: PyReadwriteArrayDyn<'_, u8>,
-        mut truncated: PyReadwriteArrayDyn<'_, u8>,
-        mut final_obs: PyReadwriteArrayDyn<'_, f32>,
-        mut terms: PyReadwriteArrayDyn<'_, f32>,
-        mut failure: PyReadwriteArrayDyn<'_, u8>,
-    ) -> PyResult<()> {
-        let b = self.batch.num_envs();
-        let d = self.batch.obs_dim();
-        let out = StepOutputs {
-            obs: slice_f32("obs", &mut obs, b * d)?,
-            reward: slice_f32("reward", &mut reward, b)?,
-            terminated: slice_u8("terminated", &mut terminated, b)?,
-            truncated: slice_u8("truncated", &mut truncated, b)?,
-            final_obs: slice_f32("final_obs", &mut final_obs, b * d)?,
-            terms: slice_f32("terms", &mut terms, b * N_TERMS)?,
-            failure: slice_u8("failure", &mut failure, b)?,
-        };
-        let batch = &mut self.batch;
-        match batch.scene().action_mode {
-            ActionMode::Valves => {
-                let a: PyReadonlyArrayDyn<'_, u8> = actions
-                    .extract()
-                    .map_err(|_| PyTypeError::new_err("actions must be a uint8 array in valve mode"))?;
-                let a = a
-                    .as_slice()
-                    .map_err(|_| PyValueError::new_err("actions must be C-contiguous"))?;
-                py.detach(|| batch.step(Actions::Valves(a), out)).map_err(to_py)
-            }
-            ActionMode::Gait => {
-                let a: PyReadonlyArrayDyn<'_, f32> = actions
-                    .extract()
-                    .map_err(|_| PyTypeError::new_err("actions must be a float32 array in gait mode"))?;
-                let a = a
-                    .as_slice()
-                    .map_err(|_| PyValueError::new_err("actions must be C-contiguous"))?;
-                py.detach(|| batch.step(Actions::Gait(a), out)).map_err(to_py)
-            }
-        }
-    }
-
-    /// Checks and stores the actions of the next `step_sb3`: a (B, action_dim)
-    /// numpy array of int64, int32, uint8, bool, float64 or float32 (valve mode:
-    /// every value exactly 0 or 1; gait mode, floats only: finite, in [-1, 1]).
-    /// ValueError naming the entry or the shape, TypeError for another dtype.
-    fn load_actions(&mut self, actions: &Bound<'_, PyAny>) -> PyResult<()> {
-        let shape = [self.batch.num_envs(), self.batch.action_dim()];
-        let n = shape[0] * shape[1];
-        let sb = &mut self.sb3;
-        sb.loaded = false;
-        let mut vals = std::mem::take(&mut sb.gait);
-        vals.resize(n, 0.0);
-        let valves = self.batch.scene().action_mode == ActionMode::Valves;
-        let r = if valves {
-            if let Ok(a) = actions.cast::<PyArrayDyn<i64>>() {
-                load_rows(a, shape, &mut vals, |v| valve_f64(v as f64))
-            } else if let Ok(a) = actions.cast::<PyArrayDyn<i32>>() {
-                load_rows(a, shape, &mut vals, |v| valve_f64(v as f64))
-            } else if let Ok(a) = actions.cast::<PyArrayDyn<u8>>() {
-                load_rows(a, shape, &mut vals, |v| valve_f64(v as f64))
-            } else if let Ok(a) = actions.cast::<PyArrayDyn<bool>>() {
-                load_rows(a, shape, &mut vals, |v| Ok(if v { 1.0 } else { 0.0 }))
-            } else if let Ok(a) = actions.cast::<PyArrayDyn<f64>>() {
-                load_rows(a, shape, &mut vals, valve_f64)
-            } else if let Ok(a) = actions.cast::<PyArrayDyn<f32>>() {
-                load_rows(a, shape, &mut vals, |v| valve_f64(v as f64))
-            } else {
-                Err(PyTypeError::new_err(
-                    "actions must be a numpy array of dtype int64, int32, uint8, bool, float64 or float32 (0/1 valve states)",
-                ))
-            }
-        } else if let Ok(a) = actions.cast::<PyArrayDyn<f32>>() {
-            load_rows(a, shape, &mut vals, |v| gait_f64(v as f64))
-        } else if let Ok(a) = actions.cast::<PyArrayDyn<f64>>() {
-            load_rows(a, shape, &mut vals, gait_f64)
-        } else {
-            Err(PyTypeError::new_err(
-                "actions must be a numpy array of dtype float32 or float64 in gait mode",
-            ))
-        };
-        if r.is_ok() && valves {
-            sb.valves.clear();
-            sb.valves.extend(vals.iter().map(|&v| v as u8));
-        }
-        sb.gait = vals;
-        r?;
-        sb.loaded = true;
-        Ok(())
-    }
-
-    /// Steps every environment with the actions of `load_actions` (GIL
-    /// released for the core) and returns SB3's `(obs, rewards, dones, infos)`:
-    /// new arrays (float32 B x obs_dim, float32 B, bool B) and one dict per
-    /// environment with `reward_terms` (a dict of the weighted terms),
-    /// `numerical_failure`, `TimeLimit.truncated` and, where the episode ended,
-    /// `terminal_observation` (its last observation; `obs` already holds the next
-    /// episode's first). Also writes the terms into `terms` (float32, B x 5);
-    /// with `info_terms=False` the infos leave `reward_terms` out (the array has
-    /// them: a dict per environment and step is most of this call's own cost).
-    #[pyo3(signature = (terms, info_terms=true))]
-    fn step_sb3<'py>(
-        &mut self,
+    /// Resets the environments of `mask` (None: all; else one bool per
+    /// environment) and returns the observations (float32, B x obs_dim; the rows
+    /// of the others are their latest observations). `seed`: None (the random
+    /// streams go on), an int in [0, 2**63) (environment i reseeds from seed + i)
+    /// or one int or None per environment.
+    #[pyo3(signature = (seed=None, mask=None))]
+    fn reset<'py>(
+        &self,
         py: Python<'py>,
-        mut terms: PyReadwriteArrayDyn<'py, f32>,
+        seed: Option<&Bound<'py, PyAny>>,
+        mask: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let each = seed_list(seed)?;
+        let base = if each.is_none() { seed_arg("seed", seed)? } else { None };
+        let mask = mask_arg(mask)?;
+        let mut g = self.lock(py)?;
+        let Inner { batch, buf, .. } = &mut *g;
+        let seeds = match (&each, base) {
+            (Some(list), _) => ResetSeeds::Each(list),
+            (None, Some(s)) => ResetSeeds::Base(s),
+            (None, None) => ResetSeeds::Keep,
+        };
+        py.detach(|| batch.reset_where(seeds, mask.as_deref(), &mut buf.obs))
+            .map_err(to_py)?;
+        Ok(PyArray1::from_slice(py, &buf.obs)
+            .reshape([self.meta.num_envs, self.meta.obs_dim])?
+            .into_any())
+    }
+
+    /// Resets environment `index` (reseeding it from `seed` if given) and
+    /// returns its observation (float32, obs_dim).
+    #[pyo3(signature = (index, seed=None))]
+    fn reset_one<'py>(
+        &self,
+        py: Python<'py>,
+        index: usize,
+        seed: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<Bound<'py, PyArray1<f32>>> {
+        let seed = seed_arg("seed", seed)?;
+        let mut g = self.lock(py)?;
+        let d = self.meta.obs_dim;
+        let mut row = vec![0.0f32; d];
+        g.batch.reset_one(index, seed, &mut row).map_err(to_py)?;
+        g.buf.obs[index * d..(index + 1) * d].copy_from_slice(&row);
+        Ok(PyArray1::from_vec(py, row))
+    }
+
+    /// Steps every environment by one control period with `actions` (B x
+    /// action_dim, or action_dim for a batch of one; any numeric array: valve
+    /// mode 0/1, gait mode floats in [-1, 1]; errors name the entry). Returns
+    /// new arrays `(obs, reward, terminated, truncated, final_obs, terms,
+    /// failure)`: float32 B x obs_dim, float32 B, bool B, bool B, float32 B x
+    /// obs_dim (the last observation of the episodes that ended; the rows of
+    /// the others are not meaningful), float32 B x 5 (the weighted reward
+    /// terms), bool B (a numerical failure reset the environment). With
+    /// `single=True` a batch of one takes one environment's action, of shape
+    /// (action_dim,).
+    #[pyo3(signature = (actions, single=false))]
+    fn step<'py>(&self, py: Python<'py>, actions: &Bound<'py, PyAny>, single: bool) -> PyResult<Bound<'py, PyTuple>> {
+        let held = hold_actions(py, actions)?;
+        let mut g = self.lock(py)?;
+        Self::step_locked(py, &mut g, &held, single)?;
+        let (b, d) = (self.meta.num_envs, self.meta.obs_dim);
+        let buf = &g.buf;
+        PyTuple::new(
+            py,
+            [
+                PyArray1::from_slice(py, &buf.obs).reshape([b, d])?.into_any(),
+                PyArray1::from_slice(py, &buf.reward).into_any(),
+                bools(py, &buf.terminated).into_any(),
+                bools(py, &buf.truncated).into_any(),
+                PyArray1::from_slice(py, &buf.final_obs).reshape([b, d])?.into_any(),
+                PyArray1::from_slice(py, &buf.terms).reshape([b, N_TERMS])?.into_any(),
+                bools(py, &buf.failure).into_any(),
+            ],
+        )
+    }
+
+    /// One SB3 `VecEnv` step: steps with `actions` (as `step`) and returns
+    /// `(obs, rewards, dones, infos, terms)`: float32 B x obs_dim, float32 B,
+    /// bool B, one dict per environment with `reward_terms` (a dict of the
+    /// weighted terms; left out with `info_terms=False`), `numerical_failure`,
+    /// `TimeLimit.truncated` and, where the episode ended, `terminal_observation`
+    /// (its last observation; `obs` already holds the next episode's first), and
+    /// the terms as a float32 B x 5 array.
+    #[pyo3(signature = (actions, info_terms=true))]
+    fn step_sb3<'py>(
+        &self,
+        py: Python<'py>,
+        actions: &Bound<'py, PyAny>,
         info_terms: bool,
     ) -> PyResult<Bound<'py, PyTuple>> {
-        if !self.sb3.loaded {
-            return Err(pyo3::exceptions::PyRuntimeError::new_err(
-                "step_sb3() without load_actions(): actions are used once",
-            ));
-        }
-        let b = self.batch.num_envs();
-        let d = self.batch.obs_dim();
-        let terms_out = slice_f32("terms", &mut terms, b * N_TERMS)?;
-        let sb = &mut self.sb3;
-        sb.loaded = false;
-        sb.obs.resize(b * d, 0.0);
-        sb.final_obs.resize(b * d, 0.0);
-        sb.reward.resize(b, 0.0);
-        for v in [&mut sb.terminated, &mut sb.truncated, &mut sb.failure] {
-            v.resize(b, 0);
-        }
-        sb.terms.resize(b * N_TERMS, 0.0);
-        let batch = &mut self.batch;
-        let valves = batch.scene().action_mode == ActionMode::Valves;
-        let t0 = std::time::Instant::now();
-        let r = py.detach(|| {
-            let out = StepOutputs {
-                obs: &mut sb.obs,
-                reward: &mut sb.reward,
-                terminated: &mut sb.terminated,
-                truncated: &mut sb.truncated,
-                final_obs: &mut sb.final_obs,
-                terms: &mut sb.terms,
-                failure: &mut sb.failure,
-            };
-            if valves {
-                batch.step(Actions::Valves(&sb.valves), out)
-            } else {
-                batch.step(Actions::Gait(&sb.gait), out)
-            }
-        });
-        sb.core_seconds += t0.elapsed().as_secs_f64();
-        r.map_err(to_py)?;
-        terms_out.copy_from_slice(&sb.terms);
-        let obs = PyArray1::from_slice(py, &sb.obs).reshape([b, d])?;
-        let reward = PyArray1::from_slice(py, &sb.reward);
-        let done: Vec<bool> = (0..b).map(|i| sb.terminated[i] != 0 || sb.truncated[i] != 0).collect();
-        let dones = PyArray1::from_slice(py, &done);
+        let held = hold_actions(py, actions)?;
+        let mut g = self.lock(py)?;
+        Self::step_locked(py, &mut g, &held, false)?;
+        let (b, d) = (self.meta.num_envs, self.meta.obs_dim);
+        let buf = &g.buf;
+        let obs = PyArray1::from_slice(py, &buf.obs).reshape([b, d])?;
+        let reward = PyArray1::from_slice(py, &buf.reward);
+        let done: Vec<bool> = (0..b)
+            .map(|i| buf.terminated[i] != 0 || buf.truncated[i] != 0)
+            .collect();
         let names = [
             intern!(py, "progress"),
             intern!(py, "lateral"),
@@ -514,49 +580,66 @@ impl BatchEnv {
             if info_terms {
                 let rt = PyDict::new(py);
                 for (k, name) in names.iter().enumerate() {
-                    rt.set_item(name, sb.terms[i * N_TERMS + k] as f64)?;
+                    rt.set_item(name, buf.terms[i * N_TERMS + k] as f64)?;
                 }
                 info.set_item(intern!(py, "reward_terms"), rt)?;
             }
-            info.set_item(intern!(py, "numerical_failure"), sb.failure[i] != 0)?;
+            info.set_item(intern!(py, "numerical_failure"), buf.failure[i] != 0)?;
             info.set_item(
                 intern!(py, "TimeLimit.truncated"),
-                sb.truncated[i] != 0 && sb.terminated[i] == 0,
+                buf.truncated[i] != 0 && buf.terminated[i] == 0,
             )?;
             if ended {
-                let last = PyArray1::from_slice(py, &sb.final_obs[i * d..(i + 1) * d]);
+                let last = PyArray1::from_slice(py, &buf.final_obs[i * d..(i + 1) * d]);
                 info.set_item(intern!(py, "terminal_observation"), last)?;
             }
             infos.append(info)?;
         }
+        let terms = PyArray1::from_slice(py, &buf.terms).reshape([b, N_TERMS])?;
         PyTuple::new(
             py,
-            [obs.into_any(), reward.into_any(), dones.into_any(), infos.into_any()],
+            [
+                obs.into_any(),
+                reward.into_any(),
+                PyArray1::from_vec(py, done).into_any(),
+                infos.into_any(),
+                terms.into_any(),
+            ],
         )
     }
 
-    /// Wall time spent in the Rust core's step by `step_sb3` so far, s.
+    /// Spin-waiting helper threads for the step (see `Batch::set_spin_wait`):
+    /// True keeps the helpers spinning for 2 ms after each step instead of
+    /// sleeping, for loops that step every few hundred microseconds on a
+    /// machine with a core to spare. False with one thread.
     #[getter]
-    fn core_seconds(&self) -> f64 {
-        self.sb3.core_seconds
-    }
-
-    /// Spin-waiting helper threads for `step` and `step_sb3` (see
-    /// `Batch::set_spin_wait`): True keeps the helpers spinning for 2 ms after
-    /// each step instead of sleeping, for loops that step every few hundred
-    /// microseconds on a machine with a core to spare. False with one thread.
-    #[getter]
-    fn spin_wait(&self) -> bool {
-        self.batch.spin_wait()
+    fn spin_wait(&self, py: Python<'_>) -> PyResult<bool> {
+        Ok(self.lock(py)?.batch.spin_wait())
     }
     #[setter]
-    fn set_spin_wait(&mut self, on: bool) {
-        self.batch.set_spin_wait(on);
+    fn set_spin_wait(&self, py: Python<'_>, on: bool) -> PyResult<()> {
+        self.lock(py)?.batch.set_spin_wait(on);
+        Ok(())
+    }
+
+    /// Stops the helper threads and refuses every later call that needs the
+    /// batch (waits for a call in progress; a second close does nothing).
+    fn close(&self, py: Python<'_>) -> PyResult<()> {
+        let mut g = self.inner.lock(py)?;
+        g.batch.set_spin_wait(false);
+        g.closed = true;
+        Ok(())
+    }
+
+    /// Whether `close` was called.
+    #[getter]
+    fn closed(&self, py: Python<'_>) -> PyResult<bool> {
+        Ok(self.inner.lock(py)?.closed)
     }
 
     /// What a renderer needs of environment `index`, as a dict.
-    fn render_state<'py>(&mut self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
-        let r = self.batch.render_state(index).map_err(to_py)?;
+    fn render_state<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Bound<'py, PyDict>> {
+        let r = self.lock(py)?.batch.render_state(index).map_err(to_py)?;
         render_dict(py, &r)
     }
 
@@ -564,23 +647,25 @@ impl BatchEnv {
     /// latest step (the step already reset it), as `render_state` gives it; None
     /// if it did not end then.
     fn final_render_state<'py>(&self, py: Python<'py>, index: usize) -> PyResult<Option<Bound<'py, PyDict>>> {
-        match self.batch.final_render_state(index).map_err(to_py)? {
+        let g = self.lock(py)?;
+        match g.batch.final_render_state(index).map_err(to_py)? {
             None => Ok(None),
             Some(r) => Ok(Some(render_dict(py, r)?)),
         }
     }
 
     /// The (randomised) model of environment `index` in its current episode, as TOML.
-    fn env_model_toml(&self, index: usize) -> PyResult<String> {
-        self.batch
+    fn env_model_toml(&self, py: Python<'_>, index: usize) -> PyResult<String> {
+        self.lock(py)?
+            .batch
             .env_model(index)
             .map(|m| m.to_toml())
             .ok_or_else(|| PyValueError::new_err(format!("index {index} out of range")))
     }
 
     /// Test hook: the next step of environment `index` fails numerically.
-    fn _poison(&mut self, index: usize) -> PyResult<()> {
-        self.batch.poison(index).map_err(to_py)
+    fn _poison(&self, py: Python<'_>, index: usize) -> PyResult<()> {
+        self.lock(py)?.batch.poison(index).map_err(to_py)
     }
 }
 

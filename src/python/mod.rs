@@ -2,6 +2,7 @@
 //! convert back. No physics here.
 
 mod batch;
+mod lock;
 
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::create_exception;
@@ -22,7 +23,7 @@ create_exception!(
     "The simulation failed numerically (a non-finite state or a step-size underflow)."
 );
 
-fn to_py(e: SnakeError) -> PyErr {
+pub(crate) fn to_py(e: SnakeError) -> PyErr {
     match e {
         SnakeError::NonFinite { .. } | SnakeError::StepUnderflow { .. } => SimulationError::new_err(e.to_string()),
         SnakeError::WrongType { .. } | SnakeError::UnknownField { .. } => PyTypeError::new_err(e.to_string()),
@@ -1031,6 +1032,18 @@ fn segment_curvatures<'py>(py: Python<'py>, markers: PyReadonlyArrayDyn<'py, f64
     }
 }
 
+/// The names of the scene presets (the registered environments' scenes).
+#[pyfunction]
+fn scene_presets() -> Vec<&'static str> {
+    crate::env::presets::scene_preset_names()
+}
+
+/// The TOML text of scene preset `name`.
+#[pyfunction]
+fn scene_preset(name: &str) -> PyResult<&'static str> {
+    Ok(crate::env::presets::scene_preset(name).map_err(to_py)?.toml)
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<SnakeModel>()?;
@@ -1045,6 +1058,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(body_outline, m)?)?;
     m.add_function(wrap_pyfunction!(rollout_models, m)?)?;
     m.add_function(wrap_pyfunction!(segment_curvatures, m)?)?;
+    m.add_function(wrap_pyfunction!(scene_presets, m)?)?;
+    m.add_function(wrap_pyfunction!(scene_preset, m)?)?;
     m.add("SimulationError", m.py().get_type::<SimulationError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

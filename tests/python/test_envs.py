@@ -348,7 +348,7 @@ def test_bad_vector_actions_raise():
         venv.step(np.zeros((2, 8), np.uint8))
     bad = np.zeros((3, 8), np.uint8)
     bad[1, 6] = 3
-    with pytest.raises(ValueError, match=r"actions\[1, 6\] = 3"):
+    with pytest.raises(ValueError, match=r"`actions\[1, 6\]`: 3 \(allowed: a valve state: 0 \(closed\)"):
         venv.step(bad)
 
 

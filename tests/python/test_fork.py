@@ -13,30 +13,13 @@ import pytest
 import softsnake._core as core
 
 
-def _buffers(b):
-    n, d = b.num_envs, b.obs_dim
-    return (
-        np.zeros((n, d), np.float32),
-        np.zeros(n, np.float32),
-        np.zeros(n, np.uint8),
-        np.zeros(n, np.uint8),
-        np.zeros((n, d), np.float32),
-        np.zeros((n, 5), np.float32),
-        np.zeros(n, np.uint8),
-    )
-
-
-def _steps(b, bufs, k):
+def _steps(b, k):
     acts = np.random.default_rng(1).integers(0, 2, (k, b.num_envs, b.action_dim)).astype(np.uint8)
-    out = []
-    for a in acts:
-        b.step(a, *bufs)
-        out.append(bufs[0].copy())
-    return np.stack(out)
+    return np.stack([b.step(a)[0] for a in acts])
 
 
-def _child(b, bufs, q):
-    q.put(_steps(b, bufs, 5))
+def _child(b, q):
+    q.put(_steps(b, 5))
 
 
 @pytest.mark.skipif(sys.platform != "linux", reason="fork start method")
@@ -45,16 +28,15 @@ def test_batch_steps_after_fork_without_hanging(spin_wait):
     b = core.BatchEnv(16, seed=3, num_threads=2)
     b.spin_wait = spin_wait
     assert b.spin_wait == spin_wait
-    bufs = _buffers(b)
-    b.reset(bufs[0], seed=3)
-    _steps(b, bufs, 3)  # the pool has run in the parent
+    b.reset(seed=3)
+    _steps(b, 3)  # the pool has run in the parent
     ctx = mp.get_context("fork")
     q = ctx.Queue()
-    p = ctx.Process(target=_child, args=(b, bufs, q))
+    p = ctx.Process(target=_child, args=(b, q))
     p.start()
     p.join(timeout=60)
     assert not p.is_alive(), "the forked child hung on the parent's thread pool"
     child = q.get(timeout=5)
     assert p.exitcode == 0
     # the parent, continuing from the same state, computes the same steps
-    np.testing.assert_array_equal(child, _steps(b, bufs, 5))
+    np.testing.assert_array_equal(child, _steps(b, 5))

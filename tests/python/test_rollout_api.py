@@ -154,10 +154,10 @@ def test_solvers_agree():
 def test_committed_presets_match_the_built_in_ones():
     from pathlib import Path
 
-    presets = Path(ss.__file__).resolve().parent / "envs" / "presets"
-    sim = (presets / "model_paper_simulation.toml").read_text()
+    models = Path(__file__).resolve().parents[2] / "envs" / "models"
+    sim = (models / "paper_simulation.toml").read_text()
     assert ss.SnakeModel.from_toml(sim) == ss.SnakeModel.paper_simulation()
-    assert ss.SnakeModel.from_toml((presets / "model_paper_robot.toml").read_text()) == ss.SnakeModel.paper_robot()
+    assert ss.SnakeModel.from_toml((models / "paper_robot.toml").read_text()) == ss.SnakeModel.paper_robot()
 
 
 def test_body_outline_draws_links_and_arcs():

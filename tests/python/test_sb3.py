@@ -50,7 +50,7 @@ def test_vec_env_basics():
         assert info["numerical_failure"] is False and info["TimeLimit.truncated"] is False
     # float 0/1 actions (what PPO's Bernoulli policy emits) are accepted; others are not
     venv.step(np.ones((4, 8), np.float32))
-    with pytest.raises(ValueError, match=r"actions\[0, 0\] = 0.5"):
+    with pytest.raises(ValueError, match=r"`actions\[0, 0\]`: 0.5"):
         venv.step(np.full((4, 8), 0.5, np.float32))
     with pytest.raises(ValueError, match="shape"):
         venv.step(np.zeros((3, 8), np.uint8))
@@ -226,8 +226,10 @@ def test_spin_wait_and_action_dtypes_change_no_result():
 
     venv = pickle.loads(pickle.dumps(SoftSnakeVecEnv(num_envs=6, num_threads=2, spin_wait=True)))
     assert venv.batch.spin_wait
-    venv.close()  # stops the helpers
-    assert not venv.batch.spin_wait
+    venv.close()  # stops the helpers and closes the batch
+    assert venv.batch.closed
+    with pytest.raises(RuntimeError, match="closed"):
+        _ = venv.batch.spin_wait
 
 
 def test_bad_native_actions_name_the_entry():
@@ -235,11 +237,11 @@ def test_bad_native_actions_name_the_entry():
     venv.reset()
     bad = np.zeros((2, 8), np.int64)
     bad[1, 3] = 2
-    with pytest.raises(ValueError, match=r"actions\[1, 3\] = 2: a valve action must be 0 \(closed\) or 1 \(open\)"):
+    with pytest.raises(ValueError, match=r"`actions\[1, 3\]`: 2 \(allowed: a valve state: 0 \(closed\)"):
         venv.step(bad)
     with pytest.raises(ValueError, match="shape"):
         venv.step(np.zeros((2, 7), np.int64))
-    with pytest.raises(ValueError, match=r"actions\[0, 0\] = -1"):
+    with pytest.raises(ValueError, match=r"`actions\[0, 0\]`: -1"):
         venv.step(np.full((2, 8), -1, np.int32))
     # a failed step_async leaves nothing to step: the next good step works
     obs, *_ = venv.step(np.ones((2, 8), np.int64))

@@ -3,17 +3,18 @@
 the Gymnasium environments (:mod:`softsnake.envs.soft_snake`), the SB3
 ``VecEnv`` (:mod:`softsnake.sb3`) and the training scripts (``training/``).
 
-- scenes: :data:`PRESETS_DIR`, :func:`available_presets`, :func:`resolve_scene`;
+- scenes: :func:`available_presets` (the registered environments' scenes,
+  compiled into the core from the repository's ``envs/`` folder),
+  :func:`resolve_scene`;
 - the constructor keywords that override scene keys, one table of them with
   their scene keys, checks and docs: :data:`SCENE_KEYWORDS`,
   :func:`scene_overrides`, :func:`check_scene_keywords`,
   :func:`document_scene_keywords`;
-- building a batch and stepping it: :func:`make_batch`, :class:`StepBuffers`,
-  :func:`check_actions`, :data:`SEED_MASK`;
+- building a batch: :func:`make_batch` (the batch checks seeds and actions
+  itself, and every step returns new arrays);
 - what a batch looks like: :data:`REWARD_TERMS`, :func:`observation_structure`,
   :func:`make_spaces`;
-- rendering: :class:`RenderTracker`, :func:`make_renderer`, :func:`render_frame`,
-  :func:`scene_goal_radius`.
+- rendering: :class:`RenderTracker`, :func:`make_renderer`, :func:`render_frame`.
 """
 
 from __future__ import annotations
@@ -29,22 +30,18 @@ from typing import Any, Callable
 import numpy as np
 from gymnasium import spaces
 
-from .._core import BatchEnv, SnakeModel
+from .._core import BatchEnv, SnakeModel, scene_preset, scene_presets
 from .rendering import SnakeRenderer
 
 __all__ = [
     "ACTION_MODES",
-    "PRESETS_DIR",
     "REWARD_TERMS",
     "SCENE_KEYWORDS",
     "SCENE_KEYWORDS_MARKER",
-    "SEED_MASK",
     "TASKS",
     "RenderTracker",
     "SceneKeyword",
-    "StepBuffers",
     "available_presets",
-    "check_actions",
     "check_scene_keywords",
     "document_scene_keywords",
     "make_batch",
@@ -53,19 +50,13 @@ __all__ = [
     "observation_structure",
     "render_frame",
     "resolve_scene",
-    "scene_goal_radius",
     "scene_keywords_doc",
     "scene_overrides",
 ]
 
-#: Folder of the scene presets (``<name>.toml``).
-PRESETS_DIR = Path(__file__).resolve().parent / "presets"
-
 #: Names of the reward terms, in the order of the ``terms`` array.
 REWARD_TERMS: tuple[str, ...] = tuple(BatchEnv.reward_terms())
 
-#: Seeds are taken modulo 2**64 (the core's streams are u64).
-SEED_MASK = (1 << 64) - 1
 #: Longest CoM trail a :class:`RenderTracker` keeps, in steps.
 TRAIL_MAX = 20_000
 
@@ -74,24 +65,9 @@ TASKS = ("straight", "goal", "speed")
 #: Action modes of the core.
 ACTION_MODES = ("valves", "gait")
 
-# observation entry name -> observation group (the core's OBS_GROUPS)
-_GROUP_OF_NAME = {
-    "v_forward": "velocity",
-    "v_lateral": "velocity",
-    "heading_rate": "heading_rate",
-    "sin_heading_error": "heading_error",
-    "cos_heading_error": "heading_error",
-    "lateral_offset": "lateral_offset",
-    "goal_distance": "goal_distance",
-    "sin_clock": "clock",
-    "cos_clock": "clock",
-}
-
-
 def available_presets() -> list[str]:
-    """Names of the scene presets shipped in ``softsnake/envs/presets`` (without
-    ``.toml``; the ``model_*`` files are model presets, not scenes)."""
-    return sorted(p.stem for p in PRESETS_DIR.glob("*.toml") if not p.stem.startswith("model_"))
+    """Names of the scene presets: the registered environments' scenes."""
+    return sorted(scene_presets())
 
 
 def resolve_scene(scene: str | os.PathLike[str] | None, task: str | None = None) -> tuple[str, str]:
@@ -106,8 +82,7 @@ def resolve_scene(scene: str | os.PathLike[str] | None, task: str | None = None)
         name = task if task is not None else "straight"
         if name not in TASKS:
             raise ValueError(f"task must be one of {list(TASKS)}, got {name!r}")
-        path = PRESETS_DIR / f"{name}.toml"
-        return path.read_text(), f"preset {name!r}"
+        return scene_preset(name), f"preset {name!r}"
     if isinstance(scene, os.PathLike):
         path = Path(scene)
         if not path.is_file():
@@ -117,7 +92,7 @@ def resolve_scene(scene: str | os.PathLike[str] | None, task: str | None = None)
         raise TypeError(f"scene must be a preset name, a path or TOML text, got {type(scene).__name__}")
     stripped = scene.strip()
     if stripped in available_presets():
-        return (PRESETS_DIR / f"{stripped}.toml").read_text(), f"preset {stripped!r}"
+        return scene_preset(stripped), f"preset {stripped!r}"
     if stripped == "":
         return "", "the default scene"
     if "\n" not in stripped:
@@ -343,116 +318,18 @@ def make_batch(
     core's errors are re-raised with the scene's source in front."""
     text, source = resolve_scene(scene, scene_kwargs.get("task"))
     overrides = scene_overrides(**scene_kwargs)
-    if isinstance(num_envs, bool) or not isinstance(num_envs, numbers.Integral):
-        raise TypeError(f"num_envs must be an int, got {type(num_envs).__name__}")
-    if num_threads is not None and (isinstance(num_threads, bool) or not isinstance(num_threads, numbers.Integral)):
-        raise TypeError(f"num_threads must be an int or None, got {type(num_threads).__name__}")
     try:
-        batch = BatchEnv(int(num_envs), seed=int(seed), scene=text, num_threads=num_threads, overrides=overrides)
+        batch = BatchEnv(num_envs, seed=seed, scene=text, num_threads=num_threads, overrides=overrides)
     except ValueError as e:
         raise ValueError(f"{source}: {e}") from None
     return batch, text, overrides
 
 
-def observation_structure(obs_names: list[str]) -> dict[str, slice]:
-    """The observation groups and where they sit: ``{group: slice}``, in order
-    (``obs[structure["kappa"]]`` are the curvatures)."""
-    out: dict[str, slice] = {}
-    start = 0
-    current = None
-    for k, name in enumerate(obs_names):
-        if name in _GROUP_OF_NAME:
-            group = _GROUP_OF_NAME[name]
-        elif name.startswith("kappa_dot_"):
-            group = "kappa_dot"
-        elif name.startswith("kappa_"):
-            group = "kappa"
-        elif name.startswith("valve_"):
-            group = "valves"
-        else:  # a name the core added later: its own group
-            group = name
-        if group != current:
-            if current is not None:
-                out[current] = slice(start, k)
-            current, start = group, k
-    if current is not None:
-        out[current] = slice(start, len(obs_names))
-    return out
-
-
-def _where(index: tuple[int, ...]) -> str:
-    return "[" + ", ".join(str(i) for i in index) + "]"
-
-
-def check_actions(
-    actions: Any, action_mode: str, shape: tuple[int, ...], out: np.ndarray, name: str = "action"
-) -> None:
-    """Checks ``actions`` once and copies them into ``out`` (uint8 for valves,
-    float32 for the gait mode, C-contiguous, of ``shape``).
-
-    Raises TypeError for a dtype that is not numeric (strings, complex, objects;
-    booleans in gait mode) and ValueError for a wrong shape, a valve value other
-    than 0/1, a gait value outside [-1, 1] or NaN; the message names the entry.
-    """
-    a = np.asarray(actions)
-    kind = a.dtype.kind
-    if kind not in "biuf":
-        raise TypeError(
-            f"{name} must be a numeric array ({'0/1 valve states' if action_mode == 'valves' else 'floats'}), "
-            f"got dtype {a.dtype}"
-        )
-    if a.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {a.shape}")
-    if action_mode == "valves":
-        if kind == "b":
-            np.copyto(out, a, casting="unsafe")
-            return
-        bad = (a != 0) & (a != 1)
-        if bad.any():
-            idx = tuple(int(i) for i in np.argwhere(bad)[0])
-            raise ValueError(f"{name}{_where(idx)} = {a[idx].item()!r}: a valve action must be 0 (closed) or 1 (open)")
-        np.copyto(out, a, casting="unsafe")
-    else:
-        if kind == "b":
-            raise TypeError(f"{name} must be a float array in [-1, 1] in gait mode, got dtype bool")
-        if kind == "f":
-            nan = np.isnan(a)
-            if nan.any():
-                idx = tuple(int(i) for i in np.argwhere(nan)[0])
-                raise ValueError(f"{name}{_where(idx)} is NaN: gait actions must be finite numbers in [-1, 1]")
-        bad = (a < -1) | (a > 1)
-        if bad.any():
-            idx = tuple(int(i) for i in np.argwhere(bad)[0])
-            raise ValueError(f"{name}{_where(idx)} = {a[idx].item()!r} is outside [-1, 1]")
-        np.copyto(out, a, casting="unsafe")
-
-
-class StepBuffers:
-    """The arrays :meth:`BatchEnv.step` writes into (reused every step)."""
-
-    def __init__(self, batch: BatchEnv) -> None:
-        b, d, a = batch.num_envs, batch.obs_dim, batch.action_dim
-        self.obs = np.zeros((b, d), np.float32)
-        self.reward = np.zeros(b, np.float32)
-        self.terminated = np.zeros(b, np.uint8)
-        self.truncated = np.zeros(b, np.uint8)
-        self.final_obs = np.zeros((b, d), np.float32)
-        self.terms = np.zeros((b, len(REWARD_TERMS)), np.float32)
-        self.failure = np.zeros(b, np.uint8)
-        self.actions = np.zeros((b, a), np.uint8 if batch.action_mode == "valves" else np.float32)
-
-    def step(self, batch: BatchEnv) -> None:
-        """Steps ``batch`` with ``self.actions`` (already checked)."""
-        batch.step(
-            self.actions,
-            self.obs,
-            self.reward,
-            self.terminated,
-            self.truncated,
-            self.final_obs,
-            self.terms,
-            self.failure,
-        )
+def observation_structure(batch: BatchEnv) -> dict[str, slice]:
+    """The observation groups of ``batch`` and where they sit: ``{group: slice}``,
+    in order (``obs[structure["kappa"]]`` are the curvatures), as the core lays
+    them out."""
+    return {name: slice(start, stop) for name, start, stop in batch.obs_slices}
 
 
 def make_spaces(batch: BatchEnv) -> tuple[spaces.Space, spaces.Box]:
@@ -498,20 +375,6 @@ class RenderTracker:
         return st if st is not None else batch.render_state(i)
 
 
-def scene_goal_radius(scene_toml: str) -> float:
-    """``task.goal_radius`` of an effective scene (as the core writes it)."""
-    in_task = False
-    for line in scene_toml.splitlines():
-        line = line.strip()
-        if line.startswith("["):
-            in_task = line == "[task]"
-            continue
-        key, _, value = line.partition("=")
-        if in_task and key.strip() == "goal_radius":
-            return float(value.strip())
-    return 0.5
-
-
 def make_renderer(batch: BatchEnv, width: int, height: int) -> SnakeRenderer:
     """A renderer of ``batch``'s snakes (the model of environment 0, the task and
     the goal radius of the effective scene)."""
@@ -519,7 +382,7 @@ def make_renderer(batch: BatchEnv, width: int, height: int) -> SnakeRenderer:
     return SnakeRenderer(
         model,
         batch.task,
-        goal_radius=scene_goal_radius(batch.scene_toml),
+        goal_radius=batch.goal_radius,
         width=width,
         height=height,
     )

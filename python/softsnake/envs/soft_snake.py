@@ -22,10 +22,7 @@ from gymnasium.vector.utils import batch_space
 from .._core import BatchEnv
 from .base import (
     REWARD_TERMS,
-    SEED_MASK,
     RenderTracker,
-    StepBuffers,
-    check_actions,
     check_scene_keywords,
     document_scene_keywords,
     make_batch,
@@ -39,14 +36,6 @@ from .rendering import SnakeRenderer
 __all__ = ["SoftSnakeEnv", "SoftSnakeVectorEnv"]
 
 SceneArg = Union[str, "os.PathLike[str]", None]
-
-
-def _check_seed(seed: Any, name: str = "seed") -> int:
-    if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
-        raise TypeError(f"{name} must be a non-negative int or None, got {type(seed).__name__}")
-    if seed < 0:
-        raise ValueError(f"{name} must be a non-negative int, got {seed}")
-    return int(seed) & SEED_MASK
 
 
 def _check_options(options: dict[str, Any] | None, allowed: tuple[str, ...] = ()) -> None:
@@ -84,7 +73,6 @@ class _SnakeBase:
         self._batch = batch
         self._scene_text = text
         self._overrides = overrides
-        self._buf = StepBuffers(batch)
         self.render_mode = render_mode
         self._width, self._height = int(width), int(height)
         self._renderer: SnakeRenderer | None = None
@@ -108,7 +96,7 @@ class _SnakeBase:
     def observation_structure(self) -> dict[str, slice]:
         """Observation groups and their slices, e.g. ``{"kappa": slice(0, 4), ...}``
         (``obs[..., env.observation_structure["kappa"]]`` are the curvatures)."""
-        return observation_structure(self._batch.obs_names)
+        return observation_structure(self._batch)
 
     @property
     def reward_terms(self) -> tuple[str, ...]:
@@ -225,7 +213,6 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
             height=height,
         )
         self.action_space, self.observation_space = make_spaces(self._batch)
-        self._action_shape = (self._batch.action_dim,)
         self._pending = False  # the core started the next episode; reset() returns it
 
     # ---- Gymnasium API ---------------------------------------------------------------------
@@ -238,46 +225,47 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
         (so from entropy). No options are defined (None or ``{}``).
         """
         _check_options(options)
-        rust_seed = None if seed is None else _check_seed(seed)
-        super().reset(seed=seed)
-        obs = self._buf.obs
-        if rust_seed is None and not self._seeded:
-            rust_seed = int(self.np_random.integers(0, 2**63))
-        if rust_seed is not None:
-            self._batch.reset(obs, seed=rust_seed)
+        if seed is not None:
+            obs = self._batch.reset(seed=seed)  # the core checks the seed: an int in [0, 2**63)
+            super().reset(seed=int(seed))
+            self._seeded = True
+        elif not self._seeded:
+            super().reset()
+            obs = self._batch.reset(seed=int(self.np_random.integers(0, 2**63)))
             self._seeded = True
         elif not self._pending:
-            self._batch.reset(obs)
+            obs = self._batch.reset()
+        else:
+            obs = self._pending_obs
         self._pending = False
         if self._tracker is not None:
             self._tracker.restart(self._batch, 0)
-        return obs[0].copy(), {}
+        return obs[0], {}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """One control period. Returns ``(obs, reward, terminated, truncated, info)``
         with ``info["reward_terms"]`` (the weighted terms, summing to the reward)
         and ``info["numerical_failure"]``. At an episode end ``obs`` is the ended
         episode's last observation."""
-        buf = self._buf
-        check_actions(action, self._batch.action_mode, self._action_shape, buf.actions[0])
-        buf.step(self._batch)
-        terminated = bool(buf.terminated[0])
-        truncated = bool(buf.truncated[0])
+        # the core checks the action (shape (A,), 0/1 or [-1, 1]) and names a bad entry
+        obs, reward, terminated_, truncated_, final_obs, terms, failure = self._batch.step(action, single=True)
+        terminated = bool(terminated_[0])
+        truncated = bool(truncated_[0])
         info = {
-            "reward_terms": dict(zip(REWARD_TERMS, buf.terms[0].tolist())),
-            "numerical_failure": bool(buf.failure[0]),
+            "reward_terms": dict(zip(REWARD_TERMS, terms[0].tolist())),
+            "numerical_failure": bool(failure[0]),
         }
         if terminated or truncated:
-            obs = buf.final_obs[0].copy()
-            self._pending = True
+            self._pending = True  # the core started the next episode; reset() returns it
+            self._pending_obs = obs
+            obs = final_obs
             if self._tracker is not None:
                 self._tracker.advance(self._batch, 0, ended=True)
         else:
-            obs = buf.obs[0].copy()
             self._pending = False
             if self._tracker is not None:
                 self._tracker.advance(self._batch, 0)
-        return obs, float(buf.reward[0]), terminated, truncated, info
+        return obs[0], float(reward[0]), terminated, truncated, info
 
     def render(self) -> np.ndarray | None:
         """An (height, width, 3) uint8 image (render_mode ``"rgb_array"``): the body,
@@ -293,8 +281,12 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
         return self._frame(0)
 
     def close(self) -> None:
-        """Releases nothing (the core frees itself); safe to call twice."""
+        """Drops the renderer and closes the batch (later steps raise
+        RuntimeError); safe to call twice."""
         self._renderer = None
+        batch = getattr(self, "_batch", None)  # None when the constructor failed
+        if batch is not None:
+            batch.close()
 
     # ---- pickling ----------------------------------------------------------------------------
     def __getstate__(self) -> dict[str, Any]:
@@ -376,8 +368,6 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
         self.single_action_space, self.single_observation_space = make_spaces(self._batch)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self._action_shape = (self.num_envs, self._batch.action_dim)
-        self._obs_row = np.zeros(self._batch.obs_dim, np.float32)
 
     def reset(
         self,
@@ -400,67 +390,36 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
                 raise ValueError(f"options['reset_mask'] must have shape ({n},), got {mask.shape}")
             if not mask.any():
                 raise ValueError("options['reset_mask'] must select at least one environment")
-        seeds: list[int | None] | None
-        if seed is None:
-            seeds = None
-        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)):
-            base = _check_seed(seed)
+        # the core checks the seeds (ints in [0, 2**63), one per environment in
+        # a list) and reseeds environment i from seed + i for an int
+        core_seed: Any = seed
+        if seed is None and not self._seeded:
+            core_seed = int(self.np_random.integers(0, 2**63))
+        obs = self._batch.reset(seed=core_seed, mask=mask)
+        if isinstance(seed, (int, np.integer)):
             super().reset(seed=int(seed))
-            seeds = [(base + i) & SEED_MASK for i in range(n)]
-        else:
-            seed_list = list(seed)
-            if len(seed_list) != n:
-                raise ValueError(f"a list of seeds must have num_envs = {n} entries, got {len(seed_list)}")
-            seeds = [None if s is None else _check_seed(s, f"seed[{i}]") for i, s in enumerate(seed_list)]
-        if seeds is None and not self._seeded:
-            first = int(self.np_random.integers(0, 2**63))
-            seeds = [(first + i) & SEED_MASK for i in range(n)]
-        obs = self._buf.obs
-        if (
-            mask is None
-            and seeds is not None
-            and all(s is not None for s in seeds)
-            and all(
-                s == (seeds[0] + i) & SEED_MASK
-                for i, s in enumerate(seeds)  # type: ignore[operator]
-            )
-        ):
-            self._batch.reset(obs, seed=seeds[0])
-        elif mask is None and seeds is None:
-            self._batch.reset(obs)
-        else:
-            for i in range(n):
-                if mask is not None and not mask[i]:
-                    continue
-                self._batch.reset_one(i, self._obs_row, seed=None if seeds is None else seeds[i])
-                obs[i] = self._obs_row
-        if seeds is not None:
-            self._seeded = True
+        self._seeded = self._seeded or core_seed is not None
         if self._tracker is not None:
             for i in range(n):
                 if mask is None or mask[i]:
                     self._tracker.restart(self._batch, i)
-        return obs.copy(), {}
+        return obs, {}
 
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Steps every environment; returns ``(obs, rewards, terminations,
         truncations, infos)`` (float64 rewards, bool flags, same-step autoreset)."""
-        buf = self._buf
-        check_actions(actions, self._batch.action_mode, self._action_shape, buf.actions, name="actions")
-        buf.step(self._batch)
-        terminated = buf.terminated.astype(bool)
-        truncated = buf.truncated.astype(bool)
+        # the core checks the actions (shape (B, A), 0/1 or [-1, 1]) and names a bad entry
+        obs, reward, terminated, truncated, final_obs_rows, terms32, failure = self._batch.step(actions)
         done = terminated | truncated
         live = ~done
-        failure = buf.failure.astype(bool)
-        terms = buf.terms.astype(np.float64)
+        terms = terms32.astype(np.float64)
         infos: dict[str, Any] = {}
         if live.any():
             infos.update(_terms_info(terms, failure, live))
         if done.any():
             final_obs = np.full(self.num_envs, None, dtype=object)
             for i in np.flatnonzero(done):
-                final_obs[i] = buf.final_obs[i].copy()
+                final_obs[i] = final_obs_rows[i].copy()
             infos["final_obs"] = final_obs
             infos["_final_obs"] = done.copy()
             infos["final_info"] = _terms_info(terms, failure, done)
@@ -471,7 +430,7 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
                     self._tracker.restart(self._batch, i)
                 else:
                     self._tracker.advance(self._batch, i)
-        return buf.obs.copy(), buf.reward.astype(np.float64), terminated, truncated, infos
+        return obs, reward.astype(np.float64), terminated, truncated, infos
 
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One (height, width, 3) uint8 frame per environment (render_mode
@@ -487,7 +446,7 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
         self._renderer = None
         batch = getattr(self, "_batch", None)  # None when the constructor failed
         if batch is not None:
-            batch.spin_wait = False
+            batch.close()
 
     def __getstate__(self) -> dict[str, Any]:
         """The constructor arguments (and the spec) only: the physical state is not carried over."""

@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..._core import SnakeModel, Trajectory, ValveSchedule, rollout_models
+from ..._core import SnakeModel, Trajectory, ValveSchedule, rollout_models, scene_preset
 from ..measure import Measurements, align_path, compare, measure_recording, measure_trajectory
 from ..recording import Recording
 
@@ -456,11 +456,9 @@ def calibrated_scene(model: SnakeModel | str, preset: str = "straight") -> str:
     ``preset`` with the calibrated model (a ``SnakeModel`` or its TOML) as its
     ``[model]``; the scene's randomisation stays as the preset has it (pass
     ``randomize=False`` for the calibrated snake itself)."""
-    from ...envs.base import PRESETS_DIR
-
     m = SnakeModel.from_toml(model) if isinstance(model, str) else model
     lines = [
-        ln for ln in (PRESETS_DIR / f"{preset}.toml").read_text().splitlines() if not ln.strip().startswith("preset")
+        ln for ln in scene_preset(preset).splitlines() if not ln.strip().startswith("preset")
     ]
     # the [model] table must come after the top-level keys: append it with its sub-tables
     model_toml = m.to_toml()
