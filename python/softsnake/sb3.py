@@ -89,6 +89,7 @@ class SoftSnakeVecEnv(VecEnv):
         height: int = 240,
         **scene_kwargs: Any,
     ) -> None:
+        self._lock = base.new_lock(self)
         base.check_scene_keywords("SoftSnakeVecEnv", scene_kwargs)
         if render_mode is not None and render_mode != "rgb_array":
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
@@ -129,6 +130,7 @@ class SoftSnakeVecEnv(VecEnv):
         self.metadata["render_fps"] = max(1, int(round(1.0 / batch.control_period)))
 
     # ---- the VecEnv API -------------------------------------------------------------------
+    @base.serialized
     def reset(self) -> np.ndarray:
         """Resets every environment, applying the seeds of :meth:`seed` (then
         forgetting them, as SB3 does); without them the random streams go on
@@ -150,12 +152,21 @@ class SoftSnakeVecEnv(VecEnv):
                 self._tracker.restart(self._batch, i)
         return obs
 
+    @base.serialized
+    def step(self, actions: np.ndarray) -> VecEnvStepReturn:
+        """``step_async`` and ``step_wait`` as one call, holding the lock across
+        both (threads that share this VecEnv take turns)."""
+        self.step_async(actions)
+        return self.step_wait()
+
+    @base.serialized
     def step_async(self, actions: np.ndarray) -> None:
         """Stores the actions of the next :meth:`step_wait` (shape (B, A); 0/1 in
         valve mode, [-1, 1] in gait mode; the core checks them there and its
         ValueError/TypeError names the entry)."""
         self._actions = actions
 
+    @base.serialized
     def step_wait(self) -> VecEnvStepReturn:
         """Steps every environment (in Rust, GIL released); returns
         ``(obs, rewards, dones, infos)``."""
@@ -172,6 +183,7 @@ class SoftSnakeVecEnv(VecEnv):
                     self._tracker.advance(self._batch, i)
         return obs, rewards, dones, infos
 
+    @base.serialized
     def close(self) -> None:
         """Drops the renderer and closes the batch (waiting for a step in progress
         in another thread; later steps raise RuntimeError); safe to call twice."""
@@ -196,6 +208,7 @@ class SoftSnakeVecEnv(VecEnv):
     def _render_one(self, i: int) -> np.ndarray:
         return base.render_frame(self._get_renderer(), self._batch, self._tracker, i)
 
+    @base.serialized
     def get_images(self) -> Sequence[np.ndarray | None]:
         """One (height, width, 3) uint8 image per environment (render_mode
         ``"rgb_array"``; a list of None with a warning otherwise)."""
@@ -251,6 +264,7 @@ class SoftSnakeVecEnv(VecEnv):
         method = getattr(self, method_name)
         return [method(*method_args, **method_kwargs) for _ in idx]
 
+    @base.serialized
     def _reset_env(self, i: int, seed: int | None = None) -> np.ndarray:
         row = self._batch.reset_one(i, seed=seed)
         if self._tracker is not None:

@@ -14,13 +14,18 @@ the Gymnasium environments (:mod:`softsnake.envs.soft_snake`), the SB3
   itself, and every step returns new arrays);
 - what a batch looks like: :data:`REWARD_TERMS`, :func:`observation_structure`,
   :func:`make_spaces`;
-- rendering: :class:`RenderTracker`, :func:`make_renderer`, :func:`render_frame`.
+- rendering: :class:`RenderTracker`, :func:`make_renderer`, :func:`render_frame`;
+- threads: :func:`new_lock` and :func:`serialized`, so that threads sharing an
+  environment take turns (and a forked child never waits for its parent's).
 """
 
 from __future__ import annotations
 
+import functools
 import numbers
 import os
+import threading
+import weakref
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -47,6 +52,8 @@ __all__ = [
     "make_batch",
     "make_renderer",
     "make_spaces",
+    "new_lock",
+    "serialized",
     "observation_structure",
     "render_frame",
     "resolve_scene",
@@ -394,3 +401,41 @@ def render_frame(renderer: SnakeRenderer, batch: BatchEnv, tracker: RenderTracke
     if tracker is not None:
         return renderer.frame(tracker.state(batch, i), tracker.trails[i])
     return renderer.frame(batch.render_state(i))
+
+
+# ---- threads -------------------------------------------------------------------------------
+
+#: The objects with a lock of :func:`new_lock` (a forked child gets fresh ones).
+_LOCKED: weakref.WeakSet[Any] = weakref.WeakSet()
+
+
+def new_lock(owner: Any) -> threading.RLock:
+    """The lock of an environment object (``owner._lock``); in a forked child it
+    is replaced by a free one, whichever thread of the parent held it."""
+    _LOCKED.add(owner)
+    return threading.RLock()
+
+
+def _renew_locks() -> None:
+    for owner in list(_LOCKED):
+        owner._lock = threading.RLock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_renew_locks)
+
+
+def serialized(method: Callable[..., Any]) -> Callable[..., Any]:
+    """Runs ``method`` holding the instance's lock (``self._lock``, from
+    :func:`new_lock`): threads that share an environment take turns, each call
+    sees the state the previous one left, and no call returns another's data."""
+
+    @functools.wraps(method)
+    def wrapper(self: Any, *args: Any, **kwargs: Any) -> Any:
+        lock = getattr(self, "_lock", None)  # None when the constructor failed early
+        if lock is None:
+            return method(self, *args, **kwargs)
+        with lock:
+            return method(self, *args, **kwargs)
+
+    return wrapper

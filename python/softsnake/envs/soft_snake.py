@@ -28,8 +28,10 @@ from .base import (
     make_batch,
     make_renderer,
     make_spaces,
+    new_lock,
     observation_structure,
     render_frame,
+    serialized,
 )
 from .rendering import SnakeRenderer
 
@@ -69,6 +71,7 @@ class _SnakeBase:
     ) -> None:
         if render_mode is not None and render_mode not in ("rgb_array",):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self._lock = new_lock(self)
         batch, text, overrides = make_batch(num_envs, 0, scene, num_threads, scene_kwargs)
         self._batch = batch
         self._scene_text = text
@@ -216,6 +219,7 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
         self._pending = False  # the core started the next episode; reset() returns it
 
     # ---- Gymnasium API ---------------------------------------------------------------------
+    @serialized
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict]:
         """Starts an episode; returns ``(obs, info)`` with ``info = {}``.
 
@@ -242,6 +246,7 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
             self._tracker.restart(self._batch, 0)
         return obs[0], {}
 
+    @serialized
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """One control period. Returns ``(obs, reward, terminated, truncated, info)``
         with ``info["reward_terms"]`` (the weighted terms, summing to the reward)
@@ -267,6 +272,7 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
                 self._tracker.advance(self._batch, 0)
         return obs[0], float(reward[0]), terminated, truncated, info
 
+    @serialized
     def render(self) -> np.ndarray | None:
         """An (height, width, 3) uint8 image (render_mode ``"rgb_array"``): the body,
         its CoM trail, the target line or goal, a grid; the camera follows the CoM.
@@ -280,6 +286,7 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
             return None
         return self._frame(0)
 
+    @serialized
     def close(self) -> None:
         """Drops the renderer and closes the batch (later steps raise
         RuntimeError); safe to call twice."""
@@ -369,6 +376,7 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
 
+    @serialized
     def reset(
         self,
         *,
@@ -405,6 +413,7 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
                     self._tracker.restart(self._batch, i)
         return obs, {}
 
+    @serialized
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Steps every environment; returns ``(obs, rewards, terminations,
         truncations, infos)`` (float64 rewards, bool flags, same-step autoreset)."""
@@ -432,6 +441,7 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
                     self._tracker.advance(self._batch, i)
         return obs, reward.astype(np.float64), terminated, truncated, infos
 
+    @serialized
     def render(self) -> tuple[np.ndarray, ...] | None:
         """One (height, width, 3) uint8 frame per environment (render_mode
         ``"rgb_array"``); None with a warning otherwise."""
@@ -440,6 +450,7 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
             return None
         return tuple(self._frame(i) for i in range(self.num_envs))
 
+    @serialized
     def close_extras(self, **kwargs: Any) -> None:
         """Drops the renderer and stops the spinning helper threads, if any (the
         core frees itself)."""
