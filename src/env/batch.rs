@@ -714,8 +714,8 @@ impl Ctx {
         }
         env.steps += 1;
         let y = env.sim.state();
-        let ok = ok && y.iter().all(|v| v.is_finite());
-        let done;
+        let mut ok = ok && y.iter().all(|v| v.is_finite());
+        let mut done = false;
         if ok {
             let (p, psi) = ([y[idx::PX], y[idx::PY]], y[idx::PSI]);
             let t = env.task.reward(
@@ -742,7 +742,12 @@ impl Ctx {
             *terminated = u8::from(outside);
             *truncated = u8::from(!outside && env.steps >= self.episode_steps);
             done = outside || env.steps >= self.episode_steps;
-        } else {
+            self.write_obs(env, obs);
+            // a finite state can still give outputs that overflow (a curvature
+            // rate of a near-zero time constant): that is a failure too
+            ok = reward.is_finite() && terms.iter().all(|v| v.is_finite()) && obs.iter().all(|v| v.is_finite());
+        }
+        if !ok {
             // a numerical blow-up: end the episode, report it, and reset; the
             // other environments never see this one's state
             terms.iter_mut().for_each(|t| *t = 0.0);
@@ -755,7 +760,6 @@ impl Ctx {
             self.write_obs(env, obs);
             return;
         }
-        self.write_obs(env, obs);
         if done {
             final_obs.copy_from_slice(obs);
             let mut snap = std::mem::take(&mut env.final_state);

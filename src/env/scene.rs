@@ -191,9 +191,6 @@ impl Default for GaitActionConfig {
     }
 }
 
-fn default_preset() -> Option<String> {
-    Some("paper_simulation".into())
-}
 fn default_control() -> f64 {
     0.05
 }
@@ -215,11 +212,12 @@ fn default_clock() -> f64 {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Scene {
-    /// A built-in model (`paper_simulation`, `paper_robot`), used when `model` is absent.
-    #[serde(default = "default_preset")]
+    /// A built-in model (`paper_simulation`, `paper_robot`; neither this nor
+    /// `model`: `paper_simulation`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub preset: Option<String>,
-    /// A full model; replaces the preset.
-    #[serde(default)]
+    /// A full model (exclusive with `preset`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub model: Option<SnakeModel>,
     /// Control period: how long one action is held, s.
     #[serde(default = "default_control")]
@@ -336,6 +334,13 @@ impl Scene {
     /// The nominal model of the scene.
     pub fn base_model(&self) -> Result<SnakeModel> {
         if let Some(m) = &self.model {
+            if let Some(p) = &self.preset {
+                return Err(SnakeError::invalid(
+                    "preset",
+                    p,
+                    "no preset beside a [model] table (the table is the whole model)",
+                ));
+            }
             return Ok(m.clone());
         }
         match self.preset.as_deref() {
