@@ -10,9 +10,11 @@ fn outputs_that_overflow_are_a_flagged_numerical_failure_never_a_silent_infinity
     // rates in the observation overflow to infinity in f32
     let mut m = SnakeModel::paper_simulation();
     m.actuator.tau2 = 1e-40;
-    let mut scene = Scene::default();
-    scene.preset = None;
-    scene.model = Some(m);
+    let mut scene = Scene {
+        preset: None,
+        model: Some(m),
+        ..Scene::default()
+    };
     scene.randomize.enabled = false;
     let n = 8;
     let mut b = Batch::new(scene, n, 0, Some(1)).unwrap();

@@ -64,9 +64,11 @@ proptest! {
 
     #[test]
     fn scenes_round_trip_through_toml_bit_for_bit(m in model(), period in real(-6, -3), weight in real(-3, 1)) {
-        let mut s = Scene::default();
-        s.model = Some(m);
-        s.preset = None;
+        let mut s = Scene {
+            model: Some(m),
+            preset: None,
+            ..Scene::default()
+        };
         s.control_period = period;
         s.physics_dt = period;
         s.task.progress_weight = weight;
@@ -89,9 +91,11 @@ fn a_float_that_json_parsing_used_to_round_off_comes_back_exactly() {
 
 #[test]
 fn a_preset_beside_a_model_table_is_refused_by_name() {
-    let mut s = Scene::default();
-    s.preset = Some("paper_robot".into());
-    s.model = Some(SnakeModel::paper_simulation());
+    let s = Scene {
+        preset: Some("paper_robot".into()),
+        model: Some(SnakeModel::paper_simulation()),
+        ..Scene::default()
+    };
     let e = Scene::from_toml(&s.to_toml()).unwrap_err().to_string();
     assert!(e.contains("`preset`") && e.contains("[model]"), "{e}");
 }
