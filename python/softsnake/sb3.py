@@ -172,6 +172,8 @@ class SoftSnakeVecEnv(VecEnv):
         ``(obs, rewards, dones, infos)``."""
         if self._actions is None:
             raise RuntimeError("step_wait() without step_async()")
+        if not self._started:
+            raise RuntimeError("SoftSnakeVecEnv: call reset() before step()")
         actions, self._actions = self._actions, None
         # one call: the core's step (GIL released) and SB3's arrays and infos
         obs, rewards, dones, infos, self._terms = self._batch.step_sb3(actions, self._info_terms)

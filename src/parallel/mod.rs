@@ -3,7 +3,8 @@
 //! (a rayon pool, or the spinning helper team of [`spin`]).
 //!
 //! The thread count of a call is `num_threads` when given, else the environment
-//! variable `SOFTSNAKE_NUM_THREADS`, else every CPU this process may use.
+//! variable `SOFTSNAKE_NUM_THREADS`, else every CPU this process may use, and
+//! never more than those CPUs (more threads than cores only wait for each other).
 //! `SOFTSNAKE_PARALLEL=0` means one thread. The variables are read once per
 //! process, not per call. Results never depend on the count: every unit of work
 //! (a rollout, an environment's step) computes from its own state only.
@@ -60,11 +61,11 @@ pub fn check_threads(num_threads: Option<usize>) -> Result<()> {
 }
 
 /// The thread count of a call: `num_threads`, else `SOFTSNAKE_NUM_THREADS`, else
-/// every CPU this process may use.
+/// every CPU this process may use; at most those CPUs.
 pub fn resolve_threads(num_threads: Option<usize>) -> Result<usize> {
     check_threads(num_threads)?;
     let env = env_threads();
-    Ok(num_threads.or(env.count).unwrap_or(env.cpus))
+    Ok(num_threads.or(env.count).unwrap_or(env.cpus).min(env.cpus))
 }
 
 /// A fresh thread pool for a batch of rollouts (a new pool per call, so it is

@@ -247,6 +247,7 @@ struct Meta {
     scene_toml: String,
     seed: u64,
     num_threads: Option<usize>,
+    threads: usize,
 }
 
 /// B snakes stepped together in Rust (the core of `softsnake.envs` and
@@ -349,6 +350,7 @@ impl BatchEnv {
             scene_toml,
             seed,
             num_threads,
+            threads: batch.num_threads(),
         };
         let buf = StepBuffers::new(&batch);
         Ok(BatchEnv {
@@ -452,6 +454,12 @@ impl BatchEnv {
     #[getter]
     fn num_threads(&self) -> Option<usize> {
         self.meta.num_threads
+    }
+    /// The thread count the step uses: the one asked for (or
+    /// `SOFTSNAKE_NUM_THREADS`, or every CPU), at most the CPUs this process may use.
+    #[getter]
+    fn threads(&self) -> usize {
+        self.meta.threads
     }
     /// Numerical failures so far (each one reset its environment).
     #[getter]

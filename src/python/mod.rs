@@ -60,9 +60,15 @@ fn get_list(key: &str, v: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
     if v.is_none() {
         return Ok(Vec::new());
     }
-    if v.is_instance_of::<pyo3::types::PyString>() {
+    if v.is_instance_of::<pyo3::types::PyString>()
+        || v.is_instance_of::<PyDict>()
+        || v.is_instance_of::<pyo3::types::PySet>()
+        || v.is_instance_of::<pyo3::types::PyFrozenSet>()
+    {
+        // a str iterates its characters, a dict its keys, a set in no order
         return Err(PyTypeError::new_err(format!(
-            "{key} must be a sequence of numbers, got str"
+            "{key} must be a sequence of numbers, got {}",
+            type_name(v)
         )));
     }
     // numpy arrays and any sequence of numbers
@@ -90,6 +96,7 @@ fn field_value(key: &str, v: &Bound<'_, PyAny>) -> PyResult<FieldValue> {
         // numpy scalars and other real numbers
         FieldValue::Float(x)
     } else if v.try_iter().is_ok() {
+        // a sequence of numbers; get_list refuses dicts and sets by name
         FieldValue::List(get_list(key, v)?)
     } else {
         FieldValue::Other(type_name(v))

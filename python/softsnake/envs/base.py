@@ -25,6 +25,7 @@ import functools
 import numbers
 import os
 import threading
+import warnings
 import weakref
 from collections import deque
 from collections.abc import Mapping
@@ -329,6 +330,12 @@ def make_batch(
         batch = BatchEnv(num_envs, seed=seed, scene=text, num_threads=num_threads, overrides=overrides)
     except ValueError as e:
         raise ValueError(f"{source}: {e}") from None
+    if num_threads is not None and batch.threads < num_threads:
+        warnings.warn(
+            f"num_threads={num_threads} is more than the {batch.threads} CPUs this process may use; "
+            f"stepping on {batch.threads} threads",
+            stacklevel=3,
+        )
     return batch, text, overrides
 
 

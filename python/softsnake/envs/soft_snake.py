@@ -81,6 +81,7 @@ class _SnakeBase:
         self._renderer: SnakeRenderer | None = None
         self._tracker = RenderTracker(batch.num_envs) if render_mode is not None else None
         self._seeded = False
+        self._needs_reset = True  # as Gymnasium: step() only after reset()
         self.metadata = dict(type(self).metadata)
         self.metadata["render_fps"] = max(1, int(round(1.0 / batch.control_period)))
 
@@ -242,6 +243,7 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
         else:
             obs = self._pending_obs
         self._pending = False
+        self._needs_reset = False
         if self._tracker is not None:
             self._tracker.restart(self._batch, 0)
         return obs[0], {}
@@ -252,6 +254,8 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
         with ``info["reward_terms"]`` (the weighted terms, summing to the reward)
         and ``info["numerical_failure"]``. At an episode end ``obs`` is the ended
         episode's last observation."""
+        if self._needs_reset:
+            raise gym.error.ResetNeeded("SoftSnakeEnv: call reset() before step()")
         # the core checks the action (shape (A,), 0/1 or [-1, 1]) and names a bad entry
         obs, reward, terminated_, truncated_, final_obs, terms, failure = self._batch.step(action, single=True)
         terminated = bool(terminated_[0])
@@ -407,6 +411,7 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
         if isinstance(seed, (int, np.integer)):
             super().reset(seed=int(seed))
         self._seeded = self._seeded or core_seed is not None
+        self._needs_reset = False
         if self._tracker is not None:
             for i in range(n):
                 if mask is None or mask[i]:
@@ -417,6 +422,8 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Steps every environment; returns ``(obs, rewards, terminations,
         truncations, infos)`` (float64 rewards, bool flags, same-step autoreset)."""
+        if self._needs_reset:
+            raise gym.error.ResetNeeded("SoftSnakeVectorEnv: call reset() before step()")
         # the core checks the actions (shape (B, A), 0/1 or [-1, 1]) and names a bad entry
         obs, reward, terminated, truncated, final_obs_rows, terms32, failure = self._batch.step(actions)
         done = terminated | truncated
