@@ -17,7 +17,7 @@ use crate::sim::{rollout as core_rollout, Drive, RolloutOptions, Trajectory as C
 use crate::{Serpentine as CoreSerpentine, Solver, SquareWaveValves as CoreSquareWave, ValveSchedule as CoreSchedule};
 
 create_exception!(
-    _core,
+    softsnake,
     SimulationError,
     PyRuntimeError,
     "The simulation failed numerically (a non-finite state or a step-size underflow)."
