@@ -48,6 +48,44 @@ fn type_name(v: &Bound<'_, PyAny>) -> String {
         .unwrap_or_else(|_| "?".into())
 }
 
+/// A real-number argument: an int or a float (or a numpy scalar), never a bool
+/// or a string (pyo3 prefixes the error with the argument's name).
+#[derive(Clone, Copy, Debug)]
+struct Real(f64);
+
+impl<'a, 'py> FromPyObject<'a, 'py> for Real {
+    type Error = PyErr;
+    fn extract(obj: pyo3::Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
+        let v = obj.to_owned();
+        if v.is_instance_of::<pyo3::types::PyBool>() {
+            return Err(PyTypeError::new_err("must be a number, got bool"));
+        }
+        v.extract::<f64>()
+            .map(Real)
+            .map_err(|_| PyTypeError::new_err(format!("must be a number, got {}", type_name(&v))))
+    }
+}
+
+/// A count argument (threads, samples): a non-negative int, never a bool; a
+/// negative one is a ValueError naming the argument (its range is the core's).
+#[derive(Clone, Copy, Debug)]
+struct Count(usize);
+
+impl<'a, 'py> FromPyObject<'a, 'py> for Count {
+    type Error = PyErr;
+    fn extract(obj: pyo3::Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
+        let v = obj.to_owned();
+        if v.is_instance_of::<pyo3::types::PyBool>() || !v.is_instance_of::<pyo3::types::PyInt>() {
+            return Err(PyTypeError::new_err(format!("must be an int, got {}", type_name(&v))));
+        }
+        match v.extract::<i128>() {
+            Ok(n) if n >= 0 => Ok(Count(usize::try_from(n).unwrap_or(usize::MAX))),
+            Ok(n) => Err(PyValueError::new_err(format!("must be an int >= 0, got {n}"))),
+            Err(_) => Err(PyValueError::new_err("must be an int, got one beyond 128 bits")),
+        }
+    }
+}
+
 fn get_f64(key: &str, v: &Bound<'_, PyAny>) -> PyResult<f64> {
     if v.is_instance_of::<pyo3::types::PyBool>() {
         return Err(PyTypeError::new_err(format!("{key} must be a number, got bool")));
@@ -683,24 +721,24 @@ fn to_drive(model: &SnakeModel, name: &str, gait: &Bound<'_, PyAny>) -> PyResult
 /// returns a list of `Trajectory`, bit-identical to one-at-a-time rollouts.
 /// A rollout that fails numerically raises `SimulationError` naming its index.
 #[pyfunction]
-#[pyo3(signature = (model, gaits, duration, dt=1e-3, solver="implicit", record_dt=None, rtol=1e-6, atol=1e-9, num_threads=None))]
+#[pyo3(signature = (model, gaits, duration, dt=Real(1e-3), solver="implicit", record_dt=None, rtol=Real(1e-6), atol=Real(1e-9), num_threads=None), text_signature = "(model, gaits, duration, dt=1e-3, solver='implicit', record_dt=None, rtol=1e-6, atol=1e-9, num_threads=None)")]
 #[allow(clippy::too_many_arguments)]
 fn rollout_many(
     py: Python<'_>,
     model: &Bound<'_, PyAny>,
     gaits: &Bound<'_, PyAny>,
-    duration: f64,
-    dt: f64,
+    duration: Real,
+    dt: Real,
     solver: &str,
-    record_dt: Option<f64>,
-    rtol: f64,
-    atol: f64,
-    num_threads: Option<usize>,
+    record_dt: Option<Real>,
+    rtol: Real,
+    atol: Real,
+    num_threads: Option<Count>,
 ) -> PyResult<Vec<Trajectory>> {
     let (core_model, drives) = model_and_drives(model, gaits)?;
     let opts = options(duration, dt, solver, record_dt, rtol, atol)?;
     let results = py
-        .detach(move || crate::sim::rollout_many(&core_model, drives, &opts, num_threads))
+        .detach(move || crate::sim::rollout_many(&core_model, drives, &opts, num_threads.map(|c| c.0)))
         .map_err(to_py)?;
     results
         .into_iter()
@@ -740,27 +778,28 @@ fn model_and_drives(model: &Bound<'_, PyAny>, gaits: &Bound<'_, PyAny>) -> PyRes
 /// `duration` (s simulated), `converged` (bool), `residual` (the last period's
 /// relative state change), `steps`. Bit-identical to one gait at a time.
 #[pyfunction]
-#[pyo3(signature = (model, gaits, dt=5e-3, solver="implicit", tol=1e-7, max_duration=60.0, rtol=1e-6, atol=1e-9, num_threads=None))]
+#[pyo3(signature = (model, gaits, dt=Real(5e-3), solver="implicit", tol=Real(1e-7), max_duration=Real(60.0), rtol=Real(1e-6), atol=Real(1e-9), num_threads=None), text_signature = "(model, gaits, dt=5e-3, solver='implicit', tol=1e-7, max_duration=60.0, rtol=1e-6, atol=1e-9, num_threads=None)")]
 #[allow(clippy::too_many_arguments)]
 fn periodic_many<'py>(
     py: Python<'py>,
     model: &Bound<'py, PyAny>,
     gaits: &Bound<'py, PyAny>,
-    dt: f64,
+    dt: Real,
     solver: &str,
-    tol: f64,
-    max_duration: f64,
-    rtol: f64,
-    atol: f64,
-    num_threads: Option<usize>,
+    tol: Real,
+    max_duration: Real,
+    rtol: Real,
+    atol: Real,
+    num_threads: Option<Count>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (core_model, drives) = model_and_drives(model, gaits)?;
     let opts = crate::sim::periodic::PeriodicOptions {
-        dt,
-        solver: Solver::parse(solver, rtol, atol).map_err(to_py)?,
-        tol,
-        max_duration,
+        dt: dt.0,
+        solver: Solver::parse(solver, rtol.0, atol.0).map_err(to_py)?,
+        tol: tol.0,
+        max_duration: max_duration.0,
     };
+    let num_threads = num_threads.map(|c| c.0);
     let results = py
         .detach(move || crate::sim::periodic::periodic_many(&core_model, drives, &opts, num_threads))
         .map_err(to_py)?;
@@ -801,18 +840,18 @@ fn periodic_many<'py>(
 /// step, the default; required by friction="coulomb"). The GIL is released
 /// while it runs.
 #[pyfunction]
-#[pyo3(signature = (model, gait, duration, dt=1e-3, solver="implicit", record_dt=None, rtol=1e-6, atol=1e-9))]
+#[pyo3(signature = (model, gait, duration, dt=Real(1e-3), solver="implicit", record_dt=None, rtol=Real(1e-6), atol=Real(1e-9)), text_signature = "(model, gait, duration, dt=1e-3, solver='implicit', record_dt=None, rtol=1e-6, atol=1e-9)")]
 #[allow(clippy::too_many_arguments)]
 fn rollout(
     py: Python<'_>,
     model: &Bound<'_, PyAny>,
     gait: &Bound<'_, PyAny>,
-    duration: f64,
-    dt: f64,
+    duration: Real,
+    dt: Real,
     solver: &str,
-    record_dt: Option<f64>,
-    rtol: f64,
-    atol: f64,
+    record_dt: Option<Real>,
+    rtol: Real,
+    atol: Real,
 ) -> PyResult<Trajectory> {
     let model: PyRef<'_, SnakeModel> = model
         .extract()
@@ -857,15 +896,16 @@ fn float_rows(key: &str, v: &Bound<'_, PyAny>, cols: usize) -> PyResult<Vec<f64>
 /// `theta` (N,), `links` (N, 2), `kappa` (N-1,) as in a `Trajectory` record;
 /// returns an array of shape (M, 2).
 #[pyfunction]
-#[pyo3(signature = (model, theta, links, kappa, samples=12))]
+#[pyo3(signature = (model, theta, links, kappa, samples=Count(12)), text_signature = "(model, theta, links, kappa, samples=12)")]
 fn body_outline<'py>(
     py: Python<'py>,
     model: PyRef<'_, SnakeModel>,
     theta: &Bound<'_, PyAny>,
     links: &Bound<'_, PyAny>,
     kappa: &Bound<'_, PyAny>,
-    samples: usize,
+    samples: Count,
 ) -> PyResult<Py<PyAny>> {
+    let samples = samples.0;
     let n = model.spec.n_links;
     let theta = float_rows("theta", theta, 1)?;
     let links = float_rows("links", links, 2)?;
@@ -891,14 +931,15 @@ fn body_outline<'py>(
 }
 
 fn options(
-    duration: f64,
-    dt: f64,
+    duration: Real,
+    dt: Real,
     solver: &str,
-    record_dt: Option<f64>,
-    rtol: f64,
-    atol: f64,
+    record_dt: Option<Real>,
+    rtol: Real,
+    atol: Real,
 ) -> PyResult<RolloutOptions> {
-    let solver = Solver::parse(solver, rtol, atol).map_err(to_py)?;
+    let (duration, dt, record_dt) = (duration.0, dt.0, record_dt.map(|r| r.0));
+    let solver = Solver::parse(solver, rtol.0, atol.0).map_err(to_py)?;
     Ok(RolloutOptions {
         duration,
         dt,
@@ -915,19 +956,19 @@ fn options(
 /// `SimulationError` naming its index; with `errors="none"` its place in the list
 /// holds None (a fit scores such a candidate as the worst).
 #[pyfunction]
-#[pyo3(signature = (models, gait, duration, dt=1e-3, solver="implicit", record_dt=None, rtol=1e-6, atol=1e-9, num_threads=None, errors="raise"))]
+#[pyo3(signature = (models, gait, duration, dt=Real(1e-3), solver="implicit", record_dt=None, rtol=Real(1e-6), atol=Real(1e-9), num_threads=None, errors="raise"), text_signature = "(models, gait, duration, dt=1e-3, solver='implicit', record_dt=None, rtol=1e-6, atol=1e-9, num_threads=None, errors='raise')")]
 #[allow(clippy::too_many_arguments)]
 fn rollout_models(
     py: Python<'_>,
     models: &Bound<'_, PyAny>,
     gait: &Bound<'_, PyAny>,
-    duration: f64,
-    dt: f64,
+    duration: Real,
+    dt: Real,
     solver: &str,
-    record_dt: Option<f64>,
-    rtol: f64,
-    atol: f64,
-    num_threads: Option<usize>,
+    record_dt: Option<Real>,
+    rtol: Real,
+    atol: Real,
+    num_threads: Option<Count>,
     errors: &str,
 ) -> PyResult<Vec<Option<Trajectory>>> {
     let keep_going = match errors {
@@ -967,7 +1008,7 @@ fn rollout_models(
     drop(first);
     let opts = options(duration, dt, solver, record_dt, rtol, atol)?;
     let results = py
-        .detach(move || crate::sim::rollout_models(&core_models, &drive, &opts, num_threads))
+        .detach(move || crate::sim::rollout_models(&core_models, &drive, &opts, num_threads.map(|c| c.0)))
         .map_err(to_py)?;
     results
         .into_iter()
