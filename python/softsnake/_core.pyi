@@ -24,6 +24,7 @@ __all__ = [
     "__version__",
     "scene_presets",
     "scene_preset",
+    "env_card",
 ]
 
 _PerSegment = float | Sequence[float] | npt.NDArray[np.float64] | None
@@ -300,6 +301,11 @@ def scene_presets() -> list[str]:
 
 def scene_preset(name: str) -> str:
     """The TOML text of scene preset `name`."""
+
+def env_card(name: str) -> str:
+    """The card of scene preset `name`: the Markdown page documenting its
+    environment (actions, observations, rewards, start state, episode end,
+    arguments, version history)."""
 
 def rollout_many(
     model: SnakeModel,

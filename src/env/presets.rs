@@ -1,6 +1,8 @@
 //! The registered environments' scenes, compiled in from the repository's
 //! top-level `envs/` folder (`envs/<name>/scene.toml`), which is their one copy:
-//! the Python package and every other client read them from here.
+//! the Python package and every other client read them from here. Each scene
+//! comes with its environment's card (`envs/<name>/card.md`): the page that
+//! documents the environment (actions, observations, rewards, episodes).
 
 use crate::env::scene::Scene;
 use crate::error::{Result, SnakeError};
@@ -12,6 +14,8 @@ pub struct ScenePreset {
     pub name: &'static str,
     /// The scene file.
     pub toml: &'static str,
+    /// The environment's card (Markdown).
+    pub card: &'static str,
 }
 
 /// Every scene preset.
@@ -19,18 +23,22 @@ pub const SCENE_PRESETS: [ScenePreset; 4] = [
     ScenePreset {
         name: "straight",
         toml: include_str!("../../envs/straight/scene.toml"),
+        card: include_str!("../../envs/straight/card.md"),
     },
     ScenePreset {
         name: "goal",
         toml: include_str!("../../envs/goal/scene.toml"),
+        card: include_str!("../../envs/goal/card.md"),
     },
     ScenePreset {
         name: "speed",
         toml: include_str!("../../envs/speed/scene.toml"),
+        card: include_str!("../../envs/speed/card.md"),
     },
     ScenePreset {
         name: "straight_gait",
         toml: include_str!("../../envs/straight_gait/scene.toml"),
+        card: include_str!("../../envs/straight_gait/card.md"),
     },
 ];
 
@@ -64,5 +72,13 @@ mod tests {
             Scene::preset(p.name).unwrap().validate().unwrap();
         }
         assert!(scene_preset("swim").unwrap_err().to_string().contains("straight_gait"));
+    }
+
+    #[test]
+    fn every_preset_has_a_card_with_a_title() {
+        for p in SCENE_PRESETS {
+            assert!(p.card.starts_with("# "), "{}", p.name);
+            assert!(p.card.contains(&format!("`{}`", p.name)), "{}", p.name);
+        }
     }
 }

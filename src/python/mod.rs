@@ -1044,6 +1044,14 @@ fn scene_preset(name: &str) -> PyResult<&'static str> {
     Ok(crate::env::presets::scene_preset(name).map_err(to_py)?.toml)
 }
 
+/// The card of scene preset `name`: the Markdown page documenting its
+/// environment (actions, observations, rewards, start state, episode end,
+/// arguments, version history).
+#[pyfunction]
+fn env_card(name: &str) -> PyResult<&'static str> {
+    Ok(crate::env::presets::scene_preset(name).map_err(to_py)?.card)
+}
+
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<SnakeModel>()?;
@@ -1060,6 +1068,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(segment_curvatures, m)?)?;
     m.add_function(wrap_pyfunction!(scene_presets, m)?)?;
     m.add_function(wrap_pyfunction!(scene_preset, m)?)?;
+    m.add_function(wrap_pyfunction!(env_card, m)?)?;
     m.add("SimulationError", m.py().get_type::<SimulationError>())?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())

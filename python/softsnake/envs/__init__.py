@@ -18,6 +18,11 @@ id                     scene preset       what
 
 Each id has an ``entry_point`` (:class:`SoftSnakeEnv`) and a
 ``vector_entry_point`` (:class:`SoftSnakeVectorEnv`, B snakes stepped in Rust).
+Each id has a card, the page that documents it (action and observation
+spaces, rewards, start state, episode end, arguments, version history):
+``print(softsnake.envs.card("SoftSnake-v0"))``; the cards are the files
+``envs/<preset>/card.md`` of the repository, compiled into the core.
+
 The environments truncate themselves at the episode length, so the ids carry no
 ``max_episode_steps`` (no TimeLimit wrapper); ``env.unwrapped.episode_steps``
 tells the length.
@@ -30,6 +35,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 
+from .._core import env_card
 from .base import available_presets, observation_structure
 from .recording import SquareWaveGaitPolicy, default_policy, record_episode
 from .soft_snake import SoftSnakeEnv, SoftSnakeVectorEnv
@@ -40,6 +46,7 @@ __all__ = [
     "SoftSnakeVectorEnv",
     "SquareWaveGaitPolicy",
     "available_presets",
+    "card",
     "default_policy",
     "observation_structure",
     "record_episode",
@@ -53,6 +60,25 @@ ENV_IDS: dict[str, str] = {
     "SoftSnakeSpeed-v0": "speed",
     "SoftSnakeGait-v0": "straight_gait",
 }
+
+
+def card(env_id_or_preset: str) -> str:
+    """The card of an environment: the Markdown page that documents it (its
+    action and observation spaces entry by entry, reward terms, start state and
+    randomisation, episode end, constructor arguments and version history).
+
+    ``env_id_or_preset`` is a registered id (a key of :data:`ENV_IDS`, e.g.
+    ``"SoftSnakeGait-v0"``) or a scene preset (``"straight_gait"``); anything
+    else raises ``ValueError`` listing both.
+    """
+    if not isinstance(env_id_or_preset, str):
+        raise TypeError(f"env_id_or_preset must be a str, got {type(env_id_or_preset).__name__}")
+    preset = ENV_IDS.get(env_id_or_preset, env_id_or_preset)
+    if preset not in available_presets():
+        raise ValueError(
+            f"no card for {env_id_or_preset!r}: an id among {list(ENV_IDS)} or a preset among {available_presets()}"
+        )
+    return env_card(preset)
 
 
 def register_envs() -> None:
