@@ -31,6 +31,7 @@ from typing import Any
 
 import numpy as np
 
+from softsnake import SquareWaveValves
 from softsnake.envs.base import make_batch
 
 from .episodes import eval_env_kwargs, run_episodes
@@ -47,21 +48,19 @@ def square_wave_valves(
 ) -> np.ndarray:
     """Valve states (B, 2 (N-1)) of the square-wave gait at time ``t`` with a
     per-snake frequency (B,) and duty shift ``bias`` (B,) in [-1, 1] (0: the
-    paper's gait). Segment j's phase is ``s = f t - j / N`` (cycles); its right
-    valve is open for ``|s - 1/4| < duty (1 + b) / 4`` and its left one for
-    ``|s - 3/4| < duty (1 - b) / 4`` (circular distances), as the core's gait mode."""
-    frequency = np.asarray(frequency, float)
-    bias = np.asarray(bias, float)
-    n = max(frequency.size, bias.size)
-    out = np.zeros((n, 2 * (n_links - 1)), np.uint8)
-    for j in range(n_links - 1):
-        s = np.mod(frequency * t - j / n_links, 1.0)
-        d_r = np.abs(s - 0.25)
-        d_r = np.minimum(d_r, 1.0 - d_r)
-        d_l = np.abs(s - 0.75)
-        d_l = np.minimum(d_l, 1.0 - d_l)
-        out[:, 2 * j + 1] = d_r < 0.25 * duty * (1.0 + bias)
-        out[:, 2 * j] = d_l < 0.25 * duty * (1.0 - bias)
+    paper's gait): for each snake, the core's ``softsnake.SquareWaveValves`` (the
+    gait of the core's gait mode) with that frequency, bias and ``duty``. Segment
+    j's phase is ``s = f t - j / N`` (cycles); its right valve is open for
+    ``|s - 1/4| < duty (1 + b) / 4`` and its left one for
+    ``|s - 3/4| < duty (1 - b) / 4`` (circular distances)."""
+    frequency, bias = np.broadcast_arrays(np.asarray(frequency, float), np.asarray(bias, float))
+    gaits = [
+        SquareWaveValves(frequency=f, bias=b, duty=float(duty))
+        for f, b in zip(frequency.ravel().tolist(), bias.ravel().tolist())
+    ]
+    out = np.zeros((len(gaits), 2 * (n_links - 1)), np.uint8)
+    for row, gait in zip(out, gaits):
+        row[:] = gait.valves_at(t, n_links)
     return out
 
 

@@ -14,16 +14,20 @@ import gymnasium as gym
 import numpy as np
 from PIL import Image
 
+from .._core import SquareWaveValves
+
 __all__ = ["SquareWaveGaitPolicy", "default_policy", "record_episode"]
 
 
 class SquareWaveGaitPolicy:
     """The paper's open-loop square-wave valve gait as a policy (obs -> action).
 
-    Segment j's right chamber is open while ``sin(2 pi f t - j 2 pi / N) > 0`` and
-    its left chamber while it is ``< 0`` (as ``softsnake.SquareWaveValves``), with
-    ``t`` the middle of the current control period. The policy counts its calls,
-    so use a fresh one (or call :meth:`reset`) per episode.
+    The valves of each step are those of the core's gait,
+    ``softsnake.SquareWaveValves(frequency).valves_at(t, N)`` (no bias, full
+    duty), at ``t`` the middle of the current control period: segment j's right
+    chamber is open while ``sin(2 pi f t - j 2 pi / N) > 0`` and its left chamber
+    while it is ``< 0``. The policy counts its calls, so use a fresh one (or call
+    :meth:`reset`) per episode.
 
     Args:
         n_links: number of links N.
@@ -38,6 +42,7 @@ class SquareWaveGaitPolicy:
         self.control_period = float(control_period)
         self.frequency = float(frequency)
         self.steps = 0
+        self._gait = SquareWaveValves(frequency=self.frequency)
 
     def reset(self) -> None:
         """Back to t = 0."""
@@ -47,13 +52,7 @@ class SquareWaveGaitPolicy:
         """The valve states (uint8, 2 (N-1)) of the next control period."""
         t = (self.steps + 0.5) * self.control_period
         self.steps += 1
-        n_seg = self.n_links - 1
-        out = np.zeros(2 * n_seg, np.uint8)
-        for j in range(n_seg):
-            frac = (self.frequency * t - j / self.n_links) % 1.0
-            out[2 * j] = frac > 0.5  # left
-            out[2 * j + 1] = 0.0 < frac < 0.5  # right
-        return out
+        return self._gait.valves_at(t, self.n_links).astype(np.uint8)
 
 
 def default_policy(env: gym.Env) -> Callable[[Any], np.ndarray]:
