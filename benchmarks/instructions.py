@@ -22,6 +22,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from report import publish
 
 N_SNAKES = 64
 
@@ -94,11 +95,7 @@ def main() -> int:
         f"| softsnake (BatchEnv of {N_SNAKES}, one thread, default scene) | {rows[1][1]:,.0f}"
         f" | {swim / rows[1][1]:.1f} |",
     ]
-    text = "\n".join(lines)
-    print(text)
-    if args.out:
-        args.out.write_text(text + "\n")
-    return 0
+    return publish("\n".join(lines), args.out)
 
 
 if __name__ == "__main__":

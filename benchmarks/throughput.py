@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from report import publish
 
 import softsnake._core as core
 
@@ -156,11 +157,7 @@ def main() -> int:
     for threads, spin, info_terms, us in gap_rows:
         t = f"{threads} spin" if spin else str(threads)
         lines.append(f"| {t} | {'yes' if info_terms else 'no'} | {us:.1f} | {us / 32:.2f} |")
-    text = "\n".join(lines)
-    print(text)
-    if args.out:
-        args.out.write_text(text + "\n")
-    return 0
+    return publish("\n".join(lines), args.out)
 
 
 if __name__ == "__main__":

@@ -47,6 +47,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from softsnake.cli_args import keywords_from
+
 from .config import REPO, TASK_OF_ID, TrainConfig, load_config
 
 #: The search space's keys and their defaults (the values of straight.yaml).
@@ -427,16 +429,12 @@ def main(argv: list[str] | None = None) -> int:
     s = run_tune(
         args.config,
         args.out,
-        seeds=args.seeds,
         space=space,
-        samples=args.samples,
-        timesteps=args.timesteps,
-        validations=args.validations,
-        cpus_per_trial=args.cpus_per_trial,
-        n_envs=args.n_envs,
-        storage=args.storage,
-        address=args.address,
-        num_cpus=args.num_cpus,
+        **keywords_from(
+            args,
+            "seeds", "samples", "timesteps", "validations", "cpus_per_trial", "n_envs", "storage", "address",
+            "num_cpus",
+        ),
     )
     print((args.out / "results.md").read_text())
     print(f"{s['trials']} trials in {s['wall_s']:.0f} s; best config {s['best_config']}; best trial in {s['best_dir']}")

@@ -33,6 +33,24 @@ def _speed(traj, t0: float) -> float:
     return float(path / (traj.t[-1] - traj.t[i0]))
 
 
+def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str, legend_fontsize: int) -> None:
+    """Labels ``ax`` (axes, title, legend), then saves ``fig`` to ``path``."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.legend(fontsize=legend_fontsize)
+    _save(fig, path)
+
+
+def _save(fig, path: Path) -> None:
+    """Saves ``fig`` to ``path`` (120 dpi, tight layout) and closes it."""
+    import matplotlib.pyplot as plt  # noqa: PLC0415
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def _body(model, traj, k: int) -> np.ndarray:
     """The body at record k as a polyline (links straight, segments as arcs)."""
     return ss.body_outline(model, traj.theta[k], traj.links[k], traj.kappa[k], samples=12)
@@ -81,9 +99,7 @@ def main(argv: list[str] | None = None) -> int:
     ax.set_ylabel("y (m)")
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.45), ncol=3, fontsize=8)
     ax.set_title("Fig. 6: serpentine locomotion")
-    fig.tight_layout()
-    fig.savefig(out / "fig6_trajectory.png", dpi=120)
-    plt.close(fig)
+    _save(fig, out / "fig6_trajectory.png")
 
     fig, axs = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     axs[0].plot(traj.t, traj.com[:, 0], label="x")
@@ -94,9 +110,7 @@ def main(argv: list[str] | None = None) -> int:
     axs[1].set_ylabel("CoM speed (mm/s)")
     axs[1].set_xlabel("t (s)")
     axs[0].set_title("Fig. 7: CoM position and velocity")
-    fig.tight_layout()
-    fig.savefig(out / "fig7_com.png", dpi=120)
-    plt.close(fig)
+    _save(fig, out / "fig7_com.png")
 
     valves = ss.SquareWaveValves(frequency=1 / 3, pressure=3.75)
     vt = ss.rollout(model, valves, duration=20.0, dt=1e-3, solver="implicit", record_dt=0.02)
@@ -105,13 +119,8 @@ def main(argv: list[str] | None = None) -> int:
         kw = {"markevery": 25, "ms": 3} if style in "o^" else {}
         ax.plot(vt.t, vt.kappa[:, j], style if style not in "o^" else "-" + style, lw=1, label=f"segment {j + 1}",
                 **kw)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("curvature (1/m)")
-    ax.set_title("Fig. 11: curvatures under the square-wave valve gait (1/3 Hz, 3.75 psi)")
-    ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "fig11_curvatures.png", dpi=120)
-    plt.close(fig)
+    _finish(fig, ax, out / "fig11_curvatures.png", "t (s)", "curvature (1/m)",
+            "Fig. 11: curvatures under the square-wave valve gait (1/3 Hz, 3.75 psi)", 8)
     lines += [
         "## Fig. 11: valve gait through the actuator dynamics (Eq. 22)",
         "",
@@ -128,13 +137,7 @@ def main(argv: list[str] | None = None) -> int:
     for tr, name in [(traj, "nominal"), (biased, "curvature offset (1, 0.5, 0, 0.5) 1/m")]:
         ax.plot(tr.t, np.degrees(tr.theta[:, -1]), lw=1, label=f"tail angle, {name}")
         ax.plot(tr.t, np.degrees(tr.heading), lw=2, label=f"heading, {name}")
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("angle (deg)")
-    ax.set_title("Fig. 16: tail angle and heading")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "fig16_heading.png", dpi=120)
-    plt.close(fig)
+    _finish(fig, ax, out / "fig16_heading.png", "t (s)", "angle (deg)", "Fig. 16: tail angle and heading", 7)
     drift = (biased.heading[-1] - biased.heading[300]) / (biased.t[-1] - biased.t[300])
     lines += [
         "## Fig. 16: heading drift",
@@ -160,9 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel("pressure (psi)")
     ax.set_title(f"Fig. 17: square-wave valve gait, {nf} x {npr} grid")
-    fig.tight_layout()
-    fig.savefig(out / "fig17_sweep.png", dpi=120)
-    plt.close(fig)
+    _save(fig, out / "fig17_sweep.png")
     best = np.argmax(speeds, axis=1)
     lines += [
         "## Fig. 17: CoM speed over frequency and pressure",

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from .._core import SnakeModel, rollout
+from ..cli_args import keywords_from
 from .measure import compare, measure_recording, measure_trajectory, summary
 from .recording import MISSING, UNITS, read_recording, read_schedule
 
@@ -158,16 +159,11 @@ def fit_main(argv: list[str] | None = None) -> int:
         sched,
         model,
         [p.strip() for p in args.params.split(",") if p.strip()],
-        marker_offset=args.marker_offset,
-        dt=args.dt,
-        popsize=args.popsize,
-        max_generations=args.generations,
-        polish=args.polish,
-        refine_dt=args.refine_dt,
-        refine=args.refine,
-        seed=args.seed,
-        num_threads=args.threads,
-        verbose=args.verbose,
+        **keywords_from(
+            args,
+            "marker_offset", "dt", "popsize", "polish", "refine_dt", "refine", "seed", "verbose",
+            max_generations="generations", num_threads="threads",
+        ),
     )
     Path(args.out).write_text(res.toml())
     truth = _load_model(args.truth) if args.truth else None
