@@ -15,6 +15,11 @@ import softsnake as ss
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 reference_rollout = importlib.import_module("reference_model").reference_rollout
 
+#: Agreement required between the core and the reference (absolute; m, rad, 1/m).
+#: Holds the README's claim (Tests section, reference_model.py) "it matches ... the
+#: core to 9e-13": measured 8.6e-13 (heading/theta of complete_n5), asserted within 2.3x.
+CORE_ATOL = 2e-12
+
 CASES = [
     # name, model kwargs, gait kwargs, duration
     ("complete_n5", dict(n_links=5, l1=0.008, l2=0.04, mass=0.03, inertia=8e-6, mu_t=0.1, mu_n=0.7,
@@ -45,4 +50,4 @@ def test_core_matches_reference(name, mkw, gkw, duration):
     for key in ("com", "heading", "theta", "links", "kappa"):
         err = np.max(np.abs(np.asarray(getattr(traj, key)) - np.asarray(ref[key])))
         print(f"{name} {key}: max |core - reference| = {err:.2e}")
-        assert err < 1e-6, (name, key, err)
+        assert err < CORE_ATOL, (name, key, err)

@@ -32,8 +32,10 @@ VECTOR_FILE = "short_rollouts.json"
 VECTOR_REL = Path("shared") / "testvectors" / VECTOR_FILE
 ENV_VAR = "SOFTSNAKE_TESTVECTORS"
 
-#: Agreement required with the shared vectors (absolute; m and rad).
-VECTOR_ATOL = 1e-6
+#: Agreement required with the shared vectors (absolute; m and rad). Holds the
+#: README's claim (Tests section, reference_model.py) "it matches the test vectors to
+#: 4e-13": measured 4.2e-13 (heading/theta of n6_simplified), asserted within 2.5x.
+VECTOR_ATOL = 1e-12
 RECORD_KEYS = ("com", "heading", "theta", "links")
 
 
