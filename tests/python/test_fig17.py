@@ -97,3 +97,13 @@ def test_bad_arguments_are_named():
         f17.periodic_sweep(freqs=[0.7], pressures=[4.0], max_duration=1.6)
     with pytest.raises(ValueError, match="tol"):
         f17.periodic_sweep(freqs=[0.7], pressures=[4.0], tol=0.0)
+
+
+def test_the_optimal_frequency_rises_with_pressure_as_published(fast_sweep):
+    # README ("tau1 = 0.12 s, tau2 = 0.30 s ... 0.62 Hz at 3.125 psi rising to 0.82 Hz
+    # at 5 psi") and docs/benchmarks.md ("3.12 psi: 0.62 Hz, 3.75 psi: 0.72 Hz, 4.38
+    # psi: 0.77 Hz, 5.00 psi: 0.82 Hz"): the fastest grid frequency of the sweep the
+    # README names, to the stated two decimals (the grid spacing is 0.024 Hz)
+    best = f17.optimal_frequencies(fast_sweep)
+    for i, stated in [(0, 0.62), (10, 0.72), (20, 0.77), (30, 0.82)]:
+        assert best[i] == pytest.approx(stated, abs=0.005), (f17.PRESSURES[i], best[i])
