@@ -1,6 +1,7 @@
 //! The independent rollouts of `shared/testvectors/short_rollouts.json` pin down
 //! the conventions (head, signs, initial state, heading). Every record must be
-//! reproduced to about 1e-6 by a converged solver.
+//! reproduced to the README's figures (Tests section: "reproduced to 4e-13 (dopri5)
+//! and 3e-12 (rk4)") by the converged explicit solvers.
 
 use std::path::PathBuf;
 
@@ -101,23 +102,26 @@ fn check(solver: Solver, dt: f64, tol: f64) {
 
 #[test]
 fn test_vectors_rk4() {
-    check(Solver::Rk4, 2e-5, 1e-6);
+    // README "Tests": "reproduced to ... 3e-12 (rk4)"; measured 3.4e-12 (n4_complete_biased)
+    check(Solver::Rk4, 2e-5, 1e-11);
 }
 
 #[test]
 fn test_vectors_dopri5() {
+    // README "Tests": "reproduced to 4e-13 (dopri5)"; measured 4.2e-13 (n4_complete_biased)
     check(
         Solver::Dopri5 {
             rtol: 1e-10,
             atol: 1e-12,
         },
         1e-2,
-        1e-6,
+        1e-12,
     );
 }
 
 #[test]
-fn test_vectors_implicit_is_first_order_close() {
-    // the implicit solver is first order; at 1e-5 s it is within 1e-5 of the vectors
-    check(Solver::Implicit, 1e-5, 2e-5);
+fn test_vectors_implicit_is_second_order_close() {
+    // the implicit solver is BDF2, second order; at 1e-5 s it is within 7.7e-8 of the
+    // vectors (n6_simplified), asserted within 2.6x
+    check(Solver::Implicit, 1e-5, 2e-7);
 }
