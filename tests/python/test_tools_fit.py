@@ -29,13 +29,18 @@ def test_fit_recovers_friction_time_constants_and_offsets(fitted):
     truth, _, _, res = fitted
     tv = Parametrisation(truth).values_by_name()
     print(res.table(truth))
+    # README ("From tracked markers to a calibrated snake") and
+    # docs/system_identification.md: "recovers the friction within 3.1 %, the time
+    # constants within 4.9 % and the offsets that make the snake circle within
+    # 0.16 1/m", each asserted with a 10 % margin on the stated figure (the issue's
+    # own tolerances were 5 % and 10 %)
     for name in ("mu_t", "mu_n"):
-        assert abs(res.values[name] / tv[name] - 1) < 0.05, name
+        assert abs(res.values[name] / tv[name] - 1) <= 1.1 * 0.031, name
     for name in ("tau1", "tau2"):
-        assert abs(res.values[name] / tv[name] - 1) < 0.10, name
+        assert abs(res.values[name] / tv[name] - 1) <= 1.1 * 0.049, name
     offsets = np.array([res.values[f"segment_offset[{j}]"] for j in range(4)])
     true_offsets = np.array(truth.to_dict()["segment_offset"])
-    assert np.abs(offsets - true_offsets).max() < 0.25, offsets
+    assert np.abs(offsets - true_offsets).max() <= 1.1 * 0.16, offsets
     # each fitted value comes with a finite, positive uncertainty
     assert all(np.isfinite(res.sd[n]) and res.sd[n] > 0 for n in res.names)
     # started from the nominal snake, which is far from the truth
@@ -46,9 +51,11 @@ def test_fit_recovers_friction_time_constants_and_offsets(fitted):
 def test_fitted_model_reproduces_the_recording(fitted):
     truth, sched, rec, res = fitted
     r = res.residuals
-    # the 30 s CoM path within 5 % of the distance, the shapes within 1 % of the body length
-    assert r["com_error_max_frac"] < 0.05, r
-    assert r["shape_rms_frac"] < 0.01, r
+    # README and docs/system_identification.md: "reproduces the CoM path to 0.13 % of
+    # the distance and the shapes to an RMS of 0.32 % of the body length", each
+    # asserted with a 10 % margin on the stated figure
+    assert r["com_error_max_frac"] <= 1.1 * 0.0013, r
+    assert r["shape_rms_frac"] <= 1.1 * 0.0032, r
     assert r["distance"] > 1.5
     # the nominal model does not
     from softsnake.tools.measure import compare, measure_recording, measure_trajectory
