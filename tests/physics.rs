@@ -121,7 +121,9 @@ fn symmetric_gait_goes_straight_and_head_first() {
 fn curvature_bias_makes_the_snake_circle_tighter_as_it_grows() {
     let m = Model::new(SnakeModel::paper_simulation()).unwrap();
     let mut last_radius = f64::INFINITY;
-    for b in [0.5, 1.0, 2.0, 4.0] {
+    // the README's radii (Tests section: "radius 1.92, 0.96, 0.48, 0.24 m for biases
+    // 0.5, 1, 2, 4 1/m"), each asserted to its stated precision (within 0.005 m)
+    for (b, stated) in [(0.5, 1.92), (1.0, 0.96), (2.0, 0.48), (4.0, 0.24)] {
         let mut g = Serpentine::paper();
         g.bias = vec![b; 4];
         let tr = run(&m, Drive::Curvature(g.clone()), 30.0, 1e-3, Solver::Implicit, 0.1);
@@ -130,6 +132,10 @@ fn curvature_bias_makes_the_snake_circle_tighter_as_it_grows() {
         println!("bias {b}: turn rate {rate} rad/s, speed {speed} m/s, radius {radius} m");
         assert!(rate > 0.0, "a positive bias turns counter-clockwise");
         assert!(radius < 0.75 * last_radius, "radius {radius} after {last_radius}");
+        assert!(
+            (radius - stated).abs() < 0.005,
+            "bias {b}: radius {radius:.4} m, the README states {stated} m"
+        );
         last_radius = radius;
         // the mirror gait turns the other way at the same rate
         g.bias = vec![-b; 4];
@@ -450,16 +456,21 @@ fn coulomb_gait_is_certified_and_the_tanh_law_converges_to_it() {
     assert!(last < 1e-3 * (end[0] * end[0] + end[1] * end[1]).sqrt(), "{last}");
 }
 
-#[test]
-fn default_solver_and_step_are_within_a_millimetre_after_30_s() {
-    // the README's claim for the rollout defaults (implicit, dt = 1 ms), in the four
-    // scenarios of the work-precision benchmark (benchmarks/work_precision.py) and the
-    // valve gait at the paper's gait frequency
-    let sim = Model::new(SnakeModel::paper_simulation()).unwrap();
-    let robot = Model::new(SnakeModel::paper_robot()).unwrap();
+/// The CoM error after 30 s (m) of the rollout defaults (implicit, dt = 1 ms) in the
+/// four scenarios of the work-precision benchmark (benchmarks/work_precision.py) and
+/// the valve gait at the paper's gait frequency, each against a converged reference of
+/// the same friction law: dopri5 at rtol 1e-10 for tanh, the implicit solver at 10 us
+/// for exact Coulomb (the benchmark's references). The scenarios run in parallel.
+fn default_step_errors(law: FrictionLaw) -> Vec<(&'static str, f64)> {
+    let with_law = |mut s: SnakeModel| {
+        s.friction = law;
+        Model::new(s).unwrap()
+    };
+    let sim = with_law(SnakeModel::paper_simulation());
+    let robot = with_law(SnakeModel::paper_robot());
     let mut circling = Serpentine::paper();
     circling.bias = vec![2.0; 4];
-    for (name, m, drive) in [
+    let scenarios = [
         ("straight", &sim, Drive::Curvature(Serpentine::paper())),
         ("circling", &sim, Drive::Curvature(circling)),
         ("complete", &robot, Drive::Curvature(Serpentine::paper())),
@@ -473,14 +484,64 @@ fn default_solver_and_step_are_within_a_millimetre_after_30_s() {
             &sim,
             Drive::SquareWave(SquareWaveValves::new(1.0 / 3.0, 3.75)),
         ),
-    ] {
-        let reference = run(m, drive.clone(), 30.0, 1e-2, TIGHT, 30.0);
-        let tr = run(m, drive.clone(), 30.0, 1e-3, Solver::Implicit, 30.0);
-        let (a, b) = (tr.com[1], reference.com[1]);
-        let e = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
-        let dist = (b[0] * b[0] + b[1] * b[1]).sqrt();
-        println!("{name}: CoM error after 30 s {:.4} mm of {:.1} mm", e * 1e3, dist * 1e3);
-        assert!(e < 1e-3, "{name}: {e}");
+    ];
+    std::thread::scope(|scope| {
+        let jobs: Vec<_> = scenarios
+            .iter()
+            .map(|(name, m, drive)| {
+                scope.spawn(move || {
+                    let reference = match law {
+                        FrictionLaw::Tanh => run(m, drive.clone(), 30.0, 1e-2, TIGHT, 30.0),
+                        FrictionLaw::Coulomb => run(m, drive.clone(), 30.0, 1e-5, Solver::Implicit, 30.0),
+                    };
+                    let tr = run(m, drive.clone(), 30.0, 1e-3, Solver::Implicit, 30.0);
+                    let (a, b) = (tr.com[1], reference.com[1]);
+                    let e = ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
+                    let dist = (b[0] * b[0] + b[1] * b[1]).sqrt();
+                    println!(
+                        "{law:?} {name}: CoM error after 30 s {:.4} mm of {:.1} mm",
+                        e * 1e3,
+                        dist * 1e3
+                    );
+                    (*name, e)
+                })
+            })
+            .collect();
+        jobs.into_iter().map(|j| j.join().unwrap()).collect()
+    })
+}
+
+/// The largest error and its scenario.
+fn largest(errors: &[(&'static str, f64)]) -> (&'static str, f64) {
+    errors
+        .iter()
+        .copied()
+        .fold(("", 0.0), |w, x| if x.1 > w.1 { x } else { w })
+}
+
+#[test]
+fn default_solver_and_step_are_within_a_millimetre_after_30_s() {
+    // the README's claim for the rollout defaults: within 1 mm after 30 s in every
+    // scenario with both friction laws, "largest error 0.38 mm with tanh, 0.89 mm with
+    // exact Coulomb, both the complete model" (README "Choosing the step",
+    // docs/benchmarks.md): each largest error asserted to its stated two digits
+    // (within 0.01 mm)
+    for (law, stated) in [(FrictionLaw::Tanh, 0.38e-3), (FrictionLaw::Coulomb, 0.89e-3)] {
+        let errors = default_step_errors(law);
+        for (name, e) in &errors {
+            assert!(*e < 1e-3, "{law:?} {name}: {e}");
+        }
+        let (name, worst) = largest(&errors);
+        assert_eq!(
+            name, "complete",
+            "{law:?}: the largest error is the complete model's: {errors:?}"
+        );
+        assert!(
+            (worst - stated).abs() < 0.01e-3,
+            "{law:?}: largest error {:.4} mm, the README states {:.2} mm",
+            worst * 1e3,
+            stated * 1e3
+        );
     }
 }
 
