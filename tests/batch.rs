@@ -171,14 +171,16 @@ fn randomised_snakes_circle_under_the_open_loop_gait_and_the_nominal_one_does_no
         .collect();
     radii.sort_by(f64::total_cmp);
     println!("circling radius in body lengths (nominal speed / turn rate): {radii:.1?}");
-    assert!(radii[0] > 2.0, "a few body lengths at the least: {radii:?}");
+    // the README (domain randomisation and the Tests section): "radii of 4.6 to 37.4
+    // body lengths" over the 24 snakes, each end asserted to its stated digit
+    let (tightest, widest) = (radii[0], radii[radii.len() - 1]);
     assert!(
-        radii[radii.len() / 2] < 40.0,
-        "tens of body lengths typically: {radii:?}"
+        (tightest - 4.6).abs() < 0.1,
+        "the tightest circle is {tightest:.3} body lengths, the README states 4.6: {radii:?}"
     );
     assert!(
-        radii[radii.len() - 1] < 100.0,
-        "every randomised snake circles: {radii:?}"
+        (widest - 37.4).abs() < 0.1,
+        "the widest circle is {widest:.3} body lengths, the README states 37.4: {radii:?}"
     );
 }
 
