@@ -5,7 +5,7 @@
 //! `cargo bench --bench physics` (add `-- rollout` to run a subset).
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion};
-use softsnake::model::geometry::Shape;
+use softsnake::model::geometry::{CurvatureJets, Shape};
 use softsnake::model::ground::NoGround;
 use softsnake::solver::dynamics::body_rhs;
 use softsnake::{rollout, Drive, Model, RolloutOptions, Serpentine, Simulator, SnakeModel, Solver};
@@ -39,7 +39,12 @@ fn bench_rhs(c: &mut Criterion) {
         let mut dy = [0.0; 6];
         g.bench_function(BenchmarkId::new("body_rhs", name), |b| {
             b.iter(|| {
-                body_rhs(&m, &NoGround, &mut shape, &k, &kd, &kdd, black_box(&y), &mut dy);
+                let jets = CurvatureJets {
+                    kappa: &k,
+                    kappa_dot: &kd,
+                    kappa_ddot: &kdd,
+                };
+                body_rhs(&m, &NoGround, &mut shape, &jets, black_box(&y), &mut dy);
                 black_box(dy[5])
             })
         });

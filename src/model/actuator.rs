@@ -8,6 +8,7 @@
 //! (kappa > 0: the head-side link turns counter-clockwise) and the left chamber
 //! bends it to the right. Both open cancel; both closed vent the segment.
 
+use crate::model::geometry::CurvatureBuffers;
 use crate::model::params::Model;
 
 /// Number of actuator state variables per segment: left and right chamber
@@ -18,18 +19,16 @@ pub const ACT_STATE_PER_SEGMENT: usize = 3;
 ///
 /// `act` holds `[p_left, p_right, kappa]` per segment; `valves` the 2(N-1) valve
 /// states (0 or 1, fractional values mean a partly open valve); `pressure` the
-/// supply pressure (psi). Writes `d act / dt` and kappa, kappa_dot, kappa_ddot.
-#[allow(clippy::too_many_arguments)]
+/// supply pressure (psi). Writes `d act / dt` and the curvature jets into `jets`.
 pub fn actuator_rates(
     model: &Model,
     act: &[f64],
     valves: &[f64],
     pressure: f64,
     dact: &mut [f64],
-    k: &mut [f64],
-    kd: &mut [f64],
-    kdd: &mut [f64],
+    jets: &mut CurvatureBuffers,
 ) {
+    let (k, kd, kdd) = (&mut jets.kappa[..], &mut jets.kappa_dot[..], &mut jets.kappa_ddot[..]);
     let a = &model.spec().actuator;
     let inv_psat = 1.0 / a.p_sat;
     for j in 0..model.n_segments() {
@@ -151,8 +150,9 @@ mod tests {
         let m = Model::new(SnakeModel::paper_simulation()).unwrap();
         let act0 = vec![1.0, 0.5, 3.0, 0.0, 2.0, -4.0, 0.3, 0.3, 0.0, 2.0, 0.0, 10.0];
         let valves = vec![1.0, 0.0, 0.0, 1.0, 1.0, 1.0, 0.0, 0.0];
-        let (mut d, mut k, mut kd, mut kdd) = (vec![0.0; 12], vec![0.0; 4], vec![0.0; 4], vec![0.0; 4]);
-        actuator_rates(&m, &act0, &valves, 4.0, &mut d, &mut k, &mut kd, &mut kdd);
+        let (mut d, mut jets) = (vec![0.0; 12], CurvatureBuffers::new(4));
+        actuator_rates(&m, &act0, &valves, 4.0, &mut d, &mut jets);
+        let (kd, kdd) = (&jets.kappa_dot, &jets.kappa_ddot);
         let h = 1e-6;
         let mut act = act0.clone();
         actuator_step_exponential(&m, &mut act, &valves, 4.0, h);
@@ -161,8 +161,9 @@ mod tests {
         }
         // kappa_ddot is the derivative of kappa_dot
         let mut d2 = vec![0.0; 12];
-        let (mut k2, mut kd2, mut kdd2) = (vec![0.0; 4], vec![0.0; 4], vec![0.0; 4]);
-        actuator_rates(&m, &act, &valves, 4.0, &mut d2, &mut k2, &mut kd2, &mut kdd2);
+        let mut jets2 = CurvatureBuffers::new(4);
+        actuator_rates(&m, &act, &valves, 4.0, &mut d2, &mut jets2);
+        let kd2 = &jets2.kappa_dot;
         for j in 0..4 {
             assert!(
                 ((kd2[j] - kd[j]) / h - kdd[j]).abs() < 1e-3 * (1.0 + kdd[j].abs()),

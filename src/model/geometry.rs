@@ -81,6 +81,50 @@ pub struct Shape {
     pub rho0_ddot: Vec<Vec2>,
 }
 
+/// The segment curvatures and their first two time derivatives at one instant,
+/// N-1 entries each (1/m, 1/(m s), 1/(m s^2)): the input of [`Shape::compute`].
+#[derive(Debug, Clone, Copy)]
+pub struct CurvatureJets<'a> {
+    /// Curvatures `kappa_i`, 1/m.
+    pub kappa: &'a [f64],
+    /// Their rates, 1/(m s).
+    pub kappa_dot: &'a [f64],
+    /// Their second rates, 1/(m s^2).
+    pub kappa_ddot: &'a [f64],
+}
+
+/// Buffers of the curvature jets of N-1 segments, which the drives fill.
+#[derive(Debug, Clone)]
+pub struct CurvatureBuffers {
+    /// Curvatures `kappa_i`, 1/m.
+    pub kappa: Vec<f64>,
+    /// Their rates, 1/(m s).
+    pub kappa_dot: Vec<f64>,
+    /// Their second rates, 1/(m s^2).
+    pub kappa_ddot: Vec<f64>,
+}
+
+impl CurvatureBuffers {
+    /// Zeroed buffers for `n_segments` segments.
+    pub fn new(n_segments: usize) -> Self {
+        CurvatureBuffers {
+            kappa: vec![0.0; n_segments],
+            kappa_dot: vec![0.0; n_segments],
+            kappa_ddot: vec![0.0; n_segments],
+        }
+    }
+
+    /// The jets the buffers hold.
+    #[inline]
+    pub fn jets(&self) -> CurvatureJets<'_> {
+        CurvatureJets {
+            kappa: &self.kappa,
+            kappa_dot: &self.kappa_dot,
+            kappa_ddot: &self.kappa_ddot,
+        }
+    }
+}
+
 #[inline]
 fn perp(u: Vec2) -> Vec2 {
     [-u[1], u[0]]
@@ -111,31 +155,18 @@ impl Shape {
     }
 
     /// Computes angles, relative positions, velocities and (if `accel`) the
-    /// accelerations with `psi_ddot = 0`.
-    ///
-    /// `kappa`, `kappa_dot`, `kappa_ddot` have N-1 entries (1/m, 1/(m s), 1/(m s^2)).
+    /// accelerations with `psi_ddot = 0` from the curvature jets (`kappa_ddot` is
+    /// read only with `accel`).
     /// `l1 = 0` takes the simplified model's path (no link-length terms).
-    #[allow(clippy::too_many_arguments)]
-    pub fn compute(
-        &mut self,
-        l1: f64,
-        l2: f64,
-        psi: f64,
-        psi_dot: f64,
-        kappa: &[f64],
-        kappa_dot: &[f64],
-        kappa_ddot: &[f64],
-        accel: bool,
-    ) {
+    pub fn compute(&mut self, l1: f64, l2: f64, psi: f64, psi_dot: f64, jets: &CurvatureJets, accel: bool) {
         match (l1 > 0.0, accel) {
-            (true, true) => self.compute_impl::<true, true>(l1, l2, psi, psi_dot, kappa, kappa_dot, kappa_ddot),
-            (true, false) => self.compute_impl::<true, false>(l1, l2, psi, psi_dot, kappa, kappa_dot, kappa_ddot),
-            (false, true) => self.compute_impl::<false, true>(0.0, l2, psi, psi_dot, kappa, kappa_dot, kappa_ddot),
-            (false, false) => self.compute_impl::<false, false>(0.0, l2, psi, psi_dot, kappa, kappa_dot, kappa_ddot),
+            (true, true) => self.compute_impl::<true, true>(l1, l2, psi, psi_dot, jets),
+            (true, false) => self.compute_impl::<true, false>(l1, l2, psi, psi_dot, jets),
+            (false, true) => self.compute_impl::<false, true>(0.0, l2, psi, psi_dot, jets),
+            (false, false) => self.compute_impl::<false, false>(0.0, l2, psi, psi_dot, jets),
         }
     }
 
-    #[allow(clippy::too_many_arguments)]
     #[inline(always)]
     fn compute_impl<const COMPLETE: bool, const ACCEL: bool>(
         &mut self,
@@ -143,10 +174,13 @@ impl Shape {
         l2: f64,
         psi: f64,
         psi_dot: f64,
-        kappa: &[f64],
-        kappa_dot: &[f64],
-        kappa_ddot: &[f64],
+        jets: &CurvatureJets,
     ) {
+        let CurvatureJets {
+            kappa,
+            kappa_dot,
+            kappa_ddot,
+        } = *jets;
         let accel = ACCEL;
         let n = self.n;
         debug_assert_eq!(kappa.len(), n - 1);
@@ -272,7 +306,12 @@ pub fn link_frames(l1: f64, l2: f64, p: Vec2, psi: f64, kappa: &[f64]) -> (Vec<f
     let n = kappa.len() + 1;
     let mut shape = Shape::new(n);
     let zeros = vec![0.0; n - 1];
-    shape.compute(l1, l2, psi, 0.0, kappa, &zeros, &zeros, false);
+    let jets = CurvatureJets {
+        kappa,
+        kappa_dot: &zeros,
+        kappa_ddot: &zeros,
+    };
+    shape.compute(l1, l2, psi, 0.0, &jets, false);
     let centres = shape.rho.iter().map(|r| [p[0] + r[0], p[1] + r[1]]).collect();
     (shape.theta, centres)
 }
@@ -452,7 +491,12 @@ mod tests {
             let eval = |sh: &mut Shape, t: f64| {
                 let (psi, k) = path(t);
                 let z = vec![0.0; n - 1];
-                sh.compute(l1, l2, psi, 0.0, &k, &z, &z, false);
+                let jets = CurvatureJets {
+                    kappa: &k,
+                    kappa_dot: &z,
+                    kappa_ddot: &z,
+                };
+                sh.compute(l1, l2, psi, 0.0, &jets, false);
                 (sh.rho.clone(), sh.theta.clone())
             };
             let (rp, _) = eval(&mut sh, t0 + h);
@@ -463,7 +507,12 @@ mod tests {
             let psid = 0.7 + 0.4 * t0;
             let kd: Vec<f64> = (0..n - 1).map(|i| 30.0 * (2.0 * t0 - i as f64).cos()).collect();
             let kdd: Vec<f64> = (0..n - 1).map(|i| -60.0 * (2.0 * t0 - i as f64).sin()).collect();
-            sh.compute(l1, l2, psi, psid, &k, &kd, &kdd, true);
+            let jets = CurvatureJets {
+                kappa: &k,
+                kappa_dot: &kd,
+                kappa_ddot: &kdd,
+            };
+            sh.compute(l1, l2, psi, psid, &jets, true);
             let psidd = 0.4;
             for i in 0..n {
                 for c in 0..2 {

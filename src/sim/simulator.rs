@@ -4,7 +4,7 @@
 use crate::error::{check_positive, check_range, Result, SnakeError};
 use crate::model::actuator::{actuator_curvatures, actuator_rates, ActuatorDecay, ACT_STATE_PER_SEGMENT};
 use crate::model::gaits::{Serpentine, SquareWaveValves, ValveSchedule};
-use crate::model::geometry::{Shape, Vec2};
+use crate::model::geometry::{CurvatureBuffers, Shape, Vec2};
 use crate::model::ground::{Ground, NoGround};
 use crate::model::params::{FrictionLaw, Model};
 use crate::solver::dynamics::{
@@ -50,9 +50,8 @@ struct Rhs {
     /// Friction patches, if the scene has any.
     ground: Option<Ground>,
     shape: Shape,
-    k: Vec<f64>,
-    kd: Vec<f64>,
-    kdd: Vec<f64>,
+    /// The curvature jets the drive produced last.
+    curv: CurvatureBuffers,
     valves: Vec<f64>,
     pressure: f64,
 }
@@ -61,16 +60,14 @@ impl Rhs {
     #[inline]
     fn jets(&mut self, model: &Model, drive: &Drive, t: f64, y: &[f64], dy: &mut [f64]) {
         match drive {
-            Drive::Curvature(g) => g.eval(model.n_links(), t, &mut self.k, &mut self.kd, &mut self.kdd),
+            Drive::Curvature(g) => self.curvature_eval(g, model, t),
             _ => actuator_rates(
                 model,
                 &y[idx::BODY..],
                 &self.valves,
                 self.pressure,
                 &mut dy[idx::BODY..],
-                &mut self.k,
-                &mut self.kd,
-                &mut self.kdd,
+                &mut self.curv,
             ),
         }
     }
@@ -78,17 +75,24 @@ impl Rhs {
     /// Curvatures and their rates only (`kdd` is left as it is).
     fn curvature_jets(&mut self, model: &Model, drive: &Drive, t: f64, y: &[f64]) {
         match drive {
-            Drive::Curvature(g) => g.eval(model.n_links(), t, &mut self.k, &mut self.kd, &mut self.kdd),
-            _ => actuator_curvatures(model, &y[idx::BODY..], &mut self.k, &mut self.kd),
+            Drive::Curvature(g) => self.curvature_eval(g, model, t),
+            _ => actuator_curvatures(model, &y[idx::BODY..], &mut self.curv.kappa, &mut self.curv.kappa_dot),
         }
+    }
+
+    /// The prescribed curvature jets at `t`.
+    #[inline]
+    fn curvature_eval(&mut self, gait: &Serpentine, model: &Model, t: f64) {
+        let c = &mut self.curv;
+        gait.eval(model.n_links(), t, &mut c.kappa, &mut c.kappa_dot, &mut c.kappa_ddot);
     }
 
     #[inline]
     fn eval(&mut self, model: &Model, drive: &Drive, t: f64, y: &[f64], dy: &mut [f64]) {
         self.jets(model, drive, t, y, dy);
         match &self.ground {
-            None => body_rhs(model, &NoGround, &mut self.shape, &self.k, &self.kd, &self.kdd, y, dy),
-            Some(g) => body_rhs(model, g, &mut self.shape, &self.k, &self.kd, &self.kdd, y, dy),
+            None => body_rhs(model, &NoGround, &mut self.shape, &self.curv.jets(), y, dy),
+            Some(g) => body_rhs(model, g, &mut self.shape, &self.curv.jets(), y, dy),
         }
     }
 }
@@ -112,7 +116,7 @@ pub struct Simulator {
     dscratch: Vec<f64>,
     /// The valves before a stretch's, to tell a switch.
     valve_scratch: Vec<f64>,
-    /// `rhs.k`, `rhs.kd` hold the curvature jets of the current state (the
+    /// `rhs.curv.kappa`, `rhs.curv.kappa_dot` hold the curvature jets of the current state (the
     /// implicit step leaves those of its end point there).
     jets_current: bool,
     steps: u64,
@@ -159,9 +163,7 @@ impl Simulator {
             rhs: Rhs {
                 ground: None,
                 shape: Shape::new(n),
-                k: vec![0.0; n_seg],
-                kd: vec![0.0; n_seg],
-                kdd: vec![0.0; n_seg],
+                curv: CurvatureBuffers::new(n_seg),
                 valves: vec![0.0; 2 * n_seg],
                 pressure,
             },
@@ -487,8 +489,8 @@ impl Simulator {
             com_vel: [self.y[idx::VX], self.y[idx::VY]],
             heading: self.y[idx::PSI],
             heading_rate: self.y[idx::PSI_DOT],
-            kappa: &self.rhs.k,
-            kappa_dot: &self.rhs.kd,
+            kappa: &self.rhs.curv.kappa,
+            kappa_dot: &self.rhs.curv.kappa_dot,
         }
     }
 
@@ -504,9 +506,7 @@ impl Simulator {
             sp.l2,
             self.y[idx::PSI],
             self.y[idx::PSI_DOT],
-            &self.rhs.k,
-            &self.rhs.kd,
-            &self.rhs.kdd,
+            &self.rhs.curv.jets(),
             false,
         );
         Observation {
@@ -634,7 +634,7 @@ fn implicit_step(
         None => {
             rhs.curvature_jets(model, drive, t, y);
             rhs.shape
-                .compute(sp.l1, sp.l2, y[idx::PSI], 0.0, &rhs.k, &rhs.kd, &rhs.kdd, false);
+                .compute(sp.l1, sp.l2, y[idx::PSI], 0.0, &rhs.curv.jets(), false);
             angular_momentum_parts(model, &rhs.shape)
         }
     };
@@ -666,8 +666,7 @@ fn implicit_step(
     // the friction directions at t_{n+1} use the heading extrapolated from t_n
     // (an O(h^2) error in a direction: enough for second order)
     let psi_pred = psi_n + h * y[idx::PSI_DOT];
-    rhs.shape
-        .compute(sp.l1, sp.l2, psi_pred, 0.0, &rhs.k, &rhs.kd, &rhs.kdd, false);
+    rhs.shape.compute(sp.l1, sp.l2, psi_pred, 0.0, &rhs.curv.jets(), false);
     // start the solve from the velocity extrapolated linearly from the last two
     let w_warm = if hist.switched {
         [f64::NAN; 3]

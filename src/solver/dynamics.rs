@@ -15,7 +15,7 @@
 //! One code path serves the complete (`l1 > 0`) and simplified (`l1 = 0`) model.
 
 use crate::model::friction::{tanh_fast, tanh_force_scaled};
-use crate::model::geometry::{Shape, Vec2};
+use crate::model::geometry::{CurvatureJets, Shape, Vec2};
 use crate::model::ground::FrictionField;
 use crate::model::params::{FrictionLaw, Model};
 use crate::solver::contact;
@@ -40,21 +40,18 @@ pub mod idx {
 
 /// Time derivative of the body state (`dy[0..6]`) for the `tanh` law, given the
 /// curvature jets. `shape` is filled as a side effect.
-#[allow(clippy::too_many_arguments)]
 #[inline]
 pub fn body_rhs<G: FrictionField>(
     model: &Model,
     ground: &G,
     shape: &mut Shape,
-    k: &[f64],
-    kd: &[f64],
-    kdd: &[f64],
+    jets: &CurvatureJets,
     y: &[f64],
     dy: &mut [f64],
 ) {
     let sp = model.spec();
     let n = model.n_links();
-    shape.compute(sp.l1, sp.l2, y[idx::PSI], y[idx::PSI_DOT], k, kd, kdd, true);
+    shape.compute(sp.l1, sp.l2, y[idx::PSI], y[idx::PSI_DOT], jets, true);
     let (vx, vy) = (y[idx::VX], y[idx::VY]);
     let inv_eps = 1.0 / sp.friction_eps;
     let (mut fx, mut fy, mut torque, mut shape_term, mut i_rho) = (0.0, 0.0, 0.0, 0.0, 0.0);
