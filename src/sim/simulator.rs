@@ -9,6 +9,7 @@ use crate::model::ground::{Ground, NoGround};
 use crate::model::params::{FrictionLaw, Model};
 use crate::solver::dynamics::{
     angular_momentum, angular_momentum_parts, body_rhs, idx, implicit_velocity, kinetic_energy, ImplicitWorkspace,
+    VelocityStepInput,
 };
 use crate::solver::integrators::{dopri5_integrate, euler_step, rk4_step, OdeBuffers, Solver};
 
@@ -682,12 +683,17 @@ fn implicit_step(
     let psi_dot_n = y[idx::PSI_DOT];
     // the workspace holds the solution of the previous step (of this state's history)
     let follows = hist.count > 0;
-    let p_pred = [p_n[0] + h * v_n[0], p_n[1] + h * v_n[1]];
+    let input = VelocityStepInput {
+        p_pred: [p_n[0] + h * v_n[0], p_n[1] + h * v_n[1]],
+        v_star,
+        l_star,
+        h_eff,
+        w_warm,
+        follows_previous: follows,
+    };
     let (w, parts) = match &rhs.ground {
-        None => implicit_velocity(
-            model, &NoGround, p_pred, &rhs.shape, ws, v_star, l_star, h_eff, w_warm, follows,
-        ),
-        Some(g) => implicit_velocity(model, g, p_pred, &rhs.shape, ws, v_star, l_star, h_eff, w_warm, follows),
+        None => implicit_velocity(model, &NoGround, &rhs.shape, ws, &input),
+        Some(g) => implicit_velocity(model, g, &rhs.shape, ws, &input),
     };
     *hist = ImplicitHistory {
         count: if same_h { hist.count + 1 } else { 1 },

@@ -19,6 +19,7 @@ use crate::model::geometry::{CurvatureJets, Shape, Vec2};
 use crate::model::ground::FrictionField;
 use crate::model::params::{FrictionLaw, Model};
 use crate::solver::contact;
+use crate::solver::contact::VelocityProblem;
 
 /// Layout of the body part of the ODE state vector.
 pub mod idx {
@@ -154,13 +155,32 @@ impl ImplicitWorkspace {
     }
 }
 
+/// What one implicit velocity step ([`implicit_velocity`]) solves for, besides the
+/// shape: where the body is predicted, its momentum without friction, the weight
+/// of the friction impulse and the start of the iteration.
+#[derive(Debug, Clone, Copy)]
+pub struct VelocityStepInput {
+    /// The predicted CoM, where the ground's friction patches are looked up, m.
+    pub p_pred: [f64; 2],
+    /// The target linear velocity (without friction), m/s.
+    pub v_star: [f64; 2],
+    /// The target angular momentum (without friction), kg m^2/s.
+    pub l_star: f64,
+    /// The weight of the friction impulse, s.
+    pub h_eff: f64,
+    /// The start of the iteration (not finite: none).
+    pub w_warm: [f64; 3],
+    /// This solve is the next step of the one before it on the same workspace.
+    pub follows_previous: bool,
+}
+
 /// The per-step implicit (Moreau-type) body velocity update of docs/model.md section 5.
 ///
 /// `shape` must hold the shape at `t_{n+1}` computed with the predicted heading
-/// and `psi_dot = 0`, and `p_pred` the predicted CoM (where the ground's friction
+/// and `psi_dot = 0`, and `step.p_pred` the predicted CoM (where the ground's friction
 /// patches are looked up) (so `rho_dot` is the shape-only velocity). Given the target
 /// linear velocity `v_star` and angular momentum `l_star` (what they would be
-/// without friction) and the friction impulse weight `h_eff`, solves for the new
+/// without friction) and the friction impulse weight `h_eff` (all in `step`), solves for the new
 /// body velocity `w = (v, psi_dot)`:
 /// `min 1/2 (w - w*)^T M (w - w*) + h_eff sum_i m g (mu_t phi(t_i . v_i) + mu_n phi(n_i . v_i))`
 /// with `phi = |.|` (exact Coulomb, solved exactly by [`contact`]) or
@@ -171,19 +191,21 @@ impl ImplicitWorkspace {
 /// `v_star = (4 v_n - v_{n-1}) / 3` (likewise L) and `h_eff = 2 h / 3`. Returns the
 /// velocity and the shape's `(L_shape, I)` ([`angular_momentum_parts`]), which the
 /// next step reuses.
-#[allow(clippy::too_many_arguments)]
 pub fn implicit_velocity<G: FrictionField>(
     model: &Model,
     ground: &G,
-    p_pred: [f64; 2],
     shape: &Shape,
     ws: &mut ImplicitWorkspace,
-    v_star: [f64; 2],
-    l_star: f64,
-    h_eff: f64,
-    w_warm: [f64; 3],
-    follows_previous: bool,
+    step: &VelocityStepInput,
 ) -> ([f64; 3], (f64, f64)) {
+    let VelocityStepInput {
+        p_pred,
+        v_star,
+        l_star,
+        h_eff,
+        w_warm,
+        follows_previous,
+    } = *step;
     let sp = model.spec();
     let n = model.n_links();
     let (ls, inertia) = angular_momentum_parts(model, shape);
@@ -219,17 +241,16 @@ pub fn implicit_velocity<G: FrictionField>(
                 [f64::NAN; 3]
             }
         },
-        FrictionLaw::Tanh => smooth_velocity_solve(
-            m,
-            w_star,
-            &ws.g,
-            &ws.c,
-            &ws.beta,
-            sp.friction_eps,
-            w_warm,
-            follows_previous,
-            &mut ws.newton,
-        ),
+        FrictionLaw::Tanh => {
+            let problem = VelocityProblem {
+                m,
+                w_star,
+                g: &ws.g,
+                c: &ws.c,
+                beta: &ws.beta,
+            };
+            smooth_velocity_solve(&problem, sp.friction_eps, w_warm, follows_previous, &mut ws.newton)
+        }
     };
     (w, (ls, inertia))
 }
@@ -300,18 +321,14 @@ pub const LINE_TOL: f64 = 0.4;
 /// (|x_k'| of order 1) keep sticking, sliding ones keep their friction force;
 /// this holds across a valve switch, where the velocities jump, and saves
 /// about a quarter of the Newton iterations of an environment step.
-#[allow(clippy::too_many_arguments)]
 pub fn smooth_velocity_solve(
-    m: [f64; 3],
-    w_star: [f64; 3],
-    g: &[[f64; 3]],
-    c: &[f64],
-    beta: &[f64],
+    problem: &VelocityProblem,
     eps: f64,
     w0: [f64; 3],
     follows_previous: bool,
     scratch: &mut NewtonScratch,
 ) -> [f64; 3] {
+    let VelocityProblem { m, w_star, g, c, beta } = *problem;
     let kk = g.len();
     let (g, c, beta) = (&g[..kk], &c[..kk], &beta[..kk]);
     let inv_eps = 1.0 / eps;
@@ -324,16 +341,8 @@ pub fn smooth_velocity_solve(
     }
     let mut w = if w0.iter().all(|x| x.is_finite()) { w0 } else { w_star };
     if follows_previous && scratch.last_len == kk {
-        if let Some(p) = predict_from_last(
-            m,
-            w_star,
-            g,
-            c,
-            beta,
-            inv_eps,
-            &scratch.last_x[..kk],
-            &scratch.last_th[..kk],
-        ) {
+        let problem = VelocityProblem { m, w_star, g, c, beta };
+        if let Some(p) = predict_from_last(&problem, inv_eps, &scratch.last_x[..kk], &scratch.last_th[..kk]) {
             w = p;
         }
     }
@@ -513,17 +522,8 @@ pub fn smooth_velocity_solve(
 /// The start of [`smooth_velocity_solve`] predicted from the last solution's
 /// tanh arguments `x_last` and values `th_last` (see there); None when the
 /// linear solve fails or is not finite.
-#[allow(clippy::too_many_arguments)]
-fn predict_from_last(
-    m: [f64; 3],
-    w_star: [f64; 3],
-    g: &[[f64; 3]],
-    c: &[f64],
-    beta: &[f64],
-    inv_eps: f64,
-    x_last: &[f64],
-    th_last: &[f64],
-) -> Option<[f64; 3]> {
+fn predict_from_last(problem: &VelocityProblem, inv_eps: f64, x_last: &[f64], th_last: &[f64]) -> Option<[f64; 3]> {
+    let VelocityProblem { m, w_star, g, c, beta } = *problem;
     let mut h = [m[0], 0.0, m[1], 0.0, 0.0, m[2]];
     let mut r = [m[0] * w_star[0], m[1] * w_star[1], m[2] * w_star[2]];
     for ((gk, (&bk, &ck)), (&xk, &tk)) in g.iter().zip(beta.iter().zip(c)).zip(x_last.iter().zip(th_last)) {
@@ -633,6 +633,18 @@ mod tests {
         beta: Vec<f64>,
     }
 
+    impl Problem {
+        fn view(&self) -> VelocityProblem<'_> {
+            VelocityProblem {
+                m: self.m,
+                w_star: self.w_star,
+                g: &self.g,
+                c: &self.c,
+                beta: &self.beta,
+            }
+        }
+    }
+
     fn problem(n: usize, phase: f64, jump: f64) -> Problem {
         let mut g = Vec::new();
         let mut c = Vec::new();
@@ -728,8 +740,8 @@ mod tests {
                 }
                 let p = problem(n, 0.05 * step as f64, jump);
                 let nan = [f64::NAN; 3];
-                let ww = smooth_velocity_solve(p.m, p.w_star, &p.g, &p.c, &p.beta, eps, nan, step > 0, &mut warm);
-                let wc = smooth_velocity_solve(p.m, p.w_star, &p.g, &p.c, &p.beta, eps, nan, false, &mut cold);
+                let ww = smooth_velocity_solve(&p.view(), eps, nan, step > 0, &mut warm);
+                let wc = smooth_velocity_solve(&p.view(), eps, nan, false, &mut cold);
                 let (rw, rc) = (relative_gradient(&p, eps, ww), relative_gradient(&p, eps, wc));
                 assert!(rw < 1e-5, "N = {n}, step {step}: warm solution not optimal: {rw:e}");
                 assert!(rc < 1e-5, "N = {n}, step {step}: cold solution not optimal: {rc:e}");
@@ -756,8 +768,8 @@ mod tests {
         let p5 = problem(5, 0.3, 0.0);
         let p7 = problem(7, 0.3, 0.0);
         let nan = [f64::NAN; 3];
-        smooth_velocity_solve(p5.m, p5.w_star, &p5.g, &p5.c, &p5.beta, eps, nan, false, &mut s);
-        let w = smooth_velocity_solve(p7.m, p7.w_star, &p7.g, &p7.c, &p7.beta, eps, nan, true, &mut s);
+        smooth_velocity_solve(&p5.view(), eps, nan, false, &mut s);
+        let w = smooth_velocity_solve(&p7.view(), eps, nan, true, &mut s);
         assert!(relative_gradient(&p7, eps, w) < 1e-4);
     }
 }

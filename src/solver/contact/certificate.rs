@@ -6,19 +6,15 @@ use super::*;
 
 impl Workspace {
     /// Writes multipliers/states and computes the certificate in original coordinates.
-    #[allow(clippy::too_many_arguments)]
     pub(super) fn finish(
         &mut self,
-        m: [f64; 3],
-        w_star: [f64; 3],
-        g: &[[f64; 3]],
-        c: &[f64],
-        beta: &[f64],
+        problem: &VelocityProblem,
         sm: &[f64; 3],
         w: [f64; 3],
         certified_box: Option<f64>,
         iterations: u32,
     ) -> Solution {
+        let VelocityProblem { m, w_star, g, c, beta } = *problem;
         let mut stick_count = 0;
         let mut bsum = 0.0;
         for j in 0..self.active {

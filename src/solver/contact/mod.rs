@@ -345,6 +345,24 @@ mod tests;
 
 use linalg::*;
 
+/// The convex velocity problem of one implicit step,
+/// `min_w ½ (w − w*)ᵀ diag(m) (w − w*) + Σ_k β_k φ(g_k·w + c_k)`: with `φ = |·|` (exact
+/// Coulomb friction) solved by [`Workspace::solve`], with the `tanh` law's smoothing by
+/// [`crate::solver::dynamics::smooth_velocity_solve`].
+#[derive(Debug, Clone, Copy)]
+pub struct VelocityProblem<'a> {
+    /// The diagonal of the mass matrix `M`.
+    pub m: [f64; 3],
+    /// The free velocity `w*` (the velocity without friction).
+    pub w_star: [f64; 3],
+    /// The terms' directions `g_k`.
+    pub g: &'a [[f64; 3]],
+    /// The terms' offsets `c_k`.
+    pub c: &'a [f64],
+    /// The terms' weights `β_k ≥ 0`.
+    pub beta: &'a [f64],
+}
+
 impl Workspace {
     /// Creates a workspace able to solve problems with up to `max_terms` terms.
     pub fn new(max_terms: usize) -> Self {
@@ -407,7 +425,8 @@ impl Workspace {
         beta: &[f64],
         w_warm: [f64; 3],
     ) -> Result<Solution, SolveError> {
-        self.validate(m, w_star, g, c, beta)?;
+        let problem = VelocityProblem { m, w_star, g, c, beta };
+        self.validate(&problem)?;
         let terms = g.len();
         let sm = [m[0].sqrt(), m[1].sqrt(), m[2].sqrt()];
         let us = [w_star[0] * sm[0], w_star[1] * sm[1], w_star[2] * sm[2]];
@@ -490,7 +509,7 @@ impl Workspace {
                 let fail = match self.polish(&us, scale) {
                     Ok((up, box_violation)) if (0..3).all(|i| (up[i] / sm[i]).is_finite()) => {
                         let w = self.refine(g, c, &sm, &up);
-                        return Ok(self.finish(m, w_star, g, c, beta, &sm, w, Some(box_violation), iterations));
+                        return Ok(self.finish(&problem, &sm, w, Some(box_violation), iterations));
                     }
                     Ok(_) => Fail::Infeasible,
                     Err(fail) => fail,
@@ -523,17 +542,11 @@ impl Workspace {
         self.classify(&u, &us);
         self.nu_pol[..n].copy_from_slice(&self.nu[..n]);
         let w = [u[0] / sm[0], u[1] / sm[1], u[2] / sm[2]];
-        Ok(self.finish(m, w_star, g, c, beta, &sm, w, None, iterations))
+        Ok(self.finish(&problem, &sm, w, None, iterations))
     }
 
-    fn validate(
-        &self,
-        m: [f64; 3],
-        w_star: [f64; 3],
-        g: &[[f64; 3]],
-        c: &[f64],
-        beta: &[f64],
-    ) -> Result<(), SolveError> {
+    fn validate(&self, problem: &VelocityProblem) -> Result<(), SolveError> {
+        let VelocityProblem { m, w_star, g, c, beta } = *problem;
         if g.len() != c.len() || g.len() != beta.len() {
             return Err(SolveError::LengthMismatch {
                 g: g.len(),
