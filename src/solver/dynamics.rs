@@ -390,18 +390,14 @@ pub fn smooth_velocity_solve(
             grad[1] += f * gk[1];
             grad[2] += f * gk[2];
             let curv = bk * inv_eps * (1.0 - tk * tk);
-            h[0] += curv * gk[0] * gk[0];
-            h[1] += curv * gk[1] * gk[0];
-            h[2] += curv * gk[1] * gk[1];
-            h[3] += curv * gk[2] * gk[0];
-            h[4] += curv * gk[2] * gk[1];
-            h[5] += curv * gk[2] * gk[2];
+            add_outer(&mut h, curv, gk);
         }
         if (0..3).all(|a| grad[a].abs() <= 1e-14 * (fscale[a] + m[a] * (w[a].abs() + w_star[a].abs())) + 1e-300) {
             break;
         }
-        let hess = [[h[0], h[1], h[3]], [h[1], h[2], h[4]], [h[3], h[4], h[5]]];
-        let Some(dw) = solve_spd3(&hess, &grad) else { break };
+        let Some(dw) = solve_spd3(&symmetric3(&h), &grad) else {
+            break;
+        };
         let s0 = grad[0] * dw[0] + grad[1] * dw[1] + grad[2] * dw[2];
         if s0.is_nan() || s0 <= 0.0 {
             break;
@@ -529,19 +525,13 @@ fn predict_from_last(problem: &VelocityProblem, inv_eps: f64, x_last: &[f64], th
     for ((gk, (&bk, &ck)), (&xk, &tk)) in g.iter().zip(beta.iter().zip(c)).zip(x_last.iter().zip(th_last)) {
         let s2 = 1.0 - tk * tk;
         let curv = bk * inv_eps * s2;
-        h[0] += curv * gk[0] * gk[0];
-        h[1] += curv * gk[1] * gk[0];
-        h[2] += curv * gk[1] * gk[1];
-        h[3] += curv * gk[2] * gk[0];
-        h[4] += curv * gk[2] * gk[1];
-        h[5] += curv * gk[2] * gk[2];
+        add_outer(&mut h, curv, gk);
         let f = bk * (tk - s2 * xk) + curv * ck;
         r[0] -= f * gk[0];
         r[1] -= f * gk[1];
         r[2] -= f * gk[2];
     }
-    let hess = [[h[0], h[1], h[3]], [h[1], h[2], h[4]], [h[3], h[4], h[5]]];
-    solve_spd3(&hess, &r).filter(|w| w.iter().all(|v| v.is_finite()))
+    solve_spd3(&symmetric3(&h), &r).filter(|w| w.iter().all(|v| v.is_finite()))
 }
 
 /// The root in (0, 1) of the line-search slope of [`smooth_velocity_solve`] in
@@ -586,6 +576,24 @@ fn sign_limit_root(
     }
     let t = t0 + s / q1;
     (t < 1.0).then_some(t)
+}
+
+/// `h += curv g g^T` on the lower triangle `h = [h00, h10, h11, h20, h21, h22]`
+/// of a symmetric 3x3 matrix.
+#[inline(always)]
+fn add_outer(h: &mut [f64; 6], curv: f64, g: &[f64; 3]) {
+    h[0] += curv * g[0] * g[0];
+    h[1] += curv * g[1] * g[0];
+    h[2] += curv * g[1] * g[1];
+    h[3] += curv * g[2] * g[0];
+    h[4] += curv * g[2] * g[1];
+    h[5] += curv * g[2] * g[2];
+}
+
+/// The symmetric 3x3 matrix of the lower triangle `h` of [`add_outer`].
+#[inline(always)]
+fn symmetric3(h: &[f64; 6]) -> [[f64; 3]; 3] {
+    [[h[0], h[1], h[3]], [h[1], h[2], h[4]], [h[3], h[4], h[5]]]
 }
 
 /// Solves `A x = b` for a symmetric positive definite 3x3 `A` by Cholesky.
