@@ -111,9 +111,7 @@ pub struct Simulator {
     y: Vec<f64>,
     rhs: Rhs,
     ode: OdeBuffers,
-    implicit: ImplicitWorkspace,
-    decay: ActuatorDecay,
-    history: ImplicitHistory,
+    implicit: ImplicitSolverState,
     dscratch: Vec<f64>,
     /// The valves before a stretch's, to tell a switch.
     valve_scratch: Vec<f64>,
@@ -169,9 +167,11 @@ impl Simulator {
                 pressure,
             },
             ode: OdeBuffers::new(dim),
-            implicit: ImplicitWorkspace::new(n),
-            decay: ActuatorDecay::default(),
-            history: ImplicitHistory::default(),
+            implicit: ImplicitSolverState {
+                ws: ImplicitWorkspace::new(n),
+                decay: ActuatorDecay::default(),
+                history: ImplicitHistory::default(),
+            },
             dscratch: vec![0.0; dim],
             valve_scratch: vec![0.0; 2 * n_seg],
             jets_current: false,
@@ -191,7 +191,7 @@ impl Simulator {
         }
         self.rhs.valves.iter_mut().for_each(|v| *v = 0.0);
         self.ode.reset();
-        self.history = ImplicitHistory::default();
+        self.implicit.history = ImplicitHistory::default();
         self.jets_current = false;
         self.steps = 0;
     }
@@ -207,7 +207,7 @@ impl Simulator {
         }
         self.drive.validate(&model)?;
         self.model = model;
-        self.decay.invalidate();
+        self.implicit.decay.invalidate();
         self.reset();
         Ok(())
     }
@@ -227,7 +227,7 @@ impl Simulator {
         self.y[idx::VY] = v[1];
         self.y[idx::PSI_DOT] = psi_dot;
         self.ode.invalidate();
-        self.history = ImplicitHistory::default();
+        self.implicit.history = ImplicitHistory::default();
         Ok(())
     }
 
@@ -237,14 +237,14 @@ impl Simulator {
         self.y[idx::PY] = p[1];
         self.y[idx::PSI] = psi;
         self.ode.invalidate();
-        self.history = ImplicitHistory::default();
+        self.implicit.history = ImplicitHistory::default();
     }
 
     /// Overwrites one state entry (a test hook to force a numerical failure).
     #[doc(hidden)]
     pub fn poke_state(&mut self, i: usize, value: f64) {
         self.y[i] = value;
-        self.history = ImplicitHistory::default();
+        self.implicit.history = ImplicitHistory::default();
         self.jets_current = false;
     }
 
@@ -254,7 +254,7 @@ impl Simulator {
         if self.rhs.valves != valves {
             self.rhs.valves.copy_from_slice(valves);
             self.ode.invalidate();
-            self.history.switched = true;
+            self.implicit.history.switched = true;
         }
     }
 
@@ -280,7 +280,7 @@ impl Simulator {
     }
     /// Steps whose exact Coulomb solve could not be certified (should be 0).
     pub fn uncertified_contact_steps(&self) -> u64 {
-        self.implicit.uncertified
+        self.implicit.ws.uncertified
     }
 
     /// Sets the 2(N-1) valve states for a [`Drive::HeldValves`] snake (0 closed,
@@ -299,7 +299,7 @@ impl Simulator {
         if self.rhs.valves != valves {
             self.rhs.valves.copy_from_slice(valves);
             self.ode.invalidate();
-            self.history.switched = true;
+            self.implicit.history.switched = true;
         }
         Ok(())
     }
@@ -336,7 +336,8 @@ impl Simulator {
             if self.drive.has_actuators() {
                 for _ in 0..n_steps {
                     let act = &mut self.y[idx::BODY..];
-                    self.decay
+                    self.implicit
+                        .decay
                         .step(&self.model, act, &self.rhs.valves, self.rhs.pressure, h);
                 }
             }
@@ -344,7 +345,7 @@ impl Simulator {
         }
         self.t = t_end;
         self.ode.invalidate();
-        self.history = ImplicitHistory::default();
+        self.implicit.history = ImplicitHistory::default();
         self.jets_current = false;
         self.check_finite()
     }
@@ -370,7 +371,7 @@ impl Simulator {
         }
         self.y[idx::BODY..].copy_from_slice(act);
         self.ode.invalidate();
-        self.history = ImplicitHistory::default();
+        self.implicit.history = ImplicitHistory::default();
         self.jets_current = false;
         Ok(())
     }
@@ -386,7 +387,7 @@ impl Simulator {
         }
         self.ode.invalidate();
         if self.rhs.valves != self.valve_scratch || self.rhs.pressure != pressure {
-            self.history.switched = true;
+            self.implicit.history.switched = true;
         }
     }
 
@@ -433,17 +434,7 @@ impl Simulator {
             match self.solver {
                 Solver::Euler => euler_step(&mut f, &mut self.ode, t, &mut self.y, h),
                 Solver::Rk4 => rk4_step(&mut f, &mut self.ode, t, &mut self.y, h),
-                _ => implicit_step(
-                    model,
-                    drive,
-                    rhs,
-                    &mut self.implicit,
-                    &mut self.decay,
-                    &mut self.history,
-                    t,
-                    &mut self.y,
-                    h,
-                ),
+                _ => implicit_step(model, drive, rhs, &mut self.implicit, t, &mut self.y, h),
             }
             self.steps += 1;
             self.jets_current = !self.solver.is_explicit();
@@ -585,6 +576,16 @@ fn event_tol(t: f64, h_max: f64) -> f64 {
     (EVENT_TOL * (1.0 + t.abs())).min(1e-3 * h_max)
 }
 
+/// What the implicit solver carries from one step to the next: the buffers of
+/// its velocity solve (which also hold the last solution), the actuators' decay
+/// factors for the step size, and the previous step for the BDF2 formula.
+#[derive(Debug, Clone)]
+struct ImplicitSolverState {
+    ws: ImplicitWorkspace,
+    decay: ActuatorDecay,
+    history: ImplicitHistory,
+}
+
 /// The previous step of the implicit solver, for its two-step (BDF2) formula.
 #[derive(Debug, Clone, Copy, Default)]
 struct ImplicitHistory {
@@ -615,18 +616,20 @@ struct ImplicitHistory {
 /// before BDF2 uses it. Both
 /// solve the same convex velocity problem ([`implicit_velocity`]) and keep
 /// linear and angular momentum exact without friction.
-#[allow(clippy::too_many_arguments)]
 fn implicit_step(
     model: &Model,
     drive: &Drive,
     rhs: &mut Rhs,
-    ws: &mut ImplicitWorkspace,
-    decay: &mut ActuatorDecay,
-    hist: &mut ImplicitHistory,
+    state: &mut ImplicitSolverState,
     t: f64,
     y: &mut [f64],
     h: f64,
 ) {
+    let ImplicitSolverState {
+        ws,
+        decay,
+        history: hist,
+    } = state;
     let sp = model.spec();
     // angular momentum at t_n (rotation invariant: psi_n is fine), from the
     // previous step's end shape when it is the current state
