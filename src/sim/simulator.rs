@@ -11,7 +11,7 @@ use crate::solver::dynamics::{
     angular_momentum, angular_momentum_parts, body_rhs, idx, implicit_velocity, kinetic_energy, ImplicitWorkspace,
     VelocityStepInput,
 };
-use crate::solver::integrators::{dopri5_integrate, euler_step, rk4_step, OdeBuffers, Solver};
+use crate::solver::integrators::{dopri5_integrate, euler_step, rk4_step, Dopri5Control, OdeBuffers, Solver};
 
 /// What moves the segments.
 #[derive(Debug, Clone, PartialEq)]
@@ -422,7 +422,8 @@ impl Simulator {
         if let Solver::Dopri5 { rtol, atol } = self.solver {
             let mut f = |t: f64, y: &[f64], dy: &mut [f64]| rhs.eval(model, drive, t, y, dy);
             self.jets_current = false;
-            dopri5_integrate(&mut f, &mut self.ode, self.t, t_end, &mut self.y, h_max, rtol, atol)?;
+            let control = Dopri5Control { h_max, rtol, atol };
+            dopri5_integrate(&mut f, &mut self.ode, self.t, t_end, &mut self.y, &control)?;
             self.t = t_end;
             return self.check_finite();
         }

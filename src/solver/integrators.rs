@@ -190,19 +190,29 @@ const E5: f64 = -17253.0 / 339200.0;
 const E6: f64 = 22.0 / 525.0;
 const E7: f64 = -1.0 / 40.0;
 
+/// The step-size control of [`dopri5_integrate`]: the largest step and the
+/// tolerances of the local error estimate.
+#[derive(Debug, Clone, Copy)]
+pub struct Dopri5Control {
+    /// Largest step, s.
+    pub h_max: f64,
+    /// Relative tolerance.
+    pub rtol: f64,
+    /// Absolute tolerance.
+    pub atol: f64,
+}
+
 /// Integrates from `t0` to `t1` with adaptive Dormand-Prince 5(4), steps at most
-/// `h_max`, landing exactly on `t1`. The RHS must be smooth on (t0, t1).
-#[allow(clippy::too_many_arguments)]
+/// `control.h_max`, landing exactly on `t1`. The RHS must be smooth on (t0, t1).
 pub fn dopri5_integrate<F: FnMut(f64, &[f64], &mut [f64])>(
     f: &mut F,
     buf: &mut OdeBuffers,
     t0: f64,
     t1: f64,
     y: &mut [f64],
-    h_max: f64,
-    rtol: f64,
-    atol: f64,
+    control: &Dopri5Control,
 ) -> Result<()> {
+    let Dopri5Control { h_max, rtol, atol } = *control;
     let n = y.len();
     let mut t = t0;
     let mut h = if buf.h_next > 0.0 {
@@ -322,7 +332,14 @@ mod tests {
         match solver {
             "euler" => (0..steps).for_each(|i| euler_step(&mut ff, &mut buf, i as f64 * h, &mut y, h)),
             "rk4" => (0..steps).for_each(|i| rk4_step(&mut ff, &mut buf, i as f64 * h, &mut y, h)),
-            _ => dopri5_integrate(&mut ff, &mut buf, 0.0, 2.0, &mut y, 0.1, h, h * 1e-3).unwrap(),
+            _ => {
+                let control = Dopri5Control {
+                    h_max: 0.1,
+                    rtol: h,
+                    atol: h * 1e-3,
+                };
+                dopri5_integrate(&mut ff, &mut buf, 0.0, 2.0, &mut y, &control).unwrap()
+            }
         }
         let e = exact(2.0);
         y.iter().zip(e.iter()).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max)
