@@ -721,10 +721,12 @@ impl Ctx {
             let t = env.task.reward(
                 &self.scene.task,
                 &mut env.rng,
-                p,
-                psi,
-                self.scene.control_period,
-                switched / n_valves as f64,
+                &crate::env::task::ControlStep {
+                    p,
+                    psi,
+                    dt: self.scene.control_period,
+                    switched: switched / n_valves as f64,
+                },
                 self.body_length,
             );
             let mut sum = 0.0;

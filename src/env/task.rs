@@ -30,6 +30,20 @@ pub struct TaskState {
     pub goals_reached: u32,
 }
 
+/// One control step as the reward sees it: where it ended, how long it took and
+/// how much the valves switched.
+#[derive(Debug, Clone, Copy)]
+pub struct ControlStep {
+    /// The CoM at the end of the step, m.
+    pub p: Vec2,
+    /// The heading at the end of the step, rad.
+    pub psi: f64,
+    /// The step's length, s.
+    pub dt: f64,
+    /// The fraction of valves toggled at its start.
+    pub switched: f64,
+}
+
 /// The quantities the observation reports about the target.
 #[derive(Debug, Clone, Copy)]
 pub struct TargetView {
@@ -103,22 +117,12 @@ impl TaskState {
         }
     }
 
-    /// The reward terms of one control step of `dt` seconds that ended at CoM
-    /// `p`, heading `psi`, with `switched` the fraction of valves toggled.
+    /// The reward terms of one control step (see [`ControlStep`]).
     /// Returns the weighted terms and whether the episode ends (goal reached is
     /// not an end: a new goal is drawn; it ends only in `goal` with
     /// `goal_bonus` collected when the caller wants).
-    #[allow(clippy::too_many_arguments)]
-    pub fn reward<R: Rng>(
-        &mut self,
-        cfg: &TaskConfig,
-        rng: &mut R,
-        p: Vec2,
-        psi: f64,
-        dt: f64,
-        switched: f64,
-        body_length: f64,
-    ) -> [f64; 5] {
+    pub fn reward<R: Rng>(&mut self, cfg: &TaskConfig, rng: &mut R, step: &ControlStep, body_length: f64) -> [f64; 5] {
+        let ControlStep { p, psi, dt, switched } = *step;
         let inv_l = 1.0 / body_length;
         let step = [p[0] - self.prev_p[0], p[1] - self.prev_p[1]];
         let mut terms = [0.0; 5];
@@ -159,14 +163,24 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
 
+    /// A control step of 0.05 s.
+    fn step(p: Vec2, psi: f64, switched: f64) -> ControlStep {
+        ControlStep {
+            p,
+            psi,
+            dt: 0.05,
+            switched,
+        }
+    }
+
     #[test]
     fn straight_rewards_progress_along_the_target_and_punishes_deviation() {
         let cfg = TaskConfig::default();
         let mut rng = rand_pcg::Pcg64::seed_from_u64(1);
         let mut ts = TaskState::reset(&cfg, &mut rng, [0.0, 0.0], 0.0, 0.1);
-        let t = ts.reward(&cfg, &mut rng, [0.01, 0.0], 0.0, 0.05, 0.0, 0.1);
+        let t = ts.reward(&cfg, &mut rng, &step([0.01, 0.0], 0.0, 0.0), 0.1);
         assert!((t[0] - 0.1).abs() < 1e-12 && t[1] == 0.0 && t[2] == 0.0);
-        let t = ts.reward(&cfg, &mut rng, [0.01, 0.02], 0.5, 0.05, 0.25, 0.1);
+        let t = ts.reward(&cfg, &mut rng, &step([0.01, 0.02], 0.5, 0.25), 0.1);
         assert_eq!(t[0], 0.0);
         assert!((t[1] + 0.5 * 0.2 * 0.05).abs() < 1e-12);
         assert!((t[2] + 0.5 * (1.0 - 0.5f64.cos()) * 0.05).abs() < 1e-12);
@@ -186,7 +200,7 @@ mod tests {
         let g = ts.goal;
         let d0 = (g[0] * g[0] + g[1] * g[1]).sqrt();
         assert!((0.3..=0.8).contains(&d0), "{d0}");
-        let t = ts.reward(&cfg, &mut rng, g, 0.0, 0.05, 0.0, 0.1);
+        let t = ts.reward(&cfg, &mut rng, &step(g, 0.0, 0.0), 0.1);
         assert_eq!(t[4], 10.0);
         assert!((t[0] - d0 / 0.1).abs() < 1e-9);
         assert_eq!(ts.goals_reached, 1);
