@@ -191,12 +191,7 @@ impl SnakeModel {
             gravity: 9.81,
             mu_t: 0.1,
             mu_n: 0.9,
-            friction: FrictionLaw::Tanh,
-            friction_eps: 1e-3,
-            actuator: ActuatorParams::default(),
-            segments: SegmentVariation::default(),
-            link_friction_scale: Vec::new(),
-            tail_drag: 0.0,
+            ..Self::optional_defaults()
         }
     }
 
@@ -223,8 +218,26 @@ impl SnakeModel {
             gravity: g,
             mu_t: 0.0966,
             mu_n: 0.68,
-            friction: FrictionLaw::Tanh,
-            friction_eps: 1e-3,
+            ..Self::optional_defaults()
+        }
+    }
+
+    /// The base of the presets: every field a spec may leave out at the default
+    /// it then takes (`tanh` friction with `friction_eps = 1e-3`, the nominal
+    /// actuators and segments, no per-link friction scale, no tail drag). The
+    /// body fields (`n_links` to `mu_n`) are placeholders that each preset sets.
+    fn optional_defaults() -> Self {
+        SnakeModel {
+            n_links: 0,
+            l1: 0.0,
+            l2: 0.0,
+            mass: 0.0,
+            inertia: 0.0,
+            gravity: default_gravity(),
+            mu_t: 0.0,
+            mu_n: 0.0,
+            friction: FrictionLaw::default(),
+            friction_eps: default_eps(),
             actuator: ActuatorParams::default(),
             segments: SegmentVariation::default(),
             link_friction_scale: Vec::new(),
