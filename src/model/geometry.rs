@@ -82,27 +82,23 @@ pub struct Shape {
 }
 
 /// The segment curvatures and their first two time derivatives at one instant,
-/// N-1 entries each (1/m, 1/(m s), 1/(m s^2)): the input of [`Shape::compute`].
+/// N-1 entries each, held as `S`: borrowed ([`CurvatureJets`], the input of
+/// [`Shape::compute`]) or owned ([`CurvatureBuffers`], which the drives fill).
 #[derive(Debug, Clone, Copy)]
-pub struct CurvatureJets<'a> {
+pub struct Curvatures<S> {
     /// Curvatures `kappa_i`, 1/m.
-    pub kappa: &'a [f64],
+    pub kappa: S,
     /// Their rates, 1/(m s).
-    pub kappa_dot: &'a [f64],
+    pub kappa_dot: S,
     /// Their second rates, 1/(m s^2).
-    pub kappa_ddot: &'a [f64],
+    pub kappa_ddot: S,
 }
 
-/// Buffers of the curvature jets of N-1 segments, which the drives fill.
-#[derive(Debug, Clone)]
-pub struct CurvatureBuffers {
-    /// Curvatures `kappa_i`, 1/m.
-    pub kappa: Vec<f64>,
-    /// Their rates, 1/(m s).
-    pub kappa_dot: Vec<f64>,
-    /// Their second rates, 1/(m s^2).
-    pub kappa_ddot: Vec<f64>,
-}
+/// The curvature jets borrowed.
+pub type CurvatureJets<'a> = Curvatures<&'a [f64]>;
+
+/// Buffers of the curvature jets.
+pub type CurvatureBuffers = Curvatures<Vec<f64>>;
 
 impl CurvatureBuffers {
     /// Zeroed buffers for `n_segments` segments.
