@@ -4,13 +4,14 @@
 use crate::error::{check_positive, check_range, Result, SnakeError};
 use crate::model::actuator::{actuator_curvatures, actuator_rates, ActuatorDecay, ACT_STATE_PER_SEGMENT};
 use crate::model::gaits::{Serpentine, SquareWaveValves, ValveSchedule};
-use crate::model::geometry::{Shape, Vec2};
+use crate::model::geometry::{CurvatureBuffers, Shape, Vec2};
 use crate::model::ground::{Ground, NoGround};
 use crate::model::params::{FrictionLaw, Model};
 use crate::solver::dynamics::{
     angular_momentum, angular_momentum_parts, body_rhs, idx, implicit_velocity, kinetic_energy, ImplicitWorkspace,
+    VelocityStepInput,
 };
-use crate::solver::integrators::{dopri5_integrate, euler_step, rk4_step, OdeBuffers, Solver};
+use crate::solver::integrators::{dopri5_integrate, euler_step, rk4_step, Dopri5Control, OdeBuffers, Solver};
 
 /// What moves the segments.
 #[derive(Debug, Clone, PartialEq)]
@@ -50,9 +51,8 @@ struct Rhs {
     /// Friction patches, if the scene has any.
     ground: Option<Ground>,
     shape: Shape,
-    k: Vec<f64>,
-    kd: Vec<f64>,
-    kdd: Vec<f64>,
+    /// The curvature jets the drive produced last.
+    curv: CurvatureBuffers,
     valves: Vec<f64>,
     pressure: f64,
 }
@@ -61,16 +61,14 @@ impl Rhs {
     #[inline]
     fn jets(&mut self, model: &Model, drive: &Drive, t: f64, y: &[f64], dy: &mut [f64]) {
         match drive {
-            Drive::Curvature(g) => g.eval(model.n_links(), t, &mut self.k, &mut self.kd, &mut self.kdd),
+            Drive::Curvature(g) => self.curvature_eval(g, model, t),
             _ => actuator_rates(
                 model,
                 &y[idx::BODY..],
                 &self.valves,
                 self.pressure,
                 &mut dy[idx::BODY..],
-                &mut self.k,
-                &mut self.kd,
-                &mut self.kdd,
+                &mut self.curv,
             ),
         }
     }
@@ -78,17 +76,24 @@ impl Rhs {
     /// Curvatures and their rates only (`kdd` is left as it is).
     fn curvature_jets(&mut self, model: &Model, drive: &Drive, t: f64, y: &[f64]) {
         match drive {
-            Drive::Curvature(g) => g.eval(model.n_links(), t, &mut self.k, &mut self.kd, &mut self.kdd),
-            _ => actuator_curvatures(model, &y[idx::BODY..], &mut self.k, &mut self.kd),
+            Drive::Curvature(g) => self.curvature_eval(g, model, t),
+            _ => actuator_curvatures(model, &y[idx::BODY..], &mut self.curv.kappa, &mut self.curv.kappa_dot),
         }
+    }
+
+    /// The prescribed curvature jets at `t`.
+    #[inline]
+    fn curvature_eval(&mut self, gait: &Serpentine, model: &Model, t: f64) {
+        let c = &mut self.curv;
+        gait.eval(model.n_links(), t, &mut c.kappa, &mut c.kappa_dot, &mut c.kappa_ddot);
     }
 
     #[inline]
     fn eval(&mut self, model: &Model, drive: &Drive, t: f64, y: &[f64], dy: &mut [f64]) {
         self.jets(model, drive, t, y, dy);
         match &self.ground {
-            None => body_rhs(model, &NoGround, &mut self.shape, &self.k, &self.kd, &self.kdd, y, dy),
-            Some(g) => body_rhs(model, g, &mut self.shape, &self.k, &self.kd, &self.kdd, y, dy),
+            None => body_rhs(model, &NoGround, &mut self.shape, &self.curv.jets(), y, dy),
+            Some(g) => body_rhs(model, g, &mut self.shape, &self.curv.jets(), y, dy),
         }
     }
 }
@@ -106,13 +111,11 @@ pub struct Simulator {
     y: Vec<f64>,
     rhs: Rhs,
     ode: OdeBuffers,
-    implicit: ImplicitWorkspace,
-    decay: ActuatorDecay,
-    history: ImplicitHistory,
+    implicit: ImplicitSolverState,
     dscratch: Vec<f64>,
     /// The valves before a stretch's, to tell a switch.
     valve_scratch: Vec<f64>,
-    /// `rhs.k`, `rhs.kd` hold the curvature jets of the current state (the
+    /// `rhs.curv.kappa`, `rhs.curv.kappa_dot` hold the curvature jets of the current state (the
     /// implicit step leaves those of its end point there).
     jets_current: bool,
     steps: u64,
@@ -159,16 +162,16 @@ impl Simulator {
             rhs: Rhs {
                 ground: None,
                 shape: Shape::new(n),
-                k: vec![0.0; n_seg],
-                kd: vec![0.0; n_seg],
-                kdd: vec![0.0; n_seg],
+                curv: CurvatureBuffers::new(n_seg),
                 valves: vec![0.0; 2 * n_seg],
                 pressure,
             },
             ode: OdeBuffers::new(dim),
-            implicit: ImplicitWorkspace::new(n),
-            decay: ActuatorDecay::default(),
-            history: ImplicitHistory::default(),
+            implicit: ImplicitSolverState {
+                ws: ImplicitWorkspace::new(n),
+                decay: ActuatorDecay::default(),
+                history: ImplicitHistory::default(),
+            },
             dscratch: vec![0.0; dim],
             valve_scratch: vec![0.0; 2 * n_seg],
             jets_current: false,
@@ -188,7 +191,7 @@ impl Simulator {
         }
         self.rhs.valves.iter_mut().for_each(|v| *v = 0.0);
         self.ode.reset();
-        self.history = ImplicitHistory::default();
+        self.implicit.history = ImplicitHistory::default();
         self.jets_current = false;
         self.steps = 0;
     }
@@ -204,7 +207,7 @@ impl Simulator {
         }
         self.drive.validate(&model)?;
         self.model = model;
-        self.decay.invalidate();
+        self.implicit.decay.invalidate();
         self.reset();
         Ok(())
     }
@@ -224,7 +227,7 @@ impl Simulator {
         self.y[idx::VY] = v[1];
         self.y[idx::PSI_DOT] = psi_dot;
         self.ode.invalidate();
-        self.history = ImplicitHistory::default();
+        self.implicit.history = ImplicitHistory::default();
         Ok(())
     }
 
@@ -234,14 +237,14 @@ impl Simulator {
         self.y[idx::PY] = p[1];
         self.y[idx::PSI] = psi;
         self.ode.invalidate();
-        self.history = ImplicitHistory::default();
+        self.implicit.history = ImplicitHistory::default();
     }
 
     /// Overwrites one state entry (a test hook to force a numerical failure).
     #[doc(hidden)]
     pub fn poke_state(&mut self, i: usize, value: f64) {
         self.y[i] = value;
-        self.history = ImplicitHistory::default();
+        self.implicit.history = ImplicitHistory::default();
         self.jets_current = false;
     }
 
@@ -251,7 +254,7 @@ impl Simulator {
         if self.rhs.valves != valves {
             self.rhs.valves.copy_from_slice(valves);
             self.ode.invalidate();
-            self.history.switched = true;
+            self.implicit.history.switched = true;
         }
     }
 
@@ -277,7 +280,7 @@ impl Simulator {
     }
     /// Steps whose exact Coulomb solve could not be certified (should be 0).
     pub fn uncertified_contact_steps(&self) -> u64 {
-        self.implicit.uncertified
+        self.implicit.ws.uncertified
     }
 
     /// Sets the 2(N-1) valve states for a [`Drive::HeldValves`] snake (0 closed,
@@ -296,7 +299,7 @@ impl Simulator {
         if self.rhs.valves != valves {
             self.rhs.valves.copy_from_slice(valves);
             self.ode.invalidate();
-            self.history.switched = true;
+            self.implicit.history.switched = true;
         }
         Ok(())
     }
@@ -333,7 +336,8 @@ impl Simulator {
             if self.drive.has_actuators() {
                 for _ in 0..n_steps {
                     let act = &mut self.y[idx::BODY..];
-                    self.decay
+                    self.implicit
+                        .decay
                         .step(&self.model, act, &self.rhs.valves, self.rhs.pressure, h);
                 }
             }
@@ -341,7 +345,7 @@ impl Simulator {
         }
         self.t = t_end;
         self.ode.invalidate();
-        self.history = ImplicitHistory::default();
+        self.implicit.history = ImplicitHistory::default();
         self.jets_current = false;
         self.check_finite()
     }
@@ -367,7 +371,7 @@ impl Simulator {
         }
         self.y[idx::BODY..].copy_from_slice(act);
         self.ode.invalidate();
-        self.history = ImplicitHistory::default();
+        self.implicit.history = ImplicitHistory::default();
         self.jets_current = false;
         Ok(())
     }
@@ -383,7 +387,7 @@ impl Simulator {
         }
         self.ode.invalidate();
         if self.rhs.valves != self.valve_scratch || self.rhs.pressure != pressure {
-            self.history.switched = true;
+            self.implicit.history.switched = true;
         }
     }
 
@@ -418,7 +422,8 @@ impl Simulator {
         if let Solver::Dopri5 { rtol, atol } = self.solver {
             let mut f = |t: f64, y: &[f64], dy: &mut [f64]| rhs.eval(model, drive, t, y, dy);
             self.jets_current = false;
-            dopri5_integrate(&mut f, &mut self.ode, self.t, t_end, &mut self.y, h_max, rtol, atol)?;
+            let control = Dopri5Control { h_max, rtol, atol };
+            dopri5_integrate(&mut f, &mut self.ode, self.t, t_end, &mut self.y, &control)?;
             self.t = t_end;
             return self.check_finite();
         }
@@ -430,17 +435,7 @@ impl Simulator {
             match self.solver {
                 Solver::Euler => euler_step(&mut f, &mut self.ode, t, &mut self.y, h),
                 Solver::Rk4 => rk4_step(&mut f, &mut self.ode, t, &mut self.y, h),
-                _ => implicit_step(
-                    model,
-                    drive,
-                    rhs,
-                    &mut self.implicit,
-                    &mut self.decay,
-                    &mut self.history,
-                    t,
-                    &mut self.y,
-                    h,
-                ),
+                _ => implicit_step(model, drive, rhs, &mut self.implicit, t, &mut self.y, h),
             }
             self.steps += 1;
             self.jets_current = !self.solver.is_explicit();
@@ -487,8 +482,8 @@ impl Simulator {
             com_vel: [self.y[idx::VX], self.y[idx::VY]],
             heading: self.y[idx::PSI],
             heading_rate: self.y[idx::PSI_DOT],
-            kappa: &self.rhs.k,
-            kappa_dot: &self.rhs.kd,
+            kappa: &self.rhs.curv.kappa,
+            kappa_dot: &self.rhs.curv.kappa_dot,
         }
     }
 
@@ -504,9 +499,7 @@ impl Simulator {
             sp.l2,
             self.y[idx::PSI],
             self.y[idx::PSI_DOT],
-            &self.rhs.k,
-            &self.rhs.kd,
-            &self.rhs.kdd,
+            &self.rhs.curv.jets(),
             false,
         );
         Observation {
@@ -584,6 +577,16 @@ fn event_tol(t: f64, h_max: f64) -> f64 {
     (EVENT_TOL * (1.0 + t.abs())).min(1e-3 * h_max)
 }
 
+/// What the implicit solver carries from one step to the next: the buffers of
+/// its velocity solve (which also hold the last solution), the actuators' decay
+/// factors for the step size, and the previous step for the BDF2 formula.
+#[derive(Debug, Clone)]
+struct ImplicitSolverState {
+    ws: ImplicitWorkspace,
+    decay: ActuatorDecay,
+    history: ImplicitHistory,
+}
+
 /// The previous step of the implicit solver, for its two-step (BDF2) formula.
 #[derive(Debug, Clone, Copy, Default)]
 struct ImplicitHistory {
@@ -614,18 +617,20 @@ struct ImplicitHistory {
 /// before BDF2 uses it. Both
 /// solve the same convex velocity problem ([`implicit_velocity`]) and keep
 /// linear and angular momentum exact without friction.
-#[allow(clippy::too_many_arguments)]
 fn implicit_step(
     model: &Model,
     drive: &Drive,
     rhs: &mut Rhs,
-    ws: &mut ImplicitWorkspace,
-    decay: &mut ActuatorDecay,
-    hist: &mut ImplicitHistory,
+    state: &mut ImplicitSolverState,
     t: f64,
     y: &mut [f64],
     h: f64,
 ) {
+    let ImplicitSolverState {
+        ws,
+        decay,
+        history: hist,
+    } = state;
     let sp = model.spec();
     // angular momentum at t_n (rotation invariant: psi_n is fine), from the
     // previous step's end shape when it is the current state
@@ -634,7 +639,7 @@ fn implicit_step(
         None => {
             rhs.curvature_jets(model, drive, t, y);
             rhs.shape
-                .compute(sp.l1, sp.l2, y[idx::PSI], 0.0, &rhs.k, &rhs.kd, &rhs.kdd, false);
+                .compute(sp.l1, sp.l2, y[idx::PSI], 0.0, &rhs.curv.jets(), false);
             angular_momentum_parts(model, &rhs.shape)
         }
     };
@@ -666,8 +671,7 @@ fn implicit_step(
     // the friction directions at t_{n+1} use the heading extrapolated from t_n
     // (an O(h^2) error in a direction: enough for second order)
     let psi_pred = psi_n + h * y[idx::PSI_DOT];
-    rhs.shape
-        .compute(sp.l1, sp.l2, psi_pred, 0.0, &rhs.k, &rhs.kd, &rhs.kdd, false);
+    rhs.shape.compute(sp.l1, sp.l2, psi_pred, 0.0, &rhs.curv.jets(), false);
     // start the solve from the velocity extrapolated linearly from the last two
     let w_warm = if hist.switched {
         [f64::NAN; 3]
@@ -683,12 +687,17 @@ fn implicit_step(
     let psi_dot_n = y[idx::PSI_DOT];
     // the workspace holds the solution of the previous step (of this state's history)
     let follows = hist.count > 0;
-    let p_pred = [p_n[0] + h * v_n[0], p_n[1] + h * v_n[1]];
+    let input = VelocityStepInput {
+        p_pred: [p_n[0] + h * v_n[0], p_n[1] + h * v_n[1]],
+        v_star,
+        l_star,
+        h_eff,
+        w_warm,
+        follows_previous: follows,
+    };
     let (w, parts) = match &rhs.ground {
-        None => implicit_velocity(
-            model, &NoGround, p_pred, &rhs.shape, ws, v_star, l_star, h_eff, w_warm, follows,
-        ),
-        Some(g) => implicit_velocity(model, g, p_pred, &rhs.shape, ws, v_star, l_star, h_eff, w_warm, follows),
+        None => implicit_velocity(model, &NoGround, &rhs.shape, ws, &input),
+        Some(g) => implicit_velocity(model, g, &rhs.shape, ws, &input),
     };
     *hist = ImplicitHistory {
         count: if same_h { hist.count + 1 } else { 1 },

@@ -15,10 +15,11 @@
 //! One code path serves the complete (`l1 > 0`) and simplified (`l1 = 0`) model.
 
 use crate::model::friction::{tanh_fast, tanh_force_scaled};
-use crate::model::geometry::{Shape, Vec2};
+use crate::model::geometry::{CurvatureJets, Shape, Vec2};
 use crate::model::ground::FrictionField;
 use crate::model::params::{FrictionLaw, Model};
 use crate::solver::contact;
+use crate::solver::contact::VelocityProblem;
 
 /// Layout of the body part of the ODE state vector.
 pub mod idx {
@@ -40,21 +41,18 @@ pub mod idx {
 
 /// Time derivative of the body state (`dy[0..6]`) for the `tanh` law, given the
 /// curvature jets. `shape` is filled as a side effect.
-#[allow(clippy::too_many_arguments)]
 #[inline]
 pub fn body_rhs<G: FrictionField>(
     model: &Model,
     ground: &G,
     shape: &mut Shape,
-    k: &[f64],
-    kd: &[f64],
-    kdd: &[f64],
+    jets: &CurvatureJets,
     y: &[f64],
     dy: &mut [f64],
 ) {
     let sp = model.spec();
     let n = model.n_links();
-    shape.compute(sp.l1, sp.l2, y[idx::PSI], y[idx::PSI_DOT], k, kd, kdd, true);
+    shape.compute(sp.l1, sp.l2, y[idx::PSI], y[idx::PSI_DOT], jets, true);
     let (vx, vy) = (y[idx::VX], y[idx::VY]);
     let inv_eps = 1.0 / sp.friction_eps;
     let (mut fx, mut fy, mut torque, mut shape_term, mut i_rho) = (0.0, 0.0, 0.0, 0.0, 0.0);
@@ -157,13 +155,32 @@ impl ImplicitWorkspace {
     }
 }
 
+/// What one implicit velocity step ([`implicit_velocity`]) solves for, besides the
+/// shape: where the body is predicted, its momentum without friction, the weight
+/// of the friction impulse and the start of the iteration.
+#[derive(Debug, Clone, Copy)]
+pub struct VelocityStepInput {
+    /// The predicted CoM, where the ground's friction patches are looked up, m.
+    pub p_pred: [f64; 2],
+    /// The target linear velocity (without friction), m/s.
+    pub v_star: [f64; 2],
+    /// The target angular momentum (without friction), kg m^2/s.
+    pub l_star: f64,
+    /// The weight of the friction impulse, s.
+    pub h_eff: f64,
+    /// The start of the iteration (not finite: none).
+    pub w_warm: [f64; 3],
+    /// This solve is the next step of the one before it on the same workspace.
+    pub follows_previous: bool,
+}
+
 /// The per-step implicit (Moreau-type) body velocity update of docs/model.md section 5.
 ///
 /// `shape` must hold the shape at `t_{n+1}` computed with the predicted heading
-/// and `psi_dot = 0`, and `p_pred` the predicted CoM (where the ground's friction
+/// and `psi_dot = 0`, and `step.p_pred` the predicted CoM (where the ground's friction
 /// patches are looked up) (so `rho_dot` is the shape-only velocity). Given the target
 /// linear velocity `v_star` and angular momentum `l_star` (what they would be
-/// without friction) and the friction impulse weight `h_eff`, solves for the new
+/// without friction) and the friction impulse weight `h_eff` (all in `step`), solves for the new
 /// body velocity `w = (v, psi_dot)`:
 /// `min 1/2 (w - w*)^T M (w - w*) + h_eff sum_i m g (mu_t phi(t_i . v_i) + mu_n phi(n_i . v_i))`
 /// with `phi = |.|` (exact Coulomb, solved exactly by [`contact`]) or
@@ -174,19 +191,21 @@ impl ImplicitWorkspace {
 /// `v_star = (4 v_n - v_{n-1}) / 3` (likewise L) and `h_eff = 2 h / 3`. Returns the
 /// velocity and the shape's `(L_shape, I)` ([`angular_momentum_parts`]), which the
 /// next step reuses.
-#[allow(clippy::too_many_arguments)]
 pub fn implicit_velocity<G: FrictionField>(
     model: &Model,
     ground: &G,
-    p_pred: [f64; 2],
     shape: &Shape,
     ws: &mut ImplicitWorkspace,
-    v_star: [f64; 2],
-    l_star: f64,
-    h_eff: f64,
-    w_warm: [f64; 3],
-    follows_previous: bool,
+    step: &VelocityStepInput,
 ) -> ([f64; 3], (f64, f64)) {
+    let VelocityStepInput {
+        p_pred,
+        v_star,
+        l_star,
+        h_eff,
+        w_warm,
+        follows_previous,
+    } = *step;
     let sp = model.spec();
     let n = model.n_links();
     let (ls, inertia) = angular_momentum_parts(model, shape);
@@ -222,17 +241,16 @@ pub fn implicit_velocity<G: FrictionField>(
                 [f64::NAN; 3]
             }
         },
-        FrictionLaw::Tanh => smooth_velocity_solve(
-            m,
-            w_star,
-            &ws.g,
-            &ws.c,
-            &ws.beta,
-            sp.friction_eps,
-            w_warm,
-            follows_previous,
-            &mut ws.newton,
-        ),
+        FrictionLaw::Tanh => {
+            let problem = VelocityProblem {
+                m,
+                w_star,
+                g: &ws.g,
+                c: &ws.c,
+                beta: &ws.beta,
+            };
+            smooth_velocity_solve(&problem, sp.friction_eps, w_warm, follows_previous, &mut ws.newton)
+        }
     };
     (w, (ls, inertia))
 }
@@ -303,18 +321,14 @@ pub const LINE_TOL: f64 = 0.4;
 /// (|x_k'| of order 1) keep sticking, sliding ones keep their friction force;
 /// this holds across a valve switch, where the velocities jump, and saves
 /// about a quarter of the Newton iterations of an environment step.
-#[allow(clippy::too_many_arguments)]
 pub fn smooth_velocity_solve(
-    m: [f64; 3],
-    w_star: [f64; 3],
-    g: &[[f64; 3]],
-    c: &[f64],
-    beta: &[f64],
+    problem: &VelocityProblem,
     eps: f64,
     w0: [f64; 3],
     follows_previous: bool,
     scratch: &mut NewtonScratch,
 ) -> [f64; 3] {
+    let VelocityProblem { m, w_star, g, c, beta } = *problem;
     let kk = g.len();
     let (g, c, beta) = (&g[..kk], &c[..kk], &beta[..kk]);
     let inv_eps = 1.0 / eps;
@@ -327,16 +341,8 @@ pub fn smooth_velocity_solve(
     }
     let mut w = if w0.iter().all(|x| x.is_finite()) { w0 } else { w_star };
     if follows_previous && scratch.last_len == kk {
-        if let Some(p) = predict_from_last(
-            m,
-            w_star,
-            g,
-            c,
-            beta,
-            inv_eps,
-            &scratch.last_x[..kk],
-            &scratch.last_th[..kk],
-        ) {
+        let problem = VelocityProblem { m, w_star, g, c, beta };
+        if let Some(p) = predict_from_last(&problem, inv_eps, &scratch.last_x[..kk], &scratch.last_th[..kk]) {
             w = p;
         }
     }
@@ -384,18 +390,14 @@ pub fn smooth_velocity_solve(
             grad[1] += f * gk[1];
             grad[2] += f * gk[2];
             let curv = bk * inv_eps * (1.0 - tk * tk);
-            h[0] += curv * gk[0] * gk[0];
-            h[1] += curv * gk[1] * gk[0];
-            h[2] += curv * gk[1] * gk[1];
-            h[3] += curv * gk[2] * gk[0];
-            h[4] += curv * gk[2] * gk[1];
-            h[5] += curv * gk[2] * gk[2];
+            add_outer(&mut h, curv, gk);
         }
         if (0..3).all(|a| grad[a].abs() <= 1e-14 * (fscale[a] + m[a] * (w[a].abs() + w_star[a].abs())) + 1e-300) {
             break;
         }
-        let hess = [[h[0], h[1], h[3]], [h[1], h[2], h[4]], [h[3], h[4], h[5]]];
-        let Some(dw) = solve_spd3(&hess, &grad) else { break };
+        let Some(dw) = solve_spd3(&symmetric3(&h), &grad) else {
+            break;
+        };
         let s0 = grad[0] * dw[0] + grad[1] * dw[1] + grad[2] * dw[2];
         if s0.is_nan() || s0 <= 0.0 {
             break;
@@ -516,35 +518,20 @@ pub fn smooth_velocity_solve(
 /// The start of [`smooth_velocity_solve`] predicted from the last solution's
 /// tanh arguments `x_last` and values `th_last` (see there); None when the
 /// linear solve fails or is not finite.
-#[allow(clippy::too_many_arguments)]
-fn predict_from_last(
-    m: [f64; 3],
-    w_star: [f64; 3],
-    g: &[[f64; 3]],
-    c: &[f64],
-    beta: &[f64],
-    inv_eps: f64,
-    x_last: &[f64],
-    th_last: &[f64],
-) -> Option<[f64; 3]> {
+fn predict_from_last(problem: &VelocityProblem, inv_eps: f64, x_last: &[f64], th_last: &[f64]) -> Option<[f64; 3]> {
+    let VelocityProblem { m, w_star, g, c, beta } = *problem;
     let mut h = [m[0], 0.0, m[1], 0.0, 0.0, m[2]];
     let mut r = [m[0] * w_star[0], m[1] * w_star[1], m[2] * w_star[2]];
     for ((gk, (&bk, &ck)), (&xk, &tk)) in g.iter().zip(beta.iter().zip(c)).zip(x_last.iter().zip(th_last)) {
         let s2 = 1.0 - tk * tk;
         let curv = bk * inv_eps * s2;
-        h[0] += curv * gk[0] * gk[0];
-        h[1] += curv * gk[1] * gk[0];
-        h[2] += curv * gk[1] * gk[1];
-        h[3] += curv * gk[2] * gk[0];
-        h[4] += curv * gk[2] * gk[1];
-        h[5] += curv * gk[2] * gk[2];
+        add_outer(&mut h, curv, gk);
         let f = bk * (tk - s2 * xk) + curv * ck;
         r[0] -= f * gk[0];
         r[1] -= f * gk[1];
         r[2] -= f * gk[2];
     }
-    let hess = [[h[0], h[1], h[3]], [h[1], h[2], h[4]], [h[3], h[4], h[5]]];
-    solve_spd3(&hess, &r).filter(|w| w.iter().all(|v| v.is_finite()))
+    solve_spd3(&symmetric3(&h), &r).filter(|w| w.iter().all(|v| v.is_finite()))
 }
 
 /// The root in (0, 1) of the line-search slope of [`smooth_velocity_solve`] in
@@ -591,6 +578,24 @@ fn sign_limit_root(
     (t < 1.0).then_some(t)
 }
 
+/// `h += curv g g^T` on the lower triangle `h = [h00, h10, h11, h20, h21, h22]`
+/// of a symmetric 3x3 matrix.
+#[inline(always)]
+fn add_outer(h: &mut [f64; 6], curv: f64, g: &[f64; 3]) {
+    h[0] += curv * g[0] * g[0];
+    h[1] += curv * g[1] * g[0];
+    h[2] += curv * g[1] * g[1];
+    h[3] += curv * g[2] * g[0];
+    h[4] += curv * g[2] * g[1];
+    h[5] += curv * g[2] * g[2];
+}
+
+/// The symmetric 3x3 matrix of the lower triangle `h` of [`add_outer`].
+#[inline(always)]
+fn symmetric3(h: &[f64; 6]) -> [[f64; 3]; 3] {
+    [[h[0], h[1], h[3]], [h[1], h[2], h[4]], [h[3], h[4], h[5]]]
+}
+
 /// Solves `A x = b` for a symmetric positive definite 3x3 `A` by Cholesky.
 pub(crate) fn solve_spd3(a: &[[f64; 3]; 3], b: &[f64; 3]) -> Option<[f64; 3]> {
     // `partial_cmp` so that a NaN pivot also fails
@@ -634,6 +639,18 @@ mod tests {
         g: Vec<[f64; 3]>,
         c: Vec<f64>,
         beta: Vec<f64>,
+    }
+
+    impl Problem {
+        fn view(&self) -> VelocityProblem<'_> {
+            VelocityProblem {
+                m: self.m,
+                w_star: self.w_star,
+                g: &self.g,
+                c: &self.c,
+                beta: &self.beta,
+            }
+        }
     }
 
     fn problem(n: usize, phase: f64, jump: f64) -> Problem {
@@ -731,8 +748,8 @@ mod tests {
                 }
                 let p = problem(n, 0.05 * step as f64, jump);
                 let nan = [f64::NAN; 3];
-                let ww = smooth_velocity_solve(p.m, p.w_star, &p.g, &p.c, &p.beta, eps, nan, step > 0, &mut warm);
-                let wc = smooth_velocity_solve(p.m, p.w_star, &p.g, &p.c, &p.beta, eps, nan, false, &mut cold);
+                let ww = smooth_velocity_solve(&p.view(), eps, nan, step > 0, &mut warm);
+                let wc = smooth_velocity_solve(&p.view(), eps, nan, false, &mut cold);
                 let (rw, rc) = (relative_gradient(&p, eps, ww), relative_gradient(&p, eps, wc));
                 assert!(rw < 1e-5, "N = {n}, step {step}: warm solution not optimal: {rw:e}");
                 assert!(rc < 1e-5, "N = {n}, step {step}: cold solution not optimal: {rc:e}");
@@ -759,8 +776,8 @@ mod tests {
         let p5 = problem(5, 0.3, 0.0);
         let p7 = problem(7, 0.3, 0.0);
         let nan = [f64::NAN; 3];
-        smooth_velocity_solve(p5.m, p5.w_star, &p5.g, &p5.c, &p5.beta, eps, nan, false, &mut s);
-        let w = smooth_velocity_solve(p7.m, p7.w_star, &p7.g, &p7.c, &p7.beta, eps, nan, true, &mut s);
+        smooth_velocity_solve(&p5.view(), eps, nan, false, &mut s);
+        let w = smooth_velocity_solve(&p7.view(), eps, nan, true, &mut s);
         assert!(relative_gradient(&p7, eps, w) < 1e-4);
     }
 }
