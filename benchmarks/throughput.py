@@ -33,19 +33,23 @@ from report import publish
 import softsnake._core as core
 
 
+def _rate(step, num_envs: int, action_dim: int, seconds: float) -> float:
+    """Environment steps per second of ``step`` with random valve actions, for ``seconds``."""
+    actions = np.random.default_rng(0).integers(0, 2, (64, num_envs, action_dim)).astype(np.uint8)
+    steps = 0
+    t0 = time.perf_counter()
+    while time.perf_counter() - t0 < seconds:
+        step(actions[steps % 64])
+        steps += 1
+    return steps * num_envs / (time.perf_counter() - t0)
+
+
 def softsnake_rate(num_envs: int, num_threads: int | None, seconds: float, spin: bool = False) -> float:
     b = core.BatchEnv(num_envs, seed=0, num_threads=num_threads)
     b.spin_wait = spin
     a = b.action_dim
     b.reset(seed=0)
-    rng = np.random.default_rng(0)
-    actions = rng.integers(0, 2, (64, num_envs, a)).astype(np.uint8)
-    steps = 0
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        b.step(actions[steps % 64])
-        steps += 1
-    return steps * num_envs / (time.perf_counter() - t0)
+    return _rate(b.step, num_envs, a, seconds)
 
 
 def sb3_rate(num_envs: int, num_threads: int | None, seconds: float, spin: bool = False) -> float:
@@ -53,14 +57,7 @@ def sb3_rate(num_envs: int, num_threads: int | None, seconds: float, spin: bool 
 
     env = SoftSnakeVecEnv(num_envs=num_envs, seed=0, num_threads=num_threads, spin_wait=spin)
     env.reset()
-    rng = np.random.default_rng(0)
-    actions = rng.integers(0, 2, (64, num_envs, env.action_space.shape[0])).astype(np.uint8)
-    steps = 0
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        env.step(actions[steps % 64])
-        steps += 1
-    return steps * num_envs / (time.perf_counter() - t0)
+    return _rate(env.step, num_envs, env.action_space.shape[0], seconds)
 
 
 def sb3_step_with_gap(num_threads: int, spin: bool, info_terms: bool, steps: int = 2000) -> float:

@@ -35,7 +35,7 @@ __all__ = ["SoftSnakeVecEnv"]
 
 
 @base.document_scene_keywords
-class SoftSnakeVecEnv(VecEnv):
+class SoftSnakeVecEnv(base.BatchViews, VecEnv):
     """B soft snakes as one SB3 ``VecEnv`` over :class:`softsnake._core.BatchEnv`.
 
     Args:
@@ -277,27 +277,7 @@ class SoftSnakeVecEnv(VecEnv):
         """False for every environment: no Gymnasium wrapper is involved."""
         return [False for _ in self._indices(indices)]
 
-    # ---- information --------------------------------------------------------------------------------
-    @property
-    def batch(self) -> Any:
-        """The underlying :class:`softsnake._core.BatchEnv`."""
-        return self._batch
-
-    @property
-    def obs_names(self) -> list[str]:
-        """Names of the observation entries."""
-        return list(self._batch.obs_names)
-
-    @property
-    def observation_structure(self) -> dict[str, slice]:
-        """Observation groups and their slices."""
-        return base.observation_structure(self._batch)
-
-    @property
-    def reward_terms(self) -> tuple[str, ...]:
-        """Names of the reward terms in ``info["reward_terms"]``."""
-        return base.REWARD_TERMS
-
+    # ---- information (and the views of base.BatchViews) ------------------------------------------
     @property
     def step_reward_terms(self) -> np.ndarray:
         """The weighted reward terms of the latest step as one read-only (B, T)
@@ -307,11 +287,6 @@ class SoftSnakeVecEnv(VecEnv):
         view = self._terms.view()
         view.flags.writeable = False
         return view
-
-    @property
-    def episode_steps(self) -> int:
-        """Steps per episode."""
-        return self._batch.episode_steps
 
     def __getstate__(self) -> dict[str, Any]:
         """The constructor arguments only (the physical state is not carried over)."""

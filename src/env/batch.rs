@@ -474,20 +474,14 @@ impl Batch {
         }
         let ctx = &self.cfg;
         let d = self.cfg.obs_dim;
-        let envs = &mut self.envs;
-        let StepOutputs {
-            obs,
-            reward,
-            terminated,
-            truncated,
-            final_obs,
-            terms,
-            failure,
-        } = out;
-        let envs = Rows::new(envs, 1);
-        let (obs, final_obs, terms) = (Rows::new(obs, d), Rows::new(final_obs, d), Rows::new(terms, N_TERMS));
-        let (reward, terminated, truncated) = (Rows::new(reward, 1), Rows::new(terminated, 1), Rows::new(truncated, 1));
-        let failures_rows = Rows::new(failure, 1);
+        let envs = Rows::new(&mut self.envs, 1);
+        let (obs, final_obs, terms) = (
+            Rows::new(out.obs, d),
+            Rows::new(out.final_obs, d),
+            Rows::new(out.terms, N_TERMS),
+        );
+        let (reward, terminated) = (Rows::new(out.reward, 1), Rows::new(out.terminated, 1));
+        let (truncated, failures_rows) = (Rows::new(out.truncated, 1), Rows::new(&mut *out.failure, 1));
         let body = |i: usize| {
             // SAFETY: `for_each` calls this once for each i < b (the rows' lengths
             // were checked above), so no row is taken twice
@@ -512,7 +506,7 @@ impl Batch {
             ctx.step_env(env, act, row);
         };
         self.threads.for_each(b, &body);
-        let new_failures = failure.iter().filter(|&&f| f != 0).count() as u64;
+        let new_failures = out.failure.iter().filter(|&&f| f != 0).count() as u64;
         self.failures += new_failures;
         Ok(())
     }

@@ -52,6 +52,7 @@ __all__ = [
     "document_scene_keywords",
     "make_batch",
     "make_renderer",
+    "BatchViews",
     "make_spaces",
     "new_lock",
     "serialized",
@@ -356,6 +357,44 @@ def make_spaces(batch: BatchEnv) -> tuple[spaces.Space, spaces.Box]:
         action_space = spaces.Box(-1.0, 1.0, (batch.action_dim,), np.float32)
     observation_space = spaces.Box(-np.inf, np.inf, (batch.obs_dim,), np.float32)
     return action_space, observation_space
+
+
+# ---- read-only views of a batch ------------------------------------------------------------
+
+
+def _view(name: str, doc: str) -> property:
+    """A read-only property that returns ``self._batch.<name>``."""
+    return property(lambda self: getattr(self._batch, name), doc=doc)
+
+
+class BatchViews:
+    """Read-only views of the core batch (``self._batch``) that every front offers."""
+
+    _batch: BatchEnv
+
+    batch = property(lambda self: self._batch, doc="The underlying :class:`softsnake._core.BatchEnv`.")
+    task = _view("task", 'The task of the scene: ``"straight"``, ``"goal"`` or ``"speed"``.')
+    action_mode = _view("action_mode", '``"valves"`` (MultiBinary) or ``"gait"`` (Box in [-1, 1]).')
+    control_period = _view("control_period", "Seconds per step.")
+    episode_steps = _view("episode_steps", "Steps per episode (the environment truncates itself there).")
+    body_length = _view("body_length", "Body length of the nominal snake, m.")
+    scene_toml = _view("scene_toml", "The effective scene (with every override applied) as TOML.")
+
+    @property
+    def obs_names(self) -> list[str]:
+        """Names of the observation entries, in order."""
+        return list(self._batch.obs_names)
+
+    @property
+    def observation_structure(self) -> dict[str, slice]:
+        """Observation groups and their slices, e.g. ``{"kappa": slice(0, 4), ...}``
+        (``obs[..., env.observation_structure["kappa"]]`` are the curvatures)."""
+        return observation_structure(self._batch)
+
+    @property
+    def reward_terms(self) -> tuple[str, ...]:
+        """Names of the reward terms in ``info["reward_terms"]``."""
+        return REWARD_TERMS
 
 
 # ---- rendering ---------------------------------------------------------------------------

@@ -22,6 +22,7 @@ from gymnasium.vector.utils import batch_space
 from .._core import BatchEnv
 from .base import (
     REWARD_TERMS,
+    BatchViews,
     RenderTracker,
     check_scene_keywords,
     document_scene_keywords,
@@ -29,7 +30,6 @@ from .base import (
     make_renderer,
     make_spaces,
     new_lock,
-    observation_structure,
     render_frame,
     serialized,
 )
@@ -50,7 +50,7 @@ def _check_options(options: dict[str, Any] | None, allowed: tuple[str, ...] = ()
         raise ValueError(f"unknown reset option(s) {unknown}; allowed: {list(allowed) or 'none'}")
 
 
-class _SnakeBase:
+class _SnakeBase(BatchViews):
     """What the single and the vector environment share: construction from the
     keywords, spaces, observation structure and rendering."""
 
@@ -85,57 +85,21 @@ class _SnakeBase:
         self.metadata = dict(type(self).metadata)
         self.metadata["render_fps"] = max(1, int(round(1.0 / batch.control_period)))
 
-    # ---- read-only views of the core -------------------------------------------------
-    @property
-    def batch(self) -> BatchEnv:
-        """The underlying :class:`softsnake._core.BatchEnv` (for tests and advanced use)."""
-        return self._batch
+    def _close_batch(self) -> None:
+        self._renderer = None
+        batch = getattr(self, "_batch", None)  # None when the constructor failed
+        if batch is not None:
+            batch.close()
 
-    @property
-    def obs_names(self) -> list[str]:
-        """Names of the observation entries, in order."""
-        return list(self._batch.obs_names)
+    # ---- pickling ----------------------------------------------------------------------------
+    def __getstate__(self) -> dict[str, Any]:
+        """The constructor arguments (and the spec) only: the physical state is not carried over."""
+        return {"init_kwargs": dict(self._init_kwargs), "spec": self.spec}
 
-    @property
-    def observation_structure(self) -> dict[str, slice]:
-        """Observation groups and their slices, e.g. ``{"kappa": slice(0, 4), ...}``
-        (``obs[..., env.observation_structure["kappa"]]`` are the curvatures)."""
-        return observation_structure(self._batch)
-
-    @property
-    def reward_terms(self) -> tuple[str, ...]:
-        """Names of the reward terms in ``info["reward_terms"]``."""
-        return REWARD_TERMS
-
-    @property
-    def task(self) -> str:
-        """The task of the scene: ``"straight"``, ``"goal"`` or ``"speed"``."""
-        return self._batch.task
-
-    @property
-    def action_mode(self) -> str:
-        """``"valves"`` (MultiBinary) or ``"gait"`` (Box in [-1, 1])."""
-        return self._batch.action_mode
-
-    @property
-    def control_period(self) -> float:
-        """Seconds per step."""
-        return self._batch.control_period
-
-    @property
-    def episode_steps(self) -> int:
-        """Steps per episode (the environment truncates itself there)."""
-        return self._batch.episode_steps
-
-    @property
-    def body_length(self) -> float:
-        """Body length of the nominal snake, m."""
-        return self._batch.body_length
-
-    @property
-    def scene_toml(self) -> str:
-        """The effective scene (with every override applied) as TOML."""
-        return self._batch.scene_toml
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Rebuilds a fresh environment from the constructor arguments."""
+        self.__init__(**state["init_kwargs"])  # type: ignore[misc]
+        self.spec = state.get("spec")
 
     # ---- rendering -----------------------------------------------------------------------
     def _get_renderer(self) -> SnakeRenderer:
@@ -294,20 +258,7 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
     def close(self) -> None:
         """Drops the renderer and closes the batch (later steps raise
         RuntimeError); safe to call twice."""
-        self._renderer = None
-        batch = getattr(self, "_batch", None)  # None when the constructor failed
-        if batch is not None:
-            batch.close()
-
-    # ---- pickling ----------------------------------------------------------------------------
-    def __getstate__(self) -> dict[str, Any]:
-        """The constructor arguments (and the spec) only: the physical state is not carried over."""
-        return {"init_kwargs": dict(self._init_kwargs), "spec": self.spec}
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        """Rebuilds a fresh environment from the constructor arguments."""
-        self.__init__(**state["init_kwargs"])  # type: ignore[misc]
-        self.spec = state.get("spec")
+        self._close_batch()
 
     def __repr__(self) -> str:
         return f"SoftSnakeEnv(task={self.task!r}, action_mode={self.action_mode!r})"
@@ -459,21 +410,9 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
 
     @serialized
     def close_extras(self, **kwargs: Any) -> None:
-        """Drops the renderer and stops the spinning helper threads, if any (the
-        core frees itself)."""
-        self._renderer = None
-        batch = getattr(self, "_batch", None)  # None when the constructor failed
-        if batch is not None:
-            batch.close()
-
-    def __getstate__(self) -> dict[str, Any]:
-        """The constructor arguments (and the spec) only: the physical state is not carried over."""
-        return {"init_kwargs": dict(self._init_kwargs), "spec": self.spec}
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        """Rebuilds a fresh vector environment from the constructor arguments."""
-        self.__init__(**state["init_kwargs"])  # type: ignore[misc]
-        self.spec = state.get("spec")
+        """Drops the renderer and closes the batch (stopping its helper threads;
+        later steps raise RuntimeError)."""
+        self._close_batch()
 
 
 def _terms_info(terms: np.ndarray, failure: np.ndarray, mask: np.ndarray) -> dict[str, Any]:
