@@ -421,8 +421,15 @@ impl Batch {
         } else {
             buf.load("actions", mode, src, shape, &[b, a])?;
         }
-        let actions = buf.actions().expect("loaded above");
-        self.step(actions, out)
+        match buf.actions() {
+            // loaded and checked (shape, mode and values) just above
+            Some(actions) => self.step_checked(actions, out),
+            None => Err(SnakeError::invalid(
+                "actions",
+                "none loaded",
+                "actions loaded before the step",
+            )),
+        }
     }
 
     /// Steps every environment by one control period and resets the ones whose
@@ -455,6 +462,13 @@ impl Batch {
             Actions::Valves(a) => check_valves("actions", a, &shape)?,
             Actions::Gait(a) => check_gait("actions", a, &shape)?,
         }
+        self.step_checked(actions, out)
+    }
+
+    /// [`Batch::step`] with actions that passed its checks.
+    fn step_checked(&mut self, actions: Actions<'_>, out: StepOutputs<'_>) -> Result<()> {
+        let b = self.envs.len();
+        let a_dim = self.action_dim();
         self.check_obs("obs", out.obs, b)?;
         self.check_obs("final_obs", out.final_obs, b)?;
         for (name, len, want) in [
@@ -724,8 +738,10 @@ impl Ctx {
                 self.body_length,
             );
             let mut sum = 0.0;
+            let mut terms_finite = true;
             for (dst, v) in terms.iter_mut().zip(t) {
                 *dst = v as f32;
+                terms_finite &= dst.is_finite();
                 sum += v;
             }
             *reward = sum as f32;
@@ -738,10 +754,10 @@ impl Ctx {
             *terminated = u8::from(outside);
             *truncated = u8::from(!outside && env.steps >= self.episode_steps);
             done = outside || env.steps >= self.episode_steps;
-            self.write_obs(env, obs);
             // a finite state can still give outputs that overflow (a curvature
             // rate of a near-zero time constant): that is a failure too
-            ok = reward.is_finite() && terms.iter().all(|v| v.is_finite()) && obs.iter().all(|v| v.is_finite());
+            let obs_finite = self.write_obs(env, obs);
+            ok = obs_finite && terms_finite && (*reward).is_finite();
         }
         if !ok {
             // a numerical blow-up: end the episode, report it, and reset; the
@@ -767,7 +783,8 @@ impl Ctx {
         }
     }
 
-    fn write_obs(&self, env: &mut Env, out: &mut [f32]) {
+    /// Writes environment `env`'s observation; false when an entry is not finite.
+    fn write_obs(&self, env: &mut Env, out: &mut [f32]) -> bool {
         let clock_phase = clock_phase(&self.scene, env.sim.t(), env.gait_phase);
         let task = env.task.clone_view(self.scene.task.kind, &env.sim);
         let reading = Reading {
@@ -776,7 +793,7 @@ impl Ctx {
             valves: &env.valves,
             clock_phase,
         };
-        write_obs(&self.layout, &self.scene, &reading, &mut env.rng, out);
+        write_obs(&self.layout, &self.scene, &reading, &mut env.rng, out)
     }
 }
 

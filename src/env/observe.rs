@@ -163,8 +163,9 @@ pub(crate) struct Reading<'a> {
     pub clock_phase: f64,
 }
 
-/// Writes one observation row (with the scene's sensor noise drawn from `rng`).
-pub(crate) fn write_obs(layout: &ObsLayout, scene: &Scene, r: &Reading<'_>, rng: &mut Pcg64, out: &mut [f32]) {
+/// Writes one observation row (with the scene's sensor noise drawn from `rng`);
+/// false when an entry is not finite (checked as each is written).
+pub(crate) fn write_obs(layout: &ObsLayout, scene: &Scene, r: &Reading<'_>, rng: &mut Pcg64, out: &mut [f32]) -> bool {
     let noise: Option<&SensorNoise> = scene.sensor_noise.as_ref();
     let kind = scene.task.kind;
     let o = &r.state;
@@ -177,8 +178,11 @@ pub(crate) fn write_obs(layout: &ObsLayout, scene: &Scene, r: &Reading<'_>, rng:
         }
     };
     let mut k = 0;
+    let mut finite = true;
     let mut put = |out: &mut [f32], v: f64| {
-        out[k] = v as f32;
+        let x = v as f32;
+        finite &= x.is_finite();
+        out[k] = x;
         k += 1;
     };
     for &g in layout.groups() {
@@ -238,6 +242,7 @@ pub(crate) fn write_obs(layout: &ObsLayout, scene: &Scene, r: &Reading<'_>, rng:
             }
         }
     }
+    finite
 }
 
 /// The phase of the observation's gait clock, cycles: the scene's clock in valve

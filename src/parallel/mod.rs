@@ -203,14 +203,16 @@ impl<'a, T> Rows<'a, T> {
         }
     }
 
-    /// Row `i` (panics if it is not inside the slice).
+    /// Row `i`.
     ///
     /// # Safety
-    /// No other reference to row `i` taken from this value may be alive.
+    /// Row `i` must lie inside the slice (`(i + 1) * width <= len`), and no other
+    /// reference to row `i` taken from this value may be alive.
     #[allow(clippy::mut_from_ref)]
+    #[inline]
     pub(crate) unsafe fn row(&self, i: usize) -> &'a mut [T] {
-        assert!((i + 1) * self.width <= self.len, "row {i} outside the slice");
-        // SAFETY: inside the slice (checked), not aliased (the caller's promise)
+        debug_assert!((i + 1) * self.width <= self.len, "row {i} outside the slice");
+        // SAFETY: inside the slice and not aliased (the caller's promises)
         std::slice::from_raw_parts_mut(self.ptr.add(i * self.width), self.width)
     }
 }

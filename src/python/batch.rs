@@ -4,7 +4,7 @@
 //! released while waiting and while the core steps) and returns each call's
 //! results as new arrays.
 
-use numpy::{PyArray1, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::intern;
 use pyo3::prelude::*;
@@ -183,30 +183,24 @@ impl Held<'_> {
 /// Any array-like of numbers as a C-contiguous array of an element type the
 /// core loads (other integer and real types are widened without loss).
 fn hold_actions<'py>(py: Python<'py>, actions: &Bound<'py, PyAny>) -> PyResult<Held<'py>> {
+    // the dtypes that learners hand over, as they are (no Python call)
+    if let Some(h) = held_as_is(actions) {
+        return Ok(h);
+    }
     let np = py.import(intern!(py, "numpy"))?;
     let a = np.call_method1(intern!(py, "ascontiguousarray"), (actions,))?;
+    if let Some(h) = held_as_is(&a) {
+        return Ok(h);
+    }
     let kind: String = a
         .getattr(intern!(py, "dtype"))?
         .getattr(intern!(py, "kind"))?
         .extract()?;
     let widen = |to: &str| a.call_method1(intern!(py, "astype"), (to,));
     let held = match kind.as_str() {
-        "b" => Held::Bool(a.extract()?),
-        "u" => match a.extract::<PyReadonlyArrayDyn<'py, u8>>() {
-            Ok(x) => Held::U8(x),
-            Err(_) => Held::U64(widen("uint64")?.extract()?),
-        },
-        "i" => match a.extract::<PyReadonlyArrayDyn<'py, i64>>() {
-            Ok(x) => Held::I64(x),
-            Err(_) => Held::I64(widen("int64")?.extract()?),
-        },
-        "f" => match a.extract::<PyReadonlyArrayDyn<'py, f32>>() {
-            Ok(x) => Held::F32(x),
-            Err(_) => match a.extract::<PyReadonlyArrayDyn<'py, f64>>() {
-                Ok(x) => Held::F64(x),
-                Err(_) => Held::F64(widen("float64")?.extract()?),
-            },
-        },
+        "u" => Held::U64(widen("uint64")?.extract()?),
+        "i" => Held::I64(widen("int64")?.extract()?),
+        "f" => Held::F64(widen("float64")?.extract()?),
         _ => {
             let dtype: String = a.getattr(intern!(py, "dtype"))?.str()?.extract()?;
             return Err(to_py(SnakeError::wrong_type(
@@ -217,6 +211,27 @@ fn hold_actions<'py>(py: Python<'py>, actions: &Bound<'py, PyAny>) -> PyResult<H
         }
     };
     Ok(held)
+}
+
+/// A C-contiguous numpy array of an element type the core loads, held as it is.
+fn held_as_is<'py>(a: &Bound<'py, PyAny>) -> Option<Held<'py>> {
+    fn contiguous<T: numpy::Element>(a: &Bound<'_, PyArrayDyn<T>>) -> bool {
+        a.is_c_contiguous()
+    }
+    macro_rules! try_as {
+        ($t:ty, $v:ident) => {
+            if let Ok(x) = a.cast::<PyArrayDyn<$t>>() {
+                return contiguous(x).then(|| Held::$v(x.readonly()));
+            }
+        };
+    }
+    try_as!(u8, U8);
+    try_as!(i64, I64);
+    try_as!(f32, F32);
+    try_as!(f64, F64);
+    try_as!(bool, Bool);
+    try_as!(u64, U64);
+    None
 }
 
 /// What a `BatchEnv` call may change: the batch, its action and output buffers.
@@ -296,8 +311,25 @@ impl BatchEnv {
 }
 
 fn bools<'py>(py: Python<'py>, v: &[u8]) -> Bound<'py, PyArray1<bool>> {
-    let b: Vec<bool> = v.iter().map(|&x| x != 0).collect();
-    PyArray1::from_vec(py, b)
+    // SAFETY: the array is filled completely before anyone can read it
+    let a = unsafe { PyArray1::<bool>::new(py, v.len(), false) };
+    // SAFETY: the array was just made here, C-contiguous, and nothing else refers to it
+    let out = unsafe { a.as_slice_mut() }.expect("a new array is contiguous");
+    for (o, &x) in out.iter_mut().zip(v) {
+        *o = x != 0;
+    }
+    a
+}
+
+/// A new (rows, cols) float32 array holding `v` (one array object, no view).
+fn rows_f32<'py>(py: Python<'py>, v: &[f32], rows: usize, cols: usize) -> Bound<'py, PyArray2<f32>> {
+    // SAFETY: the array is filled completely before anyone can read it
+    let a = unsafe { PyArray2::<f32>::new(py, [rows, cols], false) };
+    // SAFETY: the array was just made here, C-contiguous, and nothing else refers to it
+    unsafe { a.as_slice_mut() }
+        .expect("a new array is contiguous")
+        .copy_from_slice(v);
+    a
 }
 
 #[pymethods]
@@ -539,12 +571,12 @@ impl BatchEnv {
         PyTuple::new(
             py,
             [
-                PyArray1::from_slice(py, &buf.obs).reshape([b, d])?.into_any(),
+                rows_f32(py, &buf.obs, b, d).into_any(),
                 PyArray1::from_slice(py, &buf.reward).into_any(),
                 bools(py, &buf.terminated).into_any(),
                 bools(py, &buf.truncated).into_any(),
-                PyArray1::from_slice(py, &buf.final_obs).reshape([b, d])?.into_any(),
-                PyArray1::from_slice(py, &buf.terms).reshape([b, N_TERMS])?.into_any(),
+                rows_f32(py, &buf.final_obs, b, d).into_any(),
+                rows_f32(py, &buf.terms, b, N_TERMS).into_any(),
                 bools(py, &buf.failure).into_any(),
             ],
         )
@@ -569,7 +601,7 @@ impl BatchEnv {
         Self::step_locked(py, &mut g, &held, false)?;
         let (b, d) = (self.meta.num_envs, self.meta.obs_dim);
         let buf = &g.buf;
-        let obs = PyArray1::from_slice(py, &buf.obs).reshape([b, d])?;
+        let obs = rows_f32(py, &buf.obs, b, d);
         let reward = PyArray1::from_slice(py, &buf.reward);
         let done: Vec<bool> = (0..b)
             .map(|i| buf.terminated[i] != 0 || buf.truncated[i] != 0)
@@ -603,7 +635,7 @@ impl BatchEnv {
             }
             infos.append(info)?;
         }
-        let terms = PyArray1::from_slice(py, &buf.terms).reshape([b, N_TERMS])?;
+        let terms = rows_f32(py, &buf.terms, b, N_TERMS);
         PyTuple::new(
             py,
             [

@@ -422,7 +422,12 @@ impl Simulator {
         if let Solver::Dopri5 { rtol, atol } = self.solver {
             let mut f = |t: f64, y: &[f64], dy: &mut [f64]| rhs.eval(model, drive, t, y, dy);
             self.jets_current = false;
-            let control = Dopri5Control { h_max, rtol, atol };
+            let control = Dopri5Control {
+                h_max,
+                rtol,
+                atol,
+                max_steps: Dopri5Control::budget(span, h_max),
+            };
             dopri5_integrate(&mut f, &mut self.ode, self.t, t_end, &mut self.y, &control)?;
             self.t = t_end;
             return self.check_finite();

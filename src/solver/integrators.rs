@@ -200,6 +200,25 @@ pub struct Dopri5Control {
     pub rtol: f64,
     /// Absolute tolerance.
     pub atol: f64,
+    /// Most steps (accepted and rejected) the call may take; beyond it the problem
+    /// is too stiff for dopri5 and the call fails with a step underflow.
+    pub max_steps: u64,
+}
+
+impl Dopri5Control {
+    /// The step budget of an integration over `span` seconds with steps of at most
+    /// `h_max`: a hundred thousand steps plus a thousand per largest step, far
+    /// above what a problem that is not stiff needs at any tolerance the solver
+    /// accepts (a stiff one belongs to the implicit solver).
+    pub fn budget(span: f64, h_max: f64) -> u64 {
+        let per = (span / h_max).ceil();
+        let extra = if per.is_finite() {
+            (per * 1e3).min(1e15) as u64
+        } else {
+            u64::MAX / 2
+        };
+        100_000u64.saturating_add(extra)
+    }
 }
 
 /// Integrates from `t0` to `t1` with adaptive Dormand-Prince 5(4), steps at most
@@ -212,7 +231,13 @@ pub fn dopri5_integrate<F: FnMut(f64, &[f64], &mut [f64])>(
     y: &mut [f64],
     control: &Dopri5Control,
 ) -> Result<()> {
-    let Dopri5Control { h_max, rtol, atol } = *control;
+    let Dopri5Control {
+        h_max,
+        rtol,
+        atol,
+        max_steps,
+    } = *control;
+    let steps0 = buf.accepted + buf.rejected;
     let n = y.len();
     let mut t = t0;
     let mut h = if buf.h_next > 0.0 {
@@ -227,6 +252,9 @@ pub fn dopri5_integrate<F: FnMut(f64, &[f64], &mut [f64])>(
         buf.fsal_valid = true;
     }
     while t < t1 {
+        if buf.accepted + buf.rejected - steps0 >= max_steps {
+            return Err(SnakeError::StepUnderflow { t, h });
+        }
         let last = t + h >= t1 - 1e-12 * (1.0 + t1.abs());
         if last {
             h = t1 - t;
@@ -337,6 +365,7 @@ mod tests {
                     h_max: 0.1,
                     rtol: h,
                     atol: h * 1e-3,
+                    max_steps: Dopri5Control::budget(2.0, 0.1),
                 };
                 dopri5_integrate(&mut ff, &mut buf, 0.0, 2.0, &mut y, &control).unwrap()
             }
@@ -367,5 +396,24 @@ mod tests {
         assert!(e.contains("solver") && e.contains("dopri5"), "{e}");
         let e = Solver::parse("dopri5", -1.0, 1e-9).unwrap_err().to_string();
         assert!(e.contains("rtol"), "{e}");
+    }
+
+    #[test]
+    fn dopri5_stops_at_its_step_budget_on_a_stiff_problem() {
+        // y' = -1e9 (y - cos t): explicit steps must stay below ~3e-9 s
+        let mut f = |t: f64, y: &[f64], dy: &mut [f64]| dy[0] = -1e9 * (y[0] - t.cos());
+        let mut buf = OdeBuffers::new(1);
+        let mut y = [1.0];
+        let control = Dopri5Control {
+            h_max: 1e-3,
+            rtol: 1e-8,
+            atol: 1e-10,
+            max_steps: 10_000,
+        };
+        let r = dopri5_integrate(&mut f, &mut buf, 0.0, 1.0, &mut y, &control);
+        assert!(matches!(r, Err(SnakeError::StepUnderflow { .. })), "{r:?}");
+        assert_eq!(buf.accepted + buf.rejected, 10_000);
+        // the default budget grows with the span
+        assert_eq!(Dopri5Control::budget(1.0, 0.5), 100_000 + 2 * 1_000);
     }
 }
