@@ -738,10 +738,10 @@ impl Ctx {
                 self.body_length,
             );
             let mut sum = 0.0;
-            let mut terms_finite = true;
+            let mut poison = 0.0f32; // stays 0 while every term is finite (see write_obs)
             for (dst, v) in terms.iter_mut().zip(t) {
                 *dst = v as f32;
-                terms_finite &= dst.is_finite();
+                poison += 0.0 * *dst;
                 sum += v;
             }
             *reward = sum as f32;
@@ -757,7 +757,7 @@ impl Ctx {
             // a finite state can still give outputs that overflow (a curvature
             // rate of a near-zero time constant): that is a failure too
             let obs_finite = self.write_obs(env, obs);
-            ok = obs_finite && terms_finite && (*reward).is_finite();
+            ok = obs_finite && poison == 0.0 && (*reward).is_finite();
         }
         if !ok {
             // a numerical blow-up: end the episode, report it, and reset; the

@@ -178,10 +178,12 @@ pub(crate) fn write_obs(layout: &ObsLayout, scene: &Scene, r: &Reading<'_>, rng:
         }
     };
     let mut k = 0;
-    let mut finite = true;
+    // 0 * x is 0 for a finite x and NaN for an infinite or NaN one: the sum stays
+    // 0 exactly when every entry is finite (two instructions an entry)
+    let mut poison = 0.0f32;
     let mut put = |out: &mut [f32], v: f64| {
         let x = v as f32;
-        finite &= x.is_finite();
+        poison += 0.0 * x;
         out[k] = x;
         k += 1;
     };
@@ -242,7 +244,7 @@ pub(crate) fn write_obs(layout: &ObsLayout, scene: &Scene, r: &Reading<'_>, rng:
             }
         }
     }
-    finite
+    poison == 0.0
 }
 
 /// The phase of the observation's gait clock, cycles: the scene's clock in valve

@@ -293,7 +293,7 @@ impl BatchEnv {
         Ok(g)
     }
 
-    /// Steps with `held` (GIL released), timing the core.
+    /// Steps with `held` (GIL released), timing the core (for `core_seconds`).
     fn step_locked(py: Python<'_>, inner: &mut Inner, held: &Held<'_>, single: bool) -> PyResult<()> {
         let (src, shape) = held.source()?;
         let Inner {
