@@ -38,6 +38,9 @@ pub enum SnakeError {
     /// The adaptive solver could not meet its tolerance with a usable step.
     #[error("step size underflow at t = {t} s (h = {h} s): the problem is too stiff for dopri5 at this tolerance; use the implicit solver")]
     StepUnderflow { t: f64, h: f64 },
+    /// The caller asked the computation to stop (a stop flag was set: Ctrl-C).
+    #[error("interrupted at t = {t} s")]
+    Interrupted { t: f64 },
     /// A TOML/JSON document could not be parsed into a model.
     #[error("could not parse {format}: {message}")]
     Parse { format: String, message: String },

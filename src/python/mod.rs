@@ -12,11 +12,14 @@ use pyo3::create_exception;
 use pyo3::exceptions::{PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
 
 use crate::error::SnakeError;
 use crate::model::fields::FieldValue;
 use crate::model::params::{Model, SnakeModel as Spec};
-use crate::sim::{rollout as core_rollout, Drive, RolloutOptions, Trajectory as CoreTrajectory};
+use crate::sim::{Drive, RolloutOptions, Trajectory as CoreTrajectory};
 use crate::{Serpentine as CoreSerpentine, Solver, SquareWaveValves as CoreSquareWave, ValveSchedule as CoreSchedule};
 
 create_exception!(
@@ -32,6 +35,50 @@ pub(crate) fn to_py(e: SnakeError) -> PyErr {
         SnakeError::WrongType { .. } | SnakeError::UnknownField { .. } => PyTypeError::new_err(e.to_string()),
         _ => PyValueError::new_err(e.to_string()),
     }
+}
+
+/// Runs `work` on a helper thread (the GIL released) while this thread looks for
+/// signals every 20 ms: a signal (Ctrl-C) sets the stop flag that `work` hands to
+/// the core, waits for it to stop (within about a thousand steps) and returns the
+/// signal's Python exception, `KeyboardInterrupt` for Ctrl-C. A helper thread that
+/// cannot start, or a panic in the core, is a RuntimeError.
+pub(crate) fn interruptible<T: Send>(
+    py: Python<'_>,
+    work: impl FnOnce(Option<Arc<AtomicBool>>) -> T + Send,
+) -> PyResult<T> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    py.detach(move || {
+        let caller = std::thread::current();
+        std::thread::scope(|s| {
+            let worker = std::thread::Builder::new()
+                .name("softsnake-call".into())
+                .spawn_scoped(s, move || {
+                    let out = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| work(Some(flag))));
+                    caller.unpark();
+                    out
+                })
+                .map_err(|e| PyRuntimeError::new_err(format!("could not start a thread for the call: {e}")))?;
+            let mut signal = None;
+            while !worker.is_finished() {
+                std::thread::park_timeout(Duration::from_millis(20));
+                if signal.is_none() && !worker.is_finished() {
+                    if let Err(e) = Python::attach(|py| py.check_signals()) {
+                        stop.store(true, Ordering::Relaxed);
+                        signal = Some(e);
+                    }
+                }
+            }
+            let out = worker
+                .join()
+                .map_err(|_| PyRuntimeError::new_err("the call's thread ended unexpectedly"))?
+                .map_err(|_| PyRuntimeError::new_err("internal error: the core panicked (a bug; please report it)"))?;
+            match signal {
+                Some(e) => Err(e),
+                None => Ok(out),
+            }
+        })
+    })
 }
 
 /// The error of one item of a batch, its message prefixed with the item's name.

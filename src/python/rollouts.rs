@@ -99,9 +99,11 @@ pub(crate) fn rollout_many(
 ) -> PyResult<Vec<Trajectory>> {
     let (core_model, drives) = model_and_drives(model, gaits)?;
     let opts = options(duration, dt, solver, record_dt, rtol, atol)?;
-    let results = py
-        .detach(move || crate::sim::rollout_many(&core_model, drives, &opts, num_threads.map(|c| c.0)))
-        .map_err(to_py)?;
+    let threads = num_threads.map(|c| c.0);
+    let results = interruptible(py, move |stop| {
+        crate::sim::rollout_many_until(&core_model, drives, &opts, threads, stop)
+    })?
+    .map_err(to_py)?;
     results
         .into_iter()
         .enumerate()
@@ -222,9 +224,10 @@ pub(crate) fn rollout(
     let opts = options(duration, dt, solver, record_dt, rtol, atol)?;
     crate::sim::validate_options(&opts).map_err(to_py)?;
     let core_model = model.model.clone();
-    let tr = py
-        .detach(move || core_rollout(&core_model, drive, &opts))
-        .map_err(to_py)?;
+    let tr = interruptible(py, move |stop| {
+        crate::sim::rollout_until(&core_model, drive, &opts, stop)
+    })?
+    .map_err(to_py)?;
     traj_to_py(py, tr)
 }
 
@@ -345,9 +348,11 @@ pub(crate) fn rollout_models(
     let drive = to_drive(&first, "gait", gait)?;
     drop(first);
     let opts = options(duration, dt, solver, record_dt, rtol, atol)?;
-    let results = py
-        .detach(move || crate::sim::rollout_models(&core_models, &drive, &opts, num_threads.map(|c| c.0)))
-        .map_err(to_py)?;
+    let threads = num_threads.map(|c| c.0);
+    let results = interruptible(py, move |stop| {
+        crate::sim::rollout_models_until(&core_models, &drive, &opts, threads, stop)
+    })?
+    .map_err(to_py)?;
     results
         .into_iter()
         .enumerate()

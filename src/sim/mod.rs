@@ -6,5 +6,8 @@ pub mod periodic;
 pub mod rollout;
 pub mod simulator;
 
-pub use rollout::{rollout, rollout_many, rollout_models, validate_options, RolloutOptions, Trajectory};
+pub use rollout::{
+    rollout, rollout_many, rollout_many_until, rollout_models, rollout_models_until, rollout_until, validate_options,
+    RolloutOptions, Trajectory,
+};
 pub use simulator::{Drive, Observation, Simulator, StateObservation, BDF2_MAX_RATIO, EVENT_TOL};

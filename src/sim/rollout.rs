@@ -7,6 +7,8 @@ use crate::model::params::Model;
 use crate::parallel::rollout_pool;
 use crate::sim::simulator::{Drive, Simulator};
 use crate::solver::integrators::Solver;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
 
 /// Options of [`rollout`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -98,8 +100,20 @@ pub fn validate_options(o: &RolloutOptions) -> Result<usize> {
 
 /// Simulates one snake from rest and records every `record_dt` (from t = 0).
 pub fn rollout(model: &Model, drive: Drive, opts: &RolloutOptions) -> Result<Trajectory> {
+    rollout_until(model, drive, opts, None)
+}
+
+/// [`rollout`] that another thread can stop by setting `stop`: it then returns
+/// [`SnakeError::Interrupted`] within about a thousand steps.
+pub fn rollout_until(
+    model: &Model,
+    drive: Drive,
+    opts: &RolloutOptions,
+    stop: Option<Arc<AtomicBool>>,
+) -> Result<Trajectory> {
     let n_rec = validate_options(opts)?;
     let mut sim = Simulator::new(model.clone(), drive, opts.solver)?;
+    sim.set_stop(stop);
     let mut traj = Trajectory {
         n_links: model.n_links(),
         ..Default::default()
@@ -127,10 +141,27 @@ pub fn rollout_many(
     opts: &RolloutOptions,
     num_threads: Option<usize>,
 ) -> Result<Vec<Result<Trajectory>>> {
+    rollout_many_until(model, drives, opts, num_threads, None)
+}
+
+/// [`rollout_many`] that another thread can stop by setting `stop` (every
+/// rollout still running returns [`SnakeError::Interrupted`]).
+pub fn rollout_many_until(
+    model: &Model,
+    drives: Vec<Drive>,
+    opts: &RolloutOptions,
+    num_threads: Option<usize>,
+    stop: Option<Arc<AtomicBool>>,
+) -> Result<Vec<Result<Trajectory>>> {
     use rayon::prelude::*;
     validate_options(opts)?;
     let pool = rollout_pool(num_threads)?;
-    Ok(pool.install(|| drives.into_par_iter().map(|d| rollout(model, d, opts)).collect()))
+    Ok(pool.install(|| {
+        drives
+            .into_par_iter()
+            .map(|d| rollout_until(model, d, opts, stop.clone()))
+            .collect()
+    }))
 }
 
 /// Many rollouts of one drive with different models (the candidates of a
@@ -143,8 +174,24 @@ pub fn rollout_models(
     opts: &RolloutOptions,
     num_threads: Option<usize>,
 ) -> Result<Vec<Result<Trajectory>>> {
+    rollout_models_until(models, drive, opts, num_threads, None)
+}
+
+/// [`rollout_models`] that another thread can stop by setting `stop`.
+pub fn rollout_models_until(
+    models: &[Model],
+    drive: &Drive,
+    opts: &RolloutOptions,
+    num_threads: Option<usize>,
+    stop: Option<Arc<AtomicBool>>,
+) -> Result<Vec<Result<Trajectory>>> {
     use rayon::prelude::*;
     validate_options(opts)?;
     let pool = rollout_pool(num_threads)?;
-    Ok(pool.install(|| models.par_iter().map(|m| rollout(m, drive.clone(), opts)).collect()))
+    Ok(pool.install(|| {
+        models
+            .par_iter()
+            .map(|m| rollout_until(m, drive.clone(), opts, stop.clone()))
+            .collect()
+    }))
 }

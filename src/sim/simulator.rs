@@ -12,6 +12,8 @@ use crate::solver::dynamics::{
     VelocityStepInput,
 };
 use crate::solver::integrators::{dopri5_integrate, euler_step, rk4_step, Dopri5Control, OdeBuffers, Solver};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 /// What moves the segments.
 #[derive(Debug, Clone, PartialEq)]
@@ -119,7 +121,12 @@ pub struct Simulator {
     /// implicit step leaves those of its end point there).
     jets_current: bool,
     steps: u64,
+    /// Set by another thread to stop a long `advance` (checked every 1024 steps).
+    stop: Option<Arc<AtomicBool>>,
 }
+
+/// Fixed steps between two looks at the stop flag.
+const STOP_CHECK_EVERY: u64 = 1024;
 
 impl Simulator {
     /// A snake at rest in the gait's shape at t = 0: CoM at the origin, heading 0,
@@ -176,6 +183,7 @@ impl Simulator {
             valve_scratch: vec![0.0; 2 * n_seg],
             jets_current: false,
             steps: 0,
+            stop: None,
         })
     }
 
@@ -310,6 +318,12 @@ impl Simulator {
     /// together than [`EVENT_TOL`] (a switch that equals `t_end` up to round-off)
     /// are one event: a step of round-off length would restart the implicit
     /// solver's two-step formula (its step ratio is out of range after it).
+    /// A flag that another thread may set to stop [`Simulator::advance`], which then
+    /// returns [`SnakeError::Interrupted`] within 1024 steps (None: never stops).
+    pub fn set_stop(&mut self, stop: Option<Arc<AtomicBool>>) {
+        self.stop = stop;
+    }
+
     pub fn advance(&mut self, t_end: f64, h_max: f64) -> Result<()> {
         check_positive("dt", h_max)?;
         let tiny = event_tol(t_end, h_max);
@@ -427,6 +441,7 @@ impl Simulator {
                 rtol,
                 atol,
                 max_steps: Dopri5Control::budget(span, h_max),
+                stop: self.stop.as_deref(),
             };
             dopri5_integrate(&mut f, &mut self.ode, self.t, t_end, &mut self.y, &control)?;
             self.t = t_end;
@@ -443,6 +458,9 @@ impl Simulator {
                 _ => implicit_step(model, drive, rhs, &mut self.implicit, t, &mut self.y, h),
             }
             self.steps += 1;
+            if self.steps % STOP_CHECK_EVERY == 0 && self.stop.as_ref().is_some_and(|s| s.load(Ordering::Relaxed)) {
+                return Err(SnakeError::Interrupted { t: self.t });
+            }
             self.jets_current = !self.solver.is_explicit();
             self.t = if s + 1 == n_steps {
                 t_end

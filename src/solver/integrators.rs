@@ -193,7 +193,7 @@ const E7: f64 = -1.0 / 40.0;
 /// The step-size control of [`dopri5_integrate`]: the largest step and the
 /// tolerances of the local error estimate.
 #[derive(Debug, Clone, Copy)]
-pub struct Dopri5Control {
+pub struct Dopri5Control<'a> {
     /// Largest step, s.
     pub h_max: f64,
     /// Relative tolerance.
@@ -203,9 +203,11 @@ pub struct Dopri5Control {
     /// Most steps (accepted and rejected) the call may take; beyond it the problem
     /// is too stiff for dopri5 and the call fails with a step underflow.
     pub max_steps: u64,
+    /// A flag that stops the call (with [`SnakeError::Interrupted`]) when set.
+    pub stop: Option<&'a std::sync::atomic::AtomicBool>,
 }
 
-impl Dopri5Control {
+impl Dopri5Control<'_> {
     /// The step budget of an integration over `span` seconds with steps of at most
     /// `h_max`: a hundred thousand steps plus a thousand per largest step, far
     /// above what a problem that is not stiff needs at any tolerance the solver
@@ -229,13 +231,14 @@ pub fn dopri5_integrate<F: FnMut(f64, &[f64], &mut [f64])>(
     t0: f64,
     t1: f64,
     y: &mut [f64],
-    control: &Dopri5Control,
+    control: &Dopri5Control<'_>,
 ) -> Result<()> {
     let Dopri5Control {
         h_max,
         rtol,
         atol,
         max_steps,
+        stop,
     } = *control;
     let steps0 = buf.accepted + buf.rejected;
     let n = y.len();
@@ -252,8 +255,12 @@ pub fn dopri5_integrate<F: FnMut(f64, &[f64], &mut [f64])>(
         buf.fsal_valid = true;
     }
     while t < t1 {
-        if buf.accepted + buf.rejected - steps0 >= max_steps {
+        let taken = buf.accepted + buf.rejected - steps0;
+        if taken >= max_steps {
             return Err(SnakeError::StepUnderflow { t, h });
+        }
+        if taken % 1024 == 1023 && stop.is_some_and(|s| s.load(std::sync::atomic::Ordering::Relaxed)) {
+            return Err(SnakeError::Interrupted { t });
         }
         let last = t + h >= t1 - 1e-12 * (1.0 + t1.abs());
         if last {
@@ -366,6 +373,7 @@ mod tests {
                     rtol: h,
                     atol: h * 1e-3,
                     max_steps: Dopri5Control::budget(2.0, 0.1),
+                    stop: None,
                 };
                 dopri5_integrate(&mut ff, &mut buf, 0.0, 2.0, &mut y, &control).unwrap()
             }
@@ -409,6 +417,7 @@ mod tests {
             rtol: 1e-8,
             atol: 1e-10,
             max_steps: 10_000,
+            stop: None,
         };
         let r = dopri5_integrate(&mut f, &mut buf, 0.0, 1.0, &mut y, &control);
         assert!(matches!(r, Err(SnakeError::StepUnderflow { .. })), "{r:?}");
