@@ -90,7 +90,7 @@ def write_tables(out: Path, summary: dict[str, Any], per_snake: list[dict[str, A
         lines.append("| " + " | ".join(cells) + " |")
         csv_rows.append(row)
     if summary.get("targets"):
-        lines += ["", "## Targets of issue 5", ""]
+        lines += ["", "## Targets", ""]
         for label, t in summary["targets"].items():
             lines += [
                 f"- {summary['policies'][label]['name']}: drift {t['drift_deg_per_m']:.2f} deg/m "

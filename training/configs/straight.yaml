@@ -1,6 +1,6 @@
 # PPO for SoftSnake-v0 (the straight task: hold the start heading on randomised
 # snakes that circle under the open-loop gait), valve actions (MultiBinary(8)).
-# The budget of issue 5: 1e6 environment steps (32 x 250 x 125 rollouts) and
+# The training budget: 1e6 environment steps (32 x 250 x 125 rollouts) and
 # 20 minutes on 2 cores; this config takes about 2 minutes there. The committed
 # policy (training/policies/straight/) is this config with seed 0.
 # Tried (docs/training.md): heading/lateral weights 5/2 never learned to move
