@@ -117,13 +117,14 @@ impl Threads {
         self.team.is_some()
     }
 
-    fn pool(&mut self) -> &rayon::ThreadPool {
+    /// The pool, built on first use (None when its threads cannot be started: a
+    /// memory or process limit; the caller then steps alone).
+    fn pool(&mut self) -> Option<&rayon::ThreadPool> {
         let pid = std::process::id();
-        if let Some((owner, _)) = &self.pool {
-            if *owner != pid {
-                // a pool inherited through fork has no threads in this process:
-                // never touch it (joining would hang), build a new one
-                let (_, stale) = self.pool.take().expect("checked above");
+        if self.pool.as_ref().is_some_and(|(owner, _)| *owner != pid) {
+            // a pool inherited through fork has no threads in this process:
+            // never touch it (joining would hang), build a new one
+            if let Some((_, stale)) = self.pool.take() {
                 std::mem::forget(stale);
             }
         }
@@ -132,10 +133,10 @@ impl Threads {
                 .thread_name(|i| format!("softsnake-{i}"))
                 .num_threads(self.count)
                 .build()
-                .expect("building a rayon thread pool");
+                .ok()?;
             self.pool = Some((pid, pool));
         }
-        &self.pool.as_ref().expect("built above").1
+        self.pool.as_ref().map(|(_, p)| p)
     }
 
     /// Calls `f(i)` once for every `i` in `0..n`, on this batch's threads (a
@@ -172,9 +173,10 @@ impl Threads {
                 }
             };
             team.run(&chunk);
+        } else if let Some(pool) = self.pool() {
+            pool.install(|| (0..n).into_par_iter().with_min_len(4).for_each(f));
         } else {
-            self.pool()
-                .install(|| (0..n).into_par_iter().with_min_len(4).for_each(f));
+            (0..n).for_each(f);
         }
     }
 }

@@ -155,10 +155,15 @@ impl SpinTeam {
             });
             let sh = Arc::clone(&shared);
             let spin = self.spin;
-            let handle = std::thread::Builder::new()
+            let spawned = std::thread::Builder::new()
                 .name(format!("softsnake-spin-{}", self.helpers.len() + 1))
-                .spawn(move || helper_loop(&sh, spin))
-                .expect("starting a batch helper thread");
+                .spawn(move || helper_loop(&sh, spin));
+            let Ok(handle) = spawned else {
+                // no thread to be had (a memory or process limit): the team runs
+                // with the helpers it has, the caller alone at worst; every item
+                // is still taken, since each thread drains the others' chunks
+                break;
+            };
             self.helpers.push(Helper {
                 shared,
                 handle: Some(handle),
@@ -166,8 +171,8 @@ impl SpinTeam {
         }
     }
 
-    /// Calls `f(k)` for k in 0..threads, k = 0 on this thread, and returns once
-    /// every call has returned. A panic in any call is raised here after all
+    /// Calls `f(k)` for k in 0..threads (fewer when a helper thread could not be
+    /// started), k = 0 on this thread, and returns once every call has returned. A panic in any call is raised here after all
     /// calls ended.
     pub(crate) fn run(&mut self, f: &(dyn Fn(usize) + Sync)) {
         self.ensure_helpers();
