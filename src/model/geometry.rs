@@ -390,8 +390,10 @@ pub fn arc_points(a: Vec2, b: Vec2, kappa: f64, samples: usize, out: &mut Vec<Ve
 /// `samples >= 2` points per arc: always `1 + N (l1 > 0) + (N - 1)(samples - 1)`
 /// points, so two outlines compare point for point. `theta` and `centres` are
 /// the N link angles and centres, `kappa` the N-1 curvatures. Writes into `out`
-/// (cleared first).
+/// (cleared first). `samples` is at most [`MAX_OUTLINE_SAMPLES`]
+/// ([`check_outline_samples`] says so by name).
 pub fn body_outline(l1: f64, theta: &[f64], centres: &[Vec2], kappa: &[f64], samples: usize, out: &mut Vec<Vec2>) {
+    let samples = samples.min(MAX_OUTLINE_SAMPLES);
     out.clear();
     let n = theta.len();
     let mut arc = Vec::with_capacity(samples.max(2));
@@ -412,6 +414,22 @@ pub fn body_outline(l1: f64, theta: &[f64], centres: &[Vec2], kappa: &[f64], sam
             arc_points(next_head, tail, kappa[i], samples, &mut arc);
             out.extend(arc.iter().skip(1));
         }
+    }
+}
+
+/// Most points per soft segment of a body outline (a drawing needs a few dozen).
+pub const MAX_OUTLINE_SAMPLES: usize = 10_000;
+
+/// Checks the `samples` of [`body_outline`]; the error names it.
+pub fn check_outline_samples(samples: usize) -> crate::error::Result<()> {
+    if (2..=MAX_OUTLINE_SAMPLES).contains(&samples) {
+        Ok(())
+    } else {
+        Err(crate::error::SnakeError::invalid(
+            "samples",
+            samples,
+            format!("an integer in [2, {MAX_OUTLINE_SAMPLES}]"),
+        ))
     }
 }
 

@@ -247,6 +247,7 @@ pub(crate) fn body_outline<'py>(
     samples: Count,
 ) -> PyResult<Py<PyAny>> {
     let samples = samples.0;
+    crate::model::geometry::check_outline_samples(samples).map_err(to_py)?;
     let n = model.spec.n_links;
     let theta = float_rows("theta", theta, 1)?;
     let links = float_rows("links", links, 2)?;

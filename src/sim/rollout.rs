@@ -98,6 +98,28 @@ pub fn validate_options(o: &RolloutOptions) -> Result<usize> {
     Ok(n_rec as usize)
 }
 
+/// Most memory a trajectory's records may take, bytes.
+pub const MAX_RECORD_BYTES: f64 = 4.0 * (1u64 << 30) as f64;
+
+/// Refuses, by naming `record_dt`, a rollout whose records would not fit in
+/// [`MAX_RECORD_BYTES`]: `(9 + 4 N)` values of 8 bytes per record.
+fn check_record_memory(n_rec: usize, n_links: usize, o: &RolloutOptions) -> Result<()> {
+    let per_record = (9 + 4 * n_links) as f64 * 8.0;
+    let bytes = n_rec as f64 * per_record;
+    if bytes > MAX_RECORD_BYTES {
+        let min_dt = o.duration * per_record / MAX_RECORD_BYTES;
+        return Err(SnakeError::invalid(
+            "record_dt",
+            o.record_dt,
+            format!(
+                "records of at most 4 GiB: {n_rec} records of {n_links} links take {:.1} GiB; record_dt >= {min_dt:.3e} s",
+                bytes / (1u64 << 30) as f64
+            ),
+        ));
+    }
+    Ok(())
+}
+
 /// Simulates one snake from rest and records every `record_dt` (from t = 0).
 pub fn rollout(model: &Model, drive: Drive, opts: &RolloutOptions) -> Result<Trajectory> {
     rollout_until(model, drive, opts, None)
@@ -112,6 +134,7 @@ pub fn rollout_until(
     stop: Option<Arc<AtomicBool>>,
 ) -> Result<Trajectory> {
     let n_rec = validate_options(opts)?;
+    check_record_memory(n_rec, model.n_links(), opts)?;
     let mut sim = Simulator::new(model.clone(), drive, opts.solver)?;
     sim.set_stop(stop);
     let mut traj = Trajectory {

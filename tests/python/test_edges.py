@@ -130,3 +130,18 @@ def test_pickle_and_json_round_trips_are_bit_exact():
         assert back == m and back.mu_n.hex() == m.mu_n.hex()
     m = ss.SnakeModel(mu_n=0.9378037419593965)
     assert ss.SnakeModel.from_json(m.to_json()).mu_n == 0.9378037419593965
+
+
+def test_allocations_too_large_for_memory_are_refused_before_they_are_made():
+    long_snake = ss.SnakeModel(n_links=64)
+    with pytest.raises(ValueError, match="`record_dt`.*4 GiB"):
+        ss.rollout(long_snake, ss.Serpentine(), duration=1e6, record_dt=0.11)
+    m = ss.SnakeModel.paper_simulation()
+    traj = ss.rollout(m, ss.Serpentine(), duration=0.1, record_dt=0.1)
+    with pytest.raises(ValueError, match="`samples`"):
+        ss.body_outline(m, traj.theta[0], traj.links[0], traj.kappa[0], samples=10**9)
+
+
+def test_a_problem_too_stiff_for_dopri5_ends_with_a_simulation_error():
+    with pytest.raises(ss.SimulationError, match="step size underflow"):
+        ss.rollout(ss.SnakeModel.paper_simulation(), ss.Serpentine(omega=1e12), duration=0.01, solver="dopri5")
