@@ -42,7 +42,7 @@ def unexpected(caught: list[warnings.WarningMessage]) -> list[str]:
 # ---- API conformance -----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("env_id", ["SoftSnake-v0", "SoftSnakeGait-v0"])
+@pytest.mark.parametrize("env_id", sorted(ENV_IDS))
 def test_gymnasium_check_env_passes(env_id):
     env = gym.make(env_id, episode_seconds=2.0)
     with warnings.catch_warnings(record=True) as caught:

@@ -110,7 +110,6 @@ def _vector_env(env_id: str) -> dict[str, str]:
 
 
 def _sb3_env(scene: str) -> dict[str, str]:
-    pytest.importorskip("stable_baselines3")
     from softsnake.sb3 import SoftSnakeVecEnv
 
     venv = SoftSnakeVecEnv(num_envs=5, seed=13, scene=scene, episode_seconds=3.0)
@@ -138,7 +137,6 @@ def _fig17() -> dict[str, str]:
 
 
 def _policy_summary(tmp: Path) -> dict[str, Any]:
-    pytest.importorskip("stable_baselines3")
     if str(REPO) not in sys.path:
         sys.path.insert(0, str(REPO))
     from training import evaluate, sb3_policy, seeds

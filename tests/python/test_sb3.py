@@ -8,9 +8,7 @@ import warnings
 
 import numpy as np
 import pytest
-
-pytest.importorskip("stable_baselines3")
-
+import stable_baselines3  # noqa: F401  (a test dependency: missing, the suite fails)
 from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.env_checker import check_env  # noqa: E402
 from stable_baselines3.common.monitor import Monitor  # noqa: E402

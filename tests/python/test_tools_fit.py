@@ -3,6 +3,7 @@
 import subprocess
 import sys
 
+import cma  # noqa: F401  (a test dependency: missing, the suite fails)
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -11,8 +12,6 @@ import softsnake as ss
 from softsnake.tools import calibrated_scene, fit_model, write_recording, write_schedule
 from softsnake.tools.fit import Parametrisation
 from softsnake.tools.synthetic import example_truth, identification_schedule, synthesize
-
-pytest.importorskip("cma")
 
 
 @pytest.fixture(scope="module")

@@ -11,9 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-pytest.importorskip("stable_baselines3")
-pytest.importorskip("yaml")
+import stable_baselines3  # noqa: F401  (a test dependency: missing, the suite fails)
+import yaml  # noqa: F401  (a test dependency: missing, the suite fails)
 
 REPO = Path(__file__).resolve().parents[2]
 if str(REPO) not in sys.path:  # `pytest` alone does not put the repository root on the path
