@@ -219,6 +219,14 @@ mod tests {
         );
         let e = load("action", v, ActionSource::F64(&[0.0, 0.5]), &[2], &[2]).unwrap_err();
         assert!(e.to_string().contains("`action[1]`: 0.5"), "{e}");
+        for src in [
+            ActionSource::U8(&[0, 3]),
+            ActionSource::U64(&[0, 3]),
+            ActionSource::F32(&[0.0, 3.0]),
+        ] {
+            let e = load("action", v, src, &[2], &[2]).unwrap_err();
+            assert!(e.to_string().contains("`action[1]`: 3"), "{e}");
+        }
         let e = load("action", v, ActionSource::U8(&[0, 1]), &[1, 2], &[2]).unwrap_err();
         assert!(
             e.to_string().contains("an array of shape (1, 2) (allowed: shape (2,))"),

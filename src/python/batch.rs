@@ -11,16 +11,13 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
 use super::lock::{ForkLock, Guard};
+use super::{to_py, type_name};
 use crate::env::actions::{ActionBuffer, ActionSource};
 use crate::env::batch::{check_seed, Batch, ResetSeeds, SeedArg, StepBuffers, N_TERMS};
 use crate::env::observe::ObsGroup;
 use crate::env::scene::{ActionMode, Scene, TaskKind};
 use crate::env::task::REWARD_TERMS;
 use crate::error::SnakeError;
-
-fn to_py(e: SnakeError) -> PyErr {
-    super::to_py(e)
-}
 
 fn to_toml_value(key: &str, v: &Bound<'_, PyAny>) -> PyResult<toml::Value> {
     if v.is_instance_of::<PyBool>() {
@@ -70,10 +67,6 @@ fn override_list(overrides: Option<&Bound<'_, PyDict>>) -> PyResult<Vec<(String,
         }
     }
     Ok(out)
-}
-
-fn type_name(v: &Bound<'_, PyAny>) -> String {
-    v.get_type().name().map(|n| n.to_string()).unwrap_or_default()
 }
 
 /// A seed argument as the core's seed check sees it.
