@@ -19,58 +19,125 @@ fn actions(first_env: usize, n: usize, a_dim: usize, step: usize) -> Vec<u8> {
     out
 }
 
-fn run(n_envs: usize, first_env: usize, seed: u64, threads: Option<usize>, steps: usize) -> (Vec<f32>, Vec<f32>) {
-    run_with(n_envs, first_env, seed, threads, steps, false)
+/// How a run's batch steps: on one thread; split over `t` threads in fixed
+/// chunks, one per thread (forced, whatever this machine's CPUs: every thread
+/// surely works), on rayon's pool or the spinning team; or as a user's batch of
+/// two threads does, each thread taking items from the others' chunks as it can
+/// (`Steal`, spinning or not), never left to the adaptive choice. Environment
+/// variables have no say in any of them.
+#[derive(Debug, Clone, Copy)]
+enum Split {
+    One,
+    Pool(usize),
+    Spin(usize),
+    Steal { spin: bool },
 }
 
-fn run_with(
-    n_envs: usize,
-    first_env: usize,
-    seed: u64,
-    threads: Option<usize>,
-    steps: usize,
-    spin_wait: bool,
-) -> (Vec<f32>, Vec<f32>) {
-    let scene = Scene::from_toml("episode_seconds = 2.0\n[sensor_noise]\nkappa = 0.1").unwrap();
-    let mut b = Batch::new(scene, n_envs, seed, threads).unwrap();
-    b.set_spin_wait(spin_wait);
-    assert_eq!(b.spin_wait(), spin_wait && threads != Some(1));
+/// Everything a run gave, per environment and step: observation, reward,
+/// termination, truncation, final observation (of the steps that ended an
+/// episode), reward terms and failure flag, as bits.
+struct Run {
+    per_env: Vec<Vec<u32>>,
+    failures: u64,
+    worked: u64,
+}
+
+/// Environments `first_env..first_env + n_envs` of one long batch, stepped
+/// `steps` times, with environment 3 (if it is in the batch) failing at step 10.
+fn run(n_envs: usize, first_env: usize, seed: u64, split: Split, steps: usize) -> Run {
+    // 0.5 ms physics: each environment's step is long enough for every thread to
+    // take part; 2 s episodes (40 steps): autoresets included
+    let scene = Scene::from_toml("physics_dt = 0.0005\nepisode_seconds = 2.0\n[sensor_noise]\nkappa = 0.1").unwrap();
+    let mut b = Batch::new(scene, n_envs, seed, Some(1)).unwrap();
+    match split {
+        Split::One => {}
+        Split::Pool(t) => b.force_threads(t).unwrap(),
+        Split::Spin(t) => {
+            b.force_threads(t).unwrap();
+            b.set_spin_wait(true);
+            assert!(b.spin_wait());
+        }
+        Split::Steal { spin } => {
+            b = Batch::new(b.scene().clone(), n_envs, seed, Some(2)).unwrap();
+            b.set_adaptive_threads(false);
+            b.set_spin_wait(spin);
+        }
+    }
+    let d = b.obs_dim();
     let mut buf = StepBuffers::new(&b);
-    let (mut all_obs, mut all_rew) = (Vec::new(), Vec::new());
+    let mut per_env = vec![Vec::new(); n_envs];
     for s in 0..steps {
+        if s == 10 && (first_env..first_env + n_envs).contains(&3) {
+            b.poison(3 - first_env).unwrap();
+        }
         let a = actions(first_env, n_envs, b.action_dim(), s);
         b.step(Actions::Valves(&a), buf.outputs()).unwrap();
-        all_obs.extend_from_slice(&buf.obs);
-        all_rew.extend_from_slice(&buf.reward);
+        for (e, rec) in per_env.iter_mut().enumerate() {
+            let ended = buf.terminated[e] != 0 || buf.truncated[e] != 0;
+            rec.extend(buf.obs[e * d..(e + 1) * d].iter().map(|x| x.to_bits()));
+            rec.extend([
+                buf.reward[e].to_bits(),
+                buf.terminated[e].into(),
+                buf.truncated[e].into(),
+            ]);
+            if ended {
+                rec.extend(buf.final_obs[e * d..(e + 1) * d].iter().map(|x| x.to_bits()));
+            }
+            let nt = buf.terms.len() / n_envs;
+            rec.extend(buf.terms[e * nt..(e + 1) * nt].iter().map(|x| x.to_bits()));
+            rec.push(buf.failure[e].into());
+        }
     }
-    (all_obs, all_rew)
+    Run {
+        per_env,
+        failures: b.failures(),
+        worked: b.threads_that_worked(),
+    }
 }
 
 #[test]
 fn results_are_bit_identical_for_any_thread_count_and_batch_split() {
-    let steps = 50; // crosses an episode end (2 s = 40 steps): autoreset included
-    let (o1, r1) = run(12, 0, 7, Some(1), steps);
-    for threads in [Some(2), Some(8), None] {
-        let (o, r) = run(12, 0, 7, threads, steps);
-        assert!(o == o1 && r == r1, "threads {threads:?} differ");
-        // the spinning helpers split the batch into contiguous chunks instead
-        let (o, r) = run_with(12, 0, 7, threads, steps, true);
-        assert!(o == o1 && r == r1, "threads {threads:?} with spin_wait differ");
+    let steps = 50;
+    let one = run(24, 0, 7, Split::One, steps);
+    assert_eq!(one.failures, 1);
+    let splits = [
+        Split::Pool(2),
+        Split::Pool(3),
+        Split::Pool(8),
+        Split::Spin(2),
+        Split::Spin(3),
+        Split::Spin(8),
+        Split::Steal { spin: false },
+        Split::Steal { spin: true },
+    ];
+    for split in splits {
+        let r = run(24, 0, 7, split, steps);
+        if let Split::Pool(t) | Split::Spin(t) = split {
+            assert_eq!(
+                r.worked.count_ones() as usize,
+                t,
+                "{split:?}: not every thread worked ({:b})",
+                r.worked
+            );
+        }
+        assert_eq!(r.failures, one.failures, "{split:?}");
+        for e in 0..24 {
+            assert!(r.per_env[e] == one.per_env[e], "{split:?}: environment {e} differs");
+        }
     }
-    // the same 12 environments as two batches of 5 and 7 (seeds 7 and 12)
-    let (oa, ra) = run(5, 0, 7, Some(2), steps);
-    let (ob, rb) = run(7, 5, 12, Some(2), steps);
-    let d = o1.len() / (12 * steps);
-    for s in 0..steps {
-        let row = |o: &Vec<f32>, n: usize, e: usize| o[(s * n + e) * d..(s * n + e + 1) * d].to_vec();
-        for e in 0..12 {
-            let (split_obs, split_rew) = if e < 5 {
-                (row(&oa, 5, e), ra[s * 5 + e])
-            } else {
-                (row(&ob, 7, e - 5), rb[s * 7 + e - 5])
-            };
-            assert_eq!(row(&o1, 12, e), split_obs, "env {e} step {s}");
-            assert_eq!(r1[s * 12 + e], split_rew);
+    // the same 24 environments as two batches of 9 and 15 (seeds 7 and 16), each
+    // split over two threads
+    for split in [Split::Pool(2), Split::Spin(2)] {
+        let a = run(9, 0, 7, split, steps);
+        let b = run(15, 9, 16, split, steps);
+        assert_eq!((a.worked, b.worked), (0b11, 0b11), "{split:?}: a half did not split");
+        assert_eq!(a.failures + b.failures, one.failures);
+        for e in 0..24 {
+            let split_env = if e < 9 { &a.per_env[e] } else { &b.per_env[e - 9] };
+            assert!(
+                *split_env == one.per_env[e],
+                "{split:?}: environment {e} differs in the split batch"
+            );
         }
     }
 }

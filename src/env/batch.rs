@@ -519,7 +519,7 @@ impl Batch {
             };
             ctx.step_env(env, act, row);
         };
-        self.threads.for_each(b, &body);
+        self.threads.for_each_timed(b, &body);
         let new_failures = out.failure.iter().filter(|&&f| f != 0).count() as u64;
         self.failures += new_failures;
         Ok(())
@@ -547,6 +547,38 @@ impl Batch {
     /// Whether [`Batch::set_spin_wait`] is on (and there is more than one thread).
     pub fn spin_wait(&self) -> bool {
         self.threads.spin_wait()
+    }
+
+    /// Whether a step may run on the calling thread alone when that is measured
+    /// to be faster than on all threads (on by default). Each step is timed; the
+    /// faster mode is kept and the other one tried now and then (see
+    /// `parallel::Choice`): on a busy machine, or beside a learner whose own
+    /// threads want the cores, the threads then never make a step slower. Off:
+    /// every step runs on all threads (what a test of the threads needs).
+    /// Results do not depend on it.
+    pub fn set_adaptive_threads(&mut self, on: bool) {
+        self.threads.set_adaptive(on);
+    }
+
+    /// Test hook: step on `count` threads even if the machine has fewer CPUs
+    /// (results must not depend on the count; a test of the splitting needs more
+    /// threads than this machine's cores). Spinning helpers and adaptation off.
+    #[doc(hidden)]
+    pub fn force_threads(&mut self, count: usize) -> Result<()> {
+        self.threads = Threads::uncapped(count)?;
+        Ok(())
+    }
+
+    /// Which threads have run environments of a step or reset since the batch
+    /// was built: bit k for thread k (mod 64).
+    pub fn threads_that_worked(&self) -> u64 {
+        self.threads.worked()
+    }
+
+    /// Steps run on all threads and on the calling thread alone so far (steps of
+    /// at most 4 environments, or with one thread, count as neither).
+    pub fn thread_mode_counts(&self) -> [u64; 2] {
+        self.threads.mode_counts()
     }
 
     /// Test hook: the next step of environment `i` fails numerically.

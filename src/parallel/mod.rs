@@ -11,8 +11,9 @@
 
 pub(crate) mod spin;
 
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::OnceLock;
+use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 
@@ -89,6 +90,91 @@ pub(crate) struct Threads {
     /// thread's chunk.
     team: Option<SpinTeam>,
     cursors: Vec<AtomicUsize>,
+    /// Whether the threads pay: measured, call by call ([`Choice`]).
+    choice: Choice,
+    /// Bit k: thread k (mod 64) has run an item of a parallel call.
+    worked: AtomicU64,
+    /// Test hook ([`Threads::uncapped`]): one fixed contiguous chunk per thread,
+    /// every thread called, no stealing; every thread surely works.
+    fixed_split: bool,
+}
+
+/// Runs on all of a batch's threads or on the caller alone, whichever the
+/// measured call times say is faster.
+///
+/// More threads are not always faster: on a busy machine, or beside a learner
+/// whose own threads (torch, BLAS) want the cores, a helper may not get a core
+/// when the step needs it, and waking or waiting for it costs more than its share
+/// of the work; a small batch is not worth waking sleeping workers for. So every
+/// call is timed: the mode in use keeps a moving average of its call times, and
+/// now and then one call runs the other way. A probe that is clearly faster
+/// switches the mode; one that is not doubles the calls until the next probe (up
+/// to [`Choice::MAX_INTERVAL`]), so a mode that does not pay costs almost nothing.
+/// Results never depend on the mode: each item computes from its own data.
+#[derive(Debug, Clone)]
+pub(crate) struct Choice {
+    /// Whether the threads are used at all (off: always all threads).
+    adaptive: bool,
+    /// The mode in use: the caller alone.
+    solo: bool,
+    /// Moving average of the call times in that mode (zero: none yet).
+    mean: Duration,
+    /// Calls until the next probe, and the interval after it.
+    until_probe: u32,
+    interval: u32,
+    /// Calls run on all threads and on the caller alone.
+    counts: [u64; 2],
+}
+
+impl Choice {
+    const FIRST_INTERVAL: u32 = 16;
+    const MAX_INTERVAL: u32 = 1024;
+
+    fn new() -> Self {
+        Choice {
+            adaptive: true,
+            solo: false,
+            mean: Duration::ZERO,
+            until_probe: Self::FIRST_INTERVAL,
+            interval: Self::FIRST_INTERVAL,
+            counts: [0; 2],
+        }
+    }
+
+    /// Whether the next call runs on the caller alone, and whether it is a probe.
+    fn next(&self) -> (bool, bool) {
+        if !self.adaptive {
+            return (false, false);
+        }
+        let probe = self.until_probe == 0;
+        (self.solo ^ probe, probe)
+    }
+
+    /// What a call took.
+    fn learn(&mut self, solo: bool, probe: bool, took: Duration) {
+        self.counts[usize::from(solo)] += 1;
+        if !self.adaptive {
+            return;
+        }
+        if !probe {
+            self.mean = if self.mean.is_zero() {
+                took
+            } else {
+                (self.mean * 7 + took) / 8
+            };
+            self.until_probe = self.until_probe.saturating_sub(1);
+            return;
+        }
+        if took * 8 < self.mean * 7 {
+            // the other mode is clearly faster: use it, and probe back soon
+            self.solo = solo;
+            self.mean = took;
+            self.interval = Self::FIRST_INTERVAL;
+        } else {
+            self.interval = (self.interval * 2).min(Self::MAX_INTERVAL);
+        }
+        self.until_probe = self.interval;
+    }
 }
 
 impl Threads {
@@ -99,7 +185,28 @@ impl Threads {
             pool: None,
             team: None,
             cursors: Vec::new(),
+            choice: Choice::new(),
+            worked: AtomicU64::new(0),
+            fixed_split: false,
         })
+    }
+
+    /// Threads of `count`, not capped at the CPUs, each given one fixed
+    /// contiguous chunk of every call, never adapted (for tests of the splitting:
+    /// every thread surely works, whatever the machine's load).
+    pub(crate) fn uncapped(count: usize) -> Result<Self> {
+        check_threads(Some(count))?;
+        let mut t = Threads::new(Some(1))?;
+        t.count = count;
+        t.fixed_split = true;
+        t.choice.adaptive = false;
+        Ok(t)
+    }
+
+    /// Bit k set: thread k (mod 64; 0 is the caller or the pool's first) has run
+    /// an item of a parallel call since the batch was built.
+    pub(crate) fn worked(&self) -> u64 {
+        self.worked.load(Ordering::Relaxed)
     }
 
     /// The thread count.
@@ -115,6 +222,17 @@ impl Threads {
     /// Whether spinning helpers are on.
     pub(crate) fn spin_wait(&self) -> bool {
         self.team.is_some()
+    }
+
+    /// Whether [`Threads::for_each_timed`] may run on the caller alone when that
+    /// is measured to be faster (on by default; off: always on every thread).
+    pub(crate) fn set_adaptive(&mut self, on: bool) {
+        self.choice.adaptive = on;
+    }
+
+    /// Calls of [`Threads::for_each_timed`] run on all threads and on the caller alone.
+    pub(crate) fn mode_counts(&self) -> [u64; 2] {
+        self.choice.counts
     }
 
     /// The pool, built on first use (None when its threads cannot be started: a
@@ -144,8 +262,48 @@ impl Threads {
     /// `i` varies; `f` must compute from `i`'s own data only.
     pub(crate) fn for_each(&mut self, n: usize, f: &(dyn Fn(usize) + Sync)) {
         // a handful of environments is not worth waking the pool
+        if n <= 4 || self.count == 1 || (self.choice.adaptive && self.choice.solo) {
+            (0..n).for_each(f);
+            return;
+        }
+        self.for_each_parallel(n, f);
+    }
+
+    /// [`Threads::for_each`] for a call that repeats (an environment step): timed,
+    /// on all threads or on the caller alone as [`Choice`] decides.
+    pub(crate) fn for_each_timed(&mut self, n: usize, f: &(dyn Fn(usize) + Sync)) {
         if n <= 4 || self.count == 1 {
             (0..n).for_each(f);
+            return;
+        }
+        let (solo, probe) = self.choice.next();
+        let start = Instant::now();
+        if solo {
+            (0..n).for_each(f);
+        } else {
+            self.for_each_parallel(n, f);
+        }
+        self.choice.learn(solo, probe, start.elapsed());
+    }
+
+    fn for_each_parallel(&mut self, n: usize, f: &(dyn Fn(usize) + Sync)) {
+        if self.fixed_split {
+            let t = self.count;
+            let has_pool = self.team.is_none() && self.pool().is_some();
+            let worked = &self.worked;
+            let chunk = |k: usize| {
+                for i in k * n / t..(k + 1) * n / t {
+                    f(i);
+                }
+                worked.fetch_or(1 << (k % 64), Ordering::Relaxed);
+            };
+            if let Some(team) = self.team.as_mut() {
+                team.run_all(&chunk);
+            } else if let (true, Some((_, pool))) = (has_pool, self.pool.as_ref()) {
+                pool.broadcast(|ctx| chunk(ctx.index()));
+            } else {
+                (0..t).for_each(chunk);
+            }
             return;
         }
         if let Some(team) = self.team.as_mut() {
@@ -159,7 +317,9 @@ impl Threads {
                 c.store(k * n / t, Ordering::Relaxed);
             }
             let cursors = &self.cursors[..];
+            let worked = &self.worked;
             let chunk = |k: usize| {
+                let mut ran = false;
                 for j in 0..t {
                     let c = (k + j) % t;
                     let end = (c + 1) * n / t;
@@ -169,12 +329,22 @@ impl Threads {
                             break;
                         }
                         f(i);
+                        ran = true;
                     }
+                }
+                if ran {
+                    worked.fetch_or(1 << (k % 64), Ordering::Relaxed);
                 }
             };
             team.run(&chunk);
-        } else if let Some(pool) = self.pool() {
-            pool.install(|| (0..n).into_par_iter().with_min_len(4).for_each(f));
+        } else if self.pool().is_some() {
+            let worked = &self.worked;
+            let mark = || {
+                let k = rayon::current_thread_index().unwrap_or(0);
+                worked.fetch_or(1 << (k % 64), Ordering::Relaxed);
+            };
+            let pool = self.pool.as_ref().map(|(_, p)| p).expect("built above");
+            pool.install(|| (0..n).into_par_iter().for_each_init(mark, |_, i| f(i)));
         } else {
             (0..n).for_each(f);
         }
@@ -216,5 +386,74 @@ impl<'a, T> Rows<'a, T> {
         debug_assert!((i + 1) * self.width <= self.len, "row {i} outside the slice");
         // SAFETY: inside the slice and not aliased (the caller's promises)
         std::slice::from_raw_parts_mut(self.ptr.add(i * self.width), self.width)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn us(n: u64) -> Duration {
+        Duration::from_micros(n)
+    }
+
+    #[test]
+    fn the_choice_keeps_the_faster_mode_and_probes_the_other_ever_more_rarely() {
+        let mut c = Choice::new();
+        // threads take 100 us a call, the caller alone 300 us
+        let took = |solo: bool| if solo { us(300) } else { us(100) };
+        let mut probes = Vec::new();
+        for call in 0..5000 {
+            let (solo, probe) = c.next();
+            if probe {
+                probes.push(call);
+            }
+            c.learn(solo, probe, took(solo));
+        }
+        assert!(!c.solo);
+        // probes at 16, then after 32, 64, ... calls, at most one in 1024
+        assert_eq!(&probes[..3], &[16, 49, 114]);
+        assert!(probes
+            .windows(2)
+            .all(|w| w[1] - w[0] <= Choice::MAX_INTERVAL as usize + 1));
+        assert_eq!(c.counts[1], probes.len() as u64);
+    }
+
+    #[test]
+    fn the_choice_leaves_threads_that_do_not_pay_and_comes_back_when_they_do() {
+        let mut c = Choice::new();
+        let mut threads_cost = us(900);
+        let mut back_at = None;
+        for call in 0..4000 {
+            if call == 2000 {
+                // the machine frees up: the threads pay again
+                threads_cost = us(50);
+                // on the threads: the first 16 calls and a probe after 16, 32, ... 1024 calls
+                assert!(c.solo);
+                assert!(c.counts[0] <= 16 + 7, "{:?}", c.counts);
+            }
+            let (solo, probe) = c.next();
+            c.learn(solo, probe, if solo { us(200) } else { threads_cost });
+            if call >= 2000 && back_at.is_none() && !c.solo {
+                back_at = Some(call);
+            }
+        }
+        let back_at = back_at.expect("never went back to the threads once they paid");
+        assert!(
+            back_at <= 2000 + Choice::MAX_INTERVAL as usize,
+            "back at call {back_at}"
+        );
+    }
+
+    #[test]
+    fn without_adaptation_every_call_runs_on_the_threads() {
+        let mut c = Choice::new();
+        c.adaptive = false;
+        for _ in 0..100 {
+            let (solo, probe) = c.next();
+            assert!(!solo && !probe);
+            c.learn(solo, probe, us(1));
+        }
+        assert_eq!(c.counts, [100, 0]);
     }
 }

@@ -62,28 +62,107 @@ struct Helper {
     handle: Option<JoinHandle<()>>,
 }
 
+/// How a helper waits for its next job: how long it may spin before it sleeps.
+///
+/// The budget adapts to what spinning gains. A job that arrives while the helper
+/// spins started without a wake-up, and the budget stays. A job that arrives
+/// after the helper fell asleep shows the gap between jobs: when a spin of twice
+/// that gap fits in the largest budget, the budget becomes that (spinning would
+/// have paid); when the gap is longer, spinning cannot pay and the helper sleeps
+/// at once until a gap fits again. A helper that finds itself preempted while
+/// spinning (a check of the clock that comes late: the process has no spare CPU,
+/// another program or the caller's own threads want the core) stops spinning for
+/// the next [`Backoff::COOLDOWN`] jobs, so that it never takes a core the caller
+/// needs.
+#[derive(Debug)]
+struct Backoff {
+    max: Duration,
+    budget: Duration,
+    cooldown: u32,
+}
+
+impl Backoff {
+    /// A clock check that comes this much later than the one before was a preemption.
+    const PREEMPTED: Duration = Duration::from_micros(200);
+    /// Jobs without spinning after a preemption.
+    const COOLDOWN: u32 = 64;
+
+    fn new(max: Duration) -> Self {
+        Backoff {
+            max,
+            budget: max,
+            cooldown: 0,
+        }
+    }
+
+    /// The spin budget for the next wait.
+    fn budget(&self) -> Duration {
+        if self.cooldown > 0 {
+            Duration::ZERO
+        } else {
+            self.budget
+        }
+    }
+
+    /// What the last wait showed: how long it lasted, whether it slept, whether
+    /// the helper was preempted while spinning.
+    fn learn(&mut self, waited: Duration, slept: bool, preempted: bool) {
+        self.cooldown = self.cooldown.saturating_sub(1);
+        if preempted {
+            self.cooldown = Self::COOLDOWN;
+        } else if slept {
+            self.budget = if waited * 2 <= self.max {
+                waited * 2
+            } else {
+                Duration::ZERO
+            };
+        }
+    }
+}
+
+/// Waits until `ready`, spinning up to `budget` first. Returns whether it slept
+/// and whether it was preempted while spinning.
+fn wait_for_job(sh: &Shared, budget: Duration, ready: &dyn Fn(&Shared) -> bool) -> (bool, bool) {
+    let start = Instant::now();
+    let mut last_check = start;
+    let mut preempted = false;
+    let mut k = 0u32;
+    while !budget.is_zero() && !ready(sh) {
+        std::hint::spin_loop();
+        k = k.wrapping_add(1);
+        if k % 256 == 0 {
+            let now = Instant::now();
+            if now - last_check > Backoff::PREEMPTED {
+                preempted = true;
+                break;
+            }
+            if now - start > budget {
+                break;
+            }
+            last_check = now;
+        }
+    }
+    if ready(sh) {
+        return (false, preempted);
+    }
+    let mut g = sh.lock.lock().unwrap_or_else(|e| e.into_inner());
+    sh.parked.store(true, Ordering::SeqCst);
+    while !ready(sh) {
+        g = sh.wake.wait(g).unwrap_or_else(|e| e.into_inner());
+    }
+    sh.parked.store(false, Ordering::SeqCst);
+    (true, preempted)
+}
+
 fn helper_loop(sh: &Shared, spin: Duration) {
     let mut last = 0u64;
+    let mut backoff = Backoff::new(spin);
     loop {
         let ready = |sh: &Shared| sh.posted.load(Ordering::SeqCst) != last || sh.stop.load(Ordering::SeqCst);
         if !ready(sh) {
             let start = Instant::now();
-            let mut k = 0u32;
-            while !ready(sh) {
-                std::hint::spin_loop();
-                k = k.wrapping_add(1);
-                if k % 1024 == 0 && start.elapsed() > spin {
-                    break;
-                }
-            }
-            if !ready(sh) {
-                let mut g = sh.lock.lock().unwrap_or_else(|e| e.into_inner());
-                sh.parked.store(true, Ordering::SeqCst);
-                while !ready(sh) {
-                    g = sh.wake.wait(g).unwrap_or_else(|e| e.into_inner());
-                }
-                sh.parked.store(false, Ordering::SeqCst);
-            }
+            let (slept, preempted) = wait_for_job(sh, backoff.budget(), &ready);
+            backoff.learn(start.elapsed(), slept, preempted);
         }
         if sh.stop.load(Ordering::SeqCst) {
             return;
@@ -92,6 +171,7 @@ fn helper_loop(sh: &Shared, spin: Duration) {
         let job = sh.job.lock().unwrap_or_else(|e| e.into_inner()).take();
         if let Some(Job { f, k }) = job {
             // SAFETY: `run` keeps the closure alive until `done` reaches `last`
+            // (or it took the job back before this helper could take it)
             let r = catch_unwind(AssertUnwindSafe(|| unsafe { (*f)(k) }));
             if r.is_err() {
                 sh.panicked.store(true, Ordering::SeqCst);
@@ -171,10 +251,24 @@ impl SpinTeam {
         }
     }
 
-    /// Calls `f(k)` for k in 0..threads (fewer when a helper thread could not be
-    /// started), k = 0 on this thread, and returns once every call has returned. A panic in any call is raised here after all
+    /// Calls `f(0)` on this thread and `f(k)` for k in 1..threads on the helpers,
+    /// and returns once every call has returned. A helper that has not taken its
+    /// job by the time `f(0)` returns (asleep, preempted, or never started: a
+    /// memory or process limit) gets no call this round, so `f(0)` alone must be
+    /// able to do all the work (as [`super::Threads::for_each`]'s chunks do: each
+    /// call drains the others'). A panic in any call is raised here after all
     /// calls ended.
     pub(crate) fn run(&mut self, f: &(dyn Fn(usize) + Sync)) {
+        self.run_with(f, true);
+    }
+
+    /// [`SpinTeam::run`] that calls `f(k)` for every k, waiting for each helper
+    /// to take its job (for tests of static splits).
+    pub(crate) fn run_all(&mut self, f: &(dyn Fn(usize) + Sync)) {
+        self.run_with(f, false);
+    }
+
+    fn run_with(&mut self, f: &(dyn Fn(usize) + Sync), take_back: bool) {
         self.ensure_helpers();
         // SAFETY: only the lifetime is erased; the helpers call `f` before their
         // `done` reaches this round, and this function waits for that below
@@ -192,9 +286,23 @@ impl SpinTeam {
         let mut helper_panicked = false;
         for h in &self.helpers {
             let sh = &h.shared;
+            // a helper that has not taken its job yet (asleep, or without a core)
+            // never will: the job is taken back, and `f(0)` has done its items
+            // already (each call drains the others' chunks), so nothing waits for it
+            if take_back && sh.job.lock().unwrap_or_else(|e| e.into_inner()).take().is_some() {
+                continue;
+            }
             let round = sh.posted.load(Ordering::SeqCst);
+            let mut k = 0u32;
             while sh.done.load(Ordering::SeqCst) != round {
-                std::hint::spin_loop();
+                // the helper is inside an item: spin a little, then give the core
+                // away (it may be the one the helper waits for)
+                k = k.saturating_add(1);
+                if k < 1 << 12 {
+                    std::hint::spin_loop();
+                } else {
+                    std::thread::yield_now();
+                }
             }
             helper_panicked |= sh.panicked.swap(false, Ordering::SeqCst);
         }
@@ -230,36 +338,106 @@ mod tests {
     use std::sync::atomic::AtomicUsize;
 
     #[test]
-    fn every_chunk_runs_once_per_round_on_its_own_thread() {
+    fn every_round_calls_the_caller_and_each_helper_at_most_once() {
         let mut team = SpinTeam::new(3, Duration::from_micros(200));
         let counts: Vec<AtomicUsize> = (0..3).map(|_| AtomicUsize::new(0)).collect();
+        let mut helper_calls = 0;
         for round in 0..2000 {
             if round % 500 == 0 {
                 // long enough for the helpers to fall asleep: they must wake
                 std::thread::sleep(Duration::from_millis(2));
             }
+            let before: Vec<usize> = counts.iter().map(|c| c.load(Ordering::SeqCst)).collect();
             team.run(&|k| {
                 counts[k].fetch_add(1, Ordering::SeqCst);
+                // long enough for a spinning or woken helper to take its job
+                std::thread::sleep(Duration::from_micros(50));
             });
-            for c in &counts {
-                assert_eq!(c.load(Ordering::SeqCst), round + 1);
+            assert_eq!(counts[0].load(Ordering::SeqCst), round + 1);
+            for (c, b) in counts.iter().zip(&before).skip(1) {
+                let d = c.load(Ordering::SeqCst) - b;
+                assert!(d <= 1, "a helper called {d} times in one round");
+                helper_calls += d;
             }
         }
+        // the helpers do take part (they are not all taken back)
+        assert!(helper_calls > 2000, "helpers took only {helper_calls} of 4000 jobs");
+    }
+
+    #[test]
+    fn a_job_the_caller_finishes_alone_does_not_wait_for_a_sleeping_helper() {
+        // a helper that never spins sleeps between jobs; draining work from the
+        // caller covers every item whether or not the helper wakes in time
+        let mut team = SpinTeam::new(2, Duration::ZERO);
+        for _ in 0..500 {
+            let items: Vec<AtomicUsize> = (0..64).map(|_| AtomicUsize::new(0)).collect();
+            let next = AtomicUsize::new(0);
+            team.run(&|_| loop {
+                let i = next.fetch_add(1, Ordering::SeqCst);
+                if i >= items.len() {
+                    break;
+                }
+                items[i].fetch_add(1, Ordering::SeqCst);
+            });
+            assert!(items.iter().all(|c| c.load(Ordering::SeqCst) == 1));
+        }
+    }
+
+    #[test]
+    fn the_spin_budget_follows_the_gap_and_stops_after_a_preemption() {
+        let max = Duration::from_millis(2);
+        let mut b = Backoff::new(max);
+        assert_eq!(b.budget(), max);
+        // a job that came while spinning keeps the budget
+        b.learn(Duration::from_micros(300), false, false);
+        assert_eq!(b.budget(), max);
+        // slept through a short gap: spin twice that gap next time
+        b.learn(Duration::from_micros(400), true, false);
+        assert_eq!(b.budget(), Duration::from_micros(800));
+        // a gap too long to spin through: sleep at once
+        b.learn(Duration::from_millis(5), true, false);
+        assert_eq!(b.budget(), Duration::ZERO);
+        b.learn(Duration::from_micros(100), true, false);
+        assert_eq!(b.budget(), Duration::from_micros(200));
+        // preempted while spinning: no spinning for COOLDOWN jobs
+        b.learn(Duration::from_micros(100), false, true);
+        for _ in 0..Backoff::COOLDOWN {
+            assert_eq!(b.budget(), Duration::ZERO);
+            b.learn(Duration::from_micros(100), true, false);
+        }
+        assert_eq!(b.budget(), Duration::from_micros(200));
     }
 
     #[test]
     fn a_panic_in_a_helper_reaches_the_caller_and_the_team_goes_on() {
         let mut team = SpinTeam::new(2, Duration::from_micros(50));
+        // the caller's call waits until the helper has started its own (else the
+        // helper's job would be taken back unrun)
+        let started = AtomicUsize::new(0);
+        let wait_for_helper = || {
+            let t0 = Instant::now();
+            while started.load(Ordering::SeqCst) == 0 && t0.elapsed() < Duration::from_secs(10) {
+                std::thread::yield_now();
+            }
+        };
         let r = catch_unwind(AssertUnwindSafe(|| {
             team.run(&|k| {
                 if k == 1 {
+                    started.fetch_add(1, Ordering::SeqCst);
                     panic!("chunk 1");
                 }
+                wait_for_helper();
             })
         }));
         assert!(r.is_err());
+        started.store(0, Ordering::SeqCst);
         let hits = AtomicUsize::new(0);
-        team.run(&|_| {
+        team.run(&|k| {
+            if k == 1 {
+                started.fetch_add(1, Ordering::SeqCst);
+            } else {
+                wait_for_helper();
+            }
             hits.fetch_add(1, Ordering::SeqCst);
         });
         assert_eq!(hits.load(Ordering::SeqCst), 2);
