@@ -334,3 +334,30 @@ fn friction_patches_change_the_ground_and_a_neutral_patch_changes_nothing() {
     let e = Scene::from_toml("[[friction_patches]]\nmin = [1.0, 0.0]\nmax = [0.0, 1.0]\nmu_scale = 1.0").unwrap_err();
     assert!(e.to_string().contains("friction_patches[0]"), "{e}");
 }
+
+#[test]
+fn a_stopped_step_is_refused_after_until_the_whole_batch_is_reset() {
+    use std::sync::atomic::AtomicBool;
+    use std::sync::Arc;
+    let mut b = Batch::new(Scene::default(), 8, 1, Some(1)).unwrap();
+    let mut buf = StepBuffers::new(&b);
+    let a = actions(0, 8, b.action_dim(), 0);
+    b.set_stop(Some(Arc::new(AtomicBool::new(true))));
+    let e = b.step(Actions::Valves(&a), buf.outputs()).unwrap_err();
+    assert!(matches!(e, softsnake::SnakeError::Interrupted { .. }), "{e}");
+    b.set_stop(None);
+    let e = b.step(Actions::Valves(&a), buf.outputs()).unwrap_err().to_string();
+    assert!(e.contains("interrupted") && e.contains("reset"), "{e}");
+    // a reset of some environments is not enough
+    let mask = [true, false, true, true, true, true, true, true];
+    b.reset_where(softsnake::env::batch::ResetSeeds::Keep, Some(&mask), &mut buf.obs)
+        .unwrap();
+    assert!(b.step(Actions::Valves(&a), buf.outputs()).is_err());
+    b.reset(Some(1), &mut buf.obs).unwrap();
+    b.step(Actions::Valves(&a), buf.outputs()).unwrap();
+    // and then it steps as a fresh batch of the same seed does
+    let mut fresh = Batch::new(Scene::default(), 8, 1, Some(1)).unwrap();
+    let mut fbuf = StepBuffers::new(&fresh);
+    fresh.step(Actions::Valves(&a), fbuf.outputs()).unwrap();
+    assert_eq!(buf.obs, fbuf.obs);
+}

@@ -22,6 +22,9 @@
 use rand_pcg::Pcg64;
 
 pub use crate::env::actions::Actions;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
 use crate::env::actions::{check_gait, check_valves, ActionBuffer, ActionSource};
 use crate::env::observe::{clock_phase, write_obs, ObsLayout, Reading};
 use crate::env::randomise::{rng_for, sample_model};
@@ -194,6 +197,10 @@ pub struct Batch {
     envs: Vec<Env>,
     threads: Threads,
     failures: u64,
+    /// Set by another thread to stop a long step ([`Batch::set_stop`]).
+    stop: Option<Arc<AtomicBool>>,
+    /// The last step was stopped halfway: only a full reset may follow.
+    interrupted: bool,
 }
 
 impl Batch {
@@ -253,6 +260,8 @@ impl Batch {
             envs: vec![env; n_envs],
             threads,
             failures: 0,
+            stop: None,
+            interrupted: false,
         };
         let mut obs = vec![0.0f32; n_envs * obs_dim];
         batch.reset(Some(seed), &mut obs)?;
@@ -372,6 +381,9 @@ impl Batch {
             ctx.write_obs(env, row);
         };
         self.threads.for_each(b, &body);
+        if mask.is_none() {
+            self.interrupted = false;
+        }
         Ok(())
     }
 
@@ -465,8 +477,23 @@ impl Batch {
         self.step_checked(actions, out)
     }
 
+    /// A flag that another thread may set to stop a step: the environments not
+    /// yet stepped are left as they were, the step returns
+    /// [`SnakeError::Interrupted`], and every later step is refused until a reset
+    /// of the whole batch (None: never stops).
+    pub fn set_stop(&mut self, stop: Option<Arc<AtomicBool>>) {
+        self.stop = stop;
+    }
+
     /// [`Batch::step`] with actions that passed its checks.
     fn step_checked(&mut self, actions: Actions<'_>, out: StepOutputs<'_>) -> Result<()> {
+        if self.interrupted {
+            return Err(SnakeError::invalid(
+                "step",
+                "a step after an interrupted one",
+                "a reset of every environment first (the interrupted step stepped some environments and not others)",
+            ));
+        }
         let b = self.envs.len();
         let a_dim = self.action_dim();
         self.check_obs("obs", out.obs, b)?;
@@ -496,7 +523,11 @@ impl Batch {
         );
         let (reward, terminated) = (Rows::new(out.reward, 1), Rows::new(out.terminated, 1));
         let (truncated, failures_rows) = (Rows::new(out.truncated, 1), Rows::new(&mut *out.failure, 1));
+        let stop = self.stop.as_deref();
         let body = |i: usize| {
+            if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+                return;
+            }
             // SAFETY: `for_each` calls this once for each i < b (the rows' lengths
             // were checked above), so no row is taken twice
             let (env, row) = unsafe {
@@ -520,6 +551,11 @@ impl Batch {
             ctx.step_env(env, act, row);
         };
         self.threads.for_each_timed(b, &body);
+        if stop.is_some_and(|s| s.load(Ordering::Relaxed)) {
+            self.interrupted = true;
+            let t = self.envs[0].sim.t();
+            return Err(SnakeError::Interrupted { t });
+        }
         let new_failures = out.failure.iter().filter(|&&f| f != 0).count() as u64;
         self.failures += new_failures;
         Ok(())

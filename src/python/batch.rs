@@ -11,7 +11,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
 use super::lock::{ForkLock, Guard};
-use super::{to_py, type_name};
+use super::{interruptible, to_py, type_name};
 use crate::env::actions::{ActionBuffer, ActionSource};
 use crate::env::batch::{check_seed, Batch, ResetSeeds, SeedArg, StepBuffers, N_TERMS};
 use crate::env::observe::ObsGroup;
@@ -232,10 +232,18 @@ struct Inner {
     batch: Batch,
     actions: ActionBuffer,
     buf: StepBuffers,
-    /// Wall time spent in the core's step, s.
+    /// Wall time spent in the core's step, s, in all and in the last step.
     core_seconds: f64,
+    last_step_seconds: f64,
     closed: bool,
 }
+
+/// A step that took longer than this, or a batch of more environment substeps
+/// than [`LONG_WORK`], runs so that Ctrl-C stops it (on a thread of its own while
+/// the caller watches for signals; that costs tens of microseconds, nothing
+/// beside such a step).
+const LONG_STEP: f64 = 0.02;
+const LONG_WORK: usize = 100_000;
 
 /// What never changes after construction (read without the lock).
 struct Meta {
@@ -294,12 +302,24 @@ impl BatchEnv {
             actions,
             buf,
             core_seconds,
+            last_step_seconds,
             ..
         } = inner;
+        let long = *last_step_seconds > LONG_STEP || batch.num_envs() * batch.scene().substeps() > LONG_WORK;
         let t0 = std::time::Instant::now();
-        let r = py.detach(|| batch.step_from(actions, src, &shape, single, buf.outputs()));
-        *core_seconds += t0.elapsed().as_secs_f64();
-        r.map_err(to_py)
+        let r = if long {
+            interruptible(py, |stop| {
+                batch.set_stop(stop);
+                let r = batch.step_from(actions, src, &shape, single, buf.outputs());
+                batch.set_stop(None);
+                r
+            })
+        } else {
+            Ok(py.detach(|| batch.step_from(actions, src, &shape, single, buf.outputs())))
+        };
+        *last_step_seconds = t0.elapsed().as_secs_f64();
+        *core_seconds += *last_step_seconds;
+        r?.map_err(to_py)
     }
 }
 
@@ -384,6 +404,7 @@ impl BatchEnv {
                 actions: ActionBuffer::default(),
                 buf,
                 core_seconds: 0.0,
+                last_step_seconds: 0.0,
                 closed: false,
             }),
             meta,

@@ -164,9 +164,10 @@ pub(crate) fn periodic_many<'py>(
         max_duration: max_duration.0,
     };
     let num_threads = num_threads.map(|c| c.0);
-    let results = py
-        .detach(move || crate::sim::periodic::periodic_many(&core_model, drives, &opts, num_threads))
-        .map_err(to_py)?;
+    let results = interruptible(py, move |stop| {
+        crate::sim::periodic::periodic_many_until(&core_model, drives, &opts, num_threads, stop)
+    })?
+    .map_err(to_py)?;
     let b = results.len();
     let mut rows = Vec::with_capacity(b);
     for (i, r) in results.into_iter().enumerate() {

@@ -24,6 +24,8 @@ use crate::model::params::Model;
 use crate::sim::{Drive, Simulator};
 use crate::solver::dynamics::idx;
 use crate::solver::integrators::Solver;
+use std::sync::atomic::AtomicBool;
+use std::sync::Arc;
 
 /// Options of [`periodic_gait`].
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -210,6 +212,17 @@ pub fn start_on_actuator_orbit(sim: &mut Simulator, period: f64, dt: f64) -> Res
 /// compared with the one a period earlier at several phases per period (the
 /// valve switches); the other solvers start from rest.
 pub fn periodic_gait(model: &Model, drive: Drive, opts: &PeriodicOptions) -> Result<PeriodicGait> {
+    periodic_gait_until(model, drive, opts, None)
+}
+
+/// [`periodic_gait`] that another thread can stop by setting `stop`: it then
+/// returns [`SnakeError::Interrupted`] within about a thousand steps.
+pub fn periodic_gait_until(
+    model: &Model,
+    drive: Drive,
+    opts: &PeriodicOptions,
+    stop: Option<Arc<AtomicBool>>,
+) -> Result<PeriodicGait> {
     validate_periodic_options(opts)?;
     let period = drive_period(&drive)?;
     let length = model.spec().body_length();
@@ -226,6 +239,7 @@ pub fn periodic_gait(model: &Model, drive: Drive, opts: &PeriodicOptions) -> Res
         ));
     }
     let mut sim = Simulator::new(model.clone(), drive, opts.solver)?;
+    sim.set_stop(stop);
     if opts.solver == Solver::Implicit {
         start_on_actuator_orbit(&mut sim, period, opts.dt)?;
     }
@@ -280,8 +294,25 @@ pub fn periodic_many(
     opts: &PeriodicOptions,
     num_threads: Option<usize>,
 ) -> Result<Vec<Result<PeriodicGait>>> {
+    periodic_many_until(model, drives, opts, num_threads, None)
+}
+
+/// [`periodic_many`] that another thread can stop by setting `stop` (every gait
+/// still running returns [`SnakeError::Interrupted`]).
+pub fn periodic_many_until(
+    model: &Model,
+    drives: Vec<Drive>,
+    opts: &PeriodicOptions,
+    num_threads: Option<usize>,
+    stop: Option<Arc<AtomicBool>>,
+) -> Result<Vec<Result<PeriodicGait>>> {
     use rayon::prelude::*;
     validate_periodic_options(opts)?;
     let pool = crate::parallel::rollout_pool(num_threads)?;
-    Ok(pool.install(|| drives.into_par_iter().map(|d| periodic_gait(model, d, opts)).collect()))
+    Ok(pool.install(|| {
+        drives
+            .into_par_iter()
+            .map(|d| periodic_gait_until(model, d, opts, stop.clone()))
+            .collect()
+    }))
 }
