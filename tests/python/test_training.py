@@ -114,23 +114,27 @@ def test_evaluation_end_to_end(tiny_run, tmp_path):
     assert (tmp_path / "per_snake.csv").read_text().count("\n") == 1 + 3 * 3
 
 
-def test_committed_policy_drifts_less_than_the_open_loop_gait(tmp_path):
+def test_committed_policy_meets_the_drift_target_on_held_out_snakes(tmp_path):
+    # the target: at most 3 deg/m of heading drift, on 20 held-out snakes for the
+    # task's 120 s episodes (the README's table: 0.71 +- 0.56 on 50)
     assert sb3_policy.COMMITTED_POLICY.is_file()
     assert (sb3_policy.COMMITTED_POLICY.parent / "vecnormalize.pkl").is_file()
     summary = evaluate.evaluate(
         [str(sb3_policy.COMMITTED_POLICY), "open-loop"],
-        episodes=6,
+        episodes=20,
         seed=seeds.DEFAULT_EVAL_SEED,
         out=tmp_path,
-        episode_seconds=40.0,
+        episode_seconds=120.0,
         gif=False,
         plots=False,
     )
     pol = summary["policies"][str(sb3_policy.COMMITTED_POLICY)]
     ol = summary["policies"]["open-loop"]
-    assert pol["heading_drift_deg_per_m"]["mean"] < ol["heading_drift_deg_per_m"]["mean"]
-    assert pol["heading_drift_deg_per_m"]["mean"] < 5.0
-    assert pol["speed_mm_s"]["mean"] > 0.8 * ol["speed_mm_s"]["mean"]
+    drift, ol_drift = pol["heading_drift_deg_per_m"]["mean"], ol["heading_drift_deg_per_m"]["mean"]
+    print(f"committed policy: {drift:.2f} deg/m, {pol['speed_mm_s']['mean']:.1f} mm/s; open loop {ol_drift:.1f} deg/m")
+    assert drift <= 3.0
+    assert drift < ol_drift
+    assert pol["speed_mm_s"]["mean"] > ol["speed_mm_s"]["mean"]
 
 
 def test_square_wave_matches_the_package_gait_and_the_controller_steers():
@@ -222,3 +226,41 @@ def test_evaluate_command_line_contract(tmp_path):
     ).stdout
     for arg in ("--policy", "--task", "--episodes", "--seed", "--out"):
         assert arg in helptext
+
+
+def test_ppo_learns_to_hold_the_heading_from_scratch(tmp_path):
+    """Learning, shown: the main job's training (training/configs/straight_short.yaml,
+    480k steps from scratch; about 30 s on an idle 2-core machine) against the
+    same network untrained (its initial weights, the trained observation
+    normalisation) and the open-loop gait, on the same held-out snakes."""
+    from stable_baselines3 import PPO
+
+    from softsnake.sb3 import SoftSnakeVecEnv
+
+    cfg_path = REPO / "training" / "configs" / "straight_short.yaml"
+    out = tmp_path / "run"
+    train.train(cfg_path, out, progress_bar=False, overrides={"checkpoint_freq": 0, "eval_freq": 0})
+    env_id, hp = config.load_config(cfg_path)
+    cfg = config.TrainConfig.from_hyperparameters(env_id, hp)
+    untrained = tmp_path / "untrained"
+    untrained.mkdir()
+    env = SoftSnakeVecEnv(num_envs=1, seed=0)
+    PPO(cfg.policy, env, seed=cfg.seed, device="cpu", **config.ppo_kwargs(cfg)).save(untrained / "model.zip")
+    env.close()
+    for f in ("vecnormalize.pkl", "run.json"):
+        (untrained / f).write_bytes((out / f).read_bytes())
+    trained_name, untrained_name = str(out / "model.zip"), str(untrained / "model.zip")
+    summary = evaluate.evaluate(
+        [trained_name, untrained_name, "open-loop"],
+        episodes=10,
+        seed=seeds.DEFAULT_EVAL_SEED,
+        out=tmp_path / "eval",
+        episode_seconds=40.0,
+        gif=False,
+        plots=False,
+    )
+    drift = {k: summary["policies"][k]["heading_drift_deg_per_m"]["mean"] for k in (trained_name, untrained_name)}
+    ol = summary["policies"]["open-loop"]["heading_drift_deg_per_m"]["mean"]
+    print(f"drift: trained {drift[trained_name]:.2f}, untrained {drift[untrained_name]:.1f}, open loop {ol:.1f} deg/m")
+    assert drift[trained_name] <= drift[untrained_name] / 5
+    assert drift[trained_name] < ol
