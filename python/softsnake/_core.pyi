@@ -193,7 +193,9 @@ class BatchEnv:
     any split of the batch. Threads may share a batch: calls take turns (the GIL
     released while a call waits and while the core steps) and each returns its
     own arrays. Bad scenes, seeds and actions raise ValueError/TypeError naming
-    the argument or the entry.
+    the argument or the entry. `autoreset_mode` is one of Gymnasium's
+    `AutoresetMode` values ("SameStep", the default, "NextStep", "Disabled");
+    `max_episode_steps` adds Gymnasium's TimeLimit (None: none).
     """
 
     def __new__(
@@ -203,7 +205,13 @@ class BatchEnv:
         scene: str | None = None,
         num_threads: int | None = None,
         overrides: dict[str, bool | int | float | str | Sequence[Any]] | None = None,
+        autoreset_mode: Literal["SameStep", "NextStep", "Disabled"] | None = None,
+        max_episode_steps: int | None = None,
     ) -> BatchEnv: ...
+    @property
+    def autoreset_mode(self) -> Literal["SameStep", "NextStep", "Disabled"]: ...
+    @property
+    def max_episode_steps(self) -> int | None: ...
     @property
     def num_envs(self) -> int: ...
     @property

@@ -14,6 +14,10 @@
 //! helpers that spin between steps instead of sleeping (`crate::parallel::spin`), for
 //! training loops that step every few hundred microseconds.
 //!
+//! Autoreset: [`Autoreset`], Gymnasium's three modes (same-step by default, as
+//! SB3 and the golden hashes have it); [`Batch::set_max_episode_steps`] adds
+//! Gymnasium's TimeLimit.
+//!
 //! Fork safety: the thread pool (and the team) belongs to the batch and remembers
 //! the process that built it; a batch used in a forked child builds new threads
 //! there (SB3's SubprocVecEnv forks). `SOFTSNAKE_NUM_THREADS=1` (or
@@ -66,6 +70,67 @@ pub const MAX_ENVS: usize = 65536;
 /// Number of reward terms.
 pub const N_TERMS: usize = REWARD_TERMS.len();
 
+/// What a batch does with an environment whose episode ended: Gymnasium's
+/// autoreset modes (`gymnasium.vector.AutoresetMode`), under their names there.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Autoreset {
+    /// The step that ends an episode resets the environment: `obs` holds the next
+    /// episode's first observation and `final_obs` the ended one's last (SB3's way).
+    #[default]
+    SameStep,
+    /// The step after an episode end resets the environment: it ignores that
+    /// environment's action and returns the first observation of the next
+    /// episode, with reward 0, no reward terms and neither flag set.
+    NextStep,
+    /// No step resets: stepping an environment whose episode ended is refused
+    /// until [`Batch::reset_where`] resets it.
+    Disabled,
+}
+
+impl Autoreset {
+    /// The modes by name (Gymnasium's `AutoresetMode` values).
+    pub const NAMES: [(&'static str, Autoreset); 3] = [
+        ("NextStep", Autoreset::NextStep),
+        ("SameStep", Autoreset::SameStep),
+        ("Disabled", Autoreset::Disabled),
+    ];
+
+    /// The mode of `name` (one of [`Autoreset::NAMES`]); the error names `autoreset_mode`.
+    pub fn from_name(name: &str) -> Result<Self> {
+        Self::NAMES
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|&(_, m)| m)
+            .ok_or_else(|| {
+                let names: Vec<&str> = Self::NAMES.iter().map(|(n, _)| *n).collect();
+                SnakeError::invalid(
+                    "autoreset_mode",
+                    format!("{name:?}"),
+                    format!("one of {}", names.join(", ")),
+                )
+            })
+    }
+
+    /// The mode's name.
+    pub fn name(self) -> &'static str {
+        Self::NAMES
+            .iter()
+            .find(|(_, m)| *m == self)
+            .map_or("SameStep", |(n, _)| n)
+    }
+}
+
+/// What an environment still owes after its episode ended (next-step and disabled autoreset).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Pending {
+    /// Nothing: the episode goes on.
+    None,
+    /// The episode ended: the next episode has not started.
+    Reset,
+    /// A numerical failure already reset the environment: its first observation is still owed.
+    Observe,
+}
+
 /// One environment of the batch.
 #[derive(Debug, Clone)]
 struct Env {
@@ -82,6 +147,8 @@ struct Env {
     /// The last state of the episode that ended in the latest step, if one did.
     final_state: RenderState,
     has_final: bool,
+    /// What the episode end of the latest step left to do (never set in same-step autoreset).
+    pending: Pending,
 }
 
 impl Env {
@@ -237,6 +304,7 @@ impl Batch {
             poisoned: false,
             final_state: RenderState::default(),
             has_final: false,
+            pending: Pending::None,
         };
         let mut batch = Batch {
             cfg: Ctx {
@@ -249,6 +317,8 @@ impl Batch {
                 obs_dim,
                 substeps,
                 h,
+                autoreset: Autoreset::SameStep,
+                max_episode_steps: None,
             },
             envs: vec![env; n_envs],
             threads,
@@ -294,6 +364,42 @@ impl Batch {
     /// Numerical failures so far (each one reset its environment).
     pub fn failures(&self) -> u64 {
         self.failures
+    }
+
+    /// The autoreset mode (same-step unless set).
+    pub fn autoreset(&self) -> Autoreset {
+        self.cfg.autoreset
+    }
+
+    /// Sets the autoreset mode. Environments whose episode ended keep what they
+    /// owe: a later step (next-step) or reset gives their next episode.
+    pub fn set_autoreset(&mut self, mode: Autoreset) {
+        self.cfg.autoreset = mode;
+    }
+
+    /// Gymnasium's TimeLimit on top of the scene's episode length (None: off).
+    pub fn max_episode_steps(&self) -> Option<u32> {
+        self.cfg.max_episode_steps
+    }
+
+    /// Truncates every episode at `limit` steps as Gymnasium's `TimeLimit` does
+    /// (truncated is set at that step even when the episode also terminated
+    /// there), besides the scene's own end (which it does not lengthen). None
+    /// removes it. `limit` must be at least 1.
+    pub fn set_max_episode_steps(&mut self, limit: Option<u64>) -> Result<()> {
+        let limit = match limit {
+            None => None,
+            Some(n) if (1..=u64::from(u32::MAX)).contains(&n) => Some(n as u32),
+            Some(n) => {
+                return Err(SnakeError::invalid(
+                    "max_episode_steps",
+                    n,
+                    format!("an integer in [1, {}] (or None)", u32::MAX),
+                ))
+            }
+        };
+        self.cfg.max_episode_steps = limit;
+        Ok(())
     }
 
     /// Names of the observation entries, in order (an `observation_structure`).
@@ -359,17 +465,12 @@ impl Batch {
             // SAFETY: `for_each` calls this once for each i < B (the length of obs
             // was checked above), so no row is taken twice
             let (env, row) = unsafe { (&mut envs.row(i)[0], obs.row(i)) };
-            match seeds {
-                ResetSeeds::Keep => {}
-                ResetSeeds::Base(s) => env.rng = rng_for(s.wrapping_add(i as u64)),
-                ResetSeeds::Each(list) => {
-                    if let Some(s) = list[i] {
-                        env.rng = rng_for(s);
-                    }
-                }
-            }
-            ctx.reset_env(env);
-            ctx.write_obs(env, row);
+            let seed = match seeds {
+                ResetSeeds::Keep => None,
+                ResetSeeds::Base(s) => Some(s.wrapping_add(i as u64)),
+                ResetSeeds::Each(list) => list[i],
+            };
+            ctx.restart(env, seed, row);
         };
         self.threads.for_each(b, &body);
         Ok(())
@@ -385,13 +486,7 @@ impl Batch {
             ));
         }
         self.check_obs("obs", obs_row, 1)?;
-        let ctx = &self.cfg;
-        let env = &mut self.envs[i];
-        if let Some(s) = seed {
-            env.rng = rng_for(s);
-        }
-        ctx.reset_env(env);
-        ctx.write_obs(env, obs_row);
+        self.cfg.restart(&mut self.envs[i], seed, obs_row);
         Ok(())
     }
 
@@ -432,9 +527,12 @@ impl Batch {
         }
     }
 
-    /// Steps every environment by one control period and resets the ones whose
-    /// episode ended (same-step autoreset: `final_obs` holds their last
-    /// observation).
+    /// Steps every environment by one control period. An episode that ends
+    /// writes its last observation to `final_obs` (and, in same-step autoreset,
+    /// the next episode's first to `obs`; in next-step autoreset the next step
+    /// of that environment starts the next episode; see [`Autoreset`]). With
+    /// autoreset disabled a step is refused, and nothing steps, while an
+    /// environment's episode has ended and it was not reset.
     pub fn step(&mut self, actions: Actions<'_>, out: StepOutputs<'_>) -> Result<()> {
         let b = self.envs.len();
         let a_dim = self.action_dim();
@@ -483,6 +581,16 @@ impl Batch {
                     name,
                     format!("{len} values"),
                     format!("{want} values"),
+                ));
+            }
+        }
+        if self.cfg.autoreset == Autoreset::Disabled {
+            if let Some(i) = self.envs.iter().position(|e| e.pending != Pending::None) {
+                return Err(SnakeError::invalid(
+                    "actions",
+                    format!("a step of environment {i}, whose episode ended"),
+                    "steps of running episodes only: with autoreset_mode Disabled, reset the environments \
+                     whose episode ended (a reset with a mask that selects them) before the next step",
                 ));
             }
         }
@@ -646,9 +754,26 @@ struct Ctx {
     substeps: usize,
     h: f64,
     episode_steps: u32,
+    autoreset: Autoreset,
+    max_episode_steps: Option<u32>,
 }
 
 impl Ctx {
+    /// Starts environment `env`'s next episode (reseeding it from `seed` if
+    /// given) and writes its first observation. An environment that a numerical
+    /// failure already reset (next-step or disabled autoreset) only observes,
+    /// unless reseeded: its episode has begun.
+    fn restart(&self, env: &mut Env, seed: Option<u64>, row: &mut [f32]) {
+        if let Some(s) = seed {
+            env.rng = rng_for(s);
+        }
+        if seed.is_some() || env.pending != Pending::Observe {
+            self.reset_env(env);
+        }
+        env.pending = Pending::None;
+        self.write_obs(env, row);
+    }
+
     fn reset_env(&self, env: &mut Env) {
         let spec = sample_model(&self.base, &self.scene.randomize, &mut env.rng);
         // the ranges are validated with the scene; a model that still fails
@@ -672,10 +797,20 @@ impl Ctx {
             terms,
             failure,
         } = out;
+        env.has_final = false;
+        if env.pending != Pending::None {
+            // next-step autoreset: this step starts the next episode, the action is not used
+            self.restart(env, None, obs);
+            *reward = 0.0;
+            *terminated = 0;
+            *truncated = 0;
+            *failure = 0;
+            terms.iter_mut().for_each(|t| *t = 0.0);
+            return;
+        }
         let n_valves = env.valves.len();
         let mut switched = 0.0;
         let mut ok = true;
-        env.has_final = false;
         if env.poisoned {
             env.sim.poke_state(idx::VX, f64::NAN);
             env.poisoned = false;
@@ -721,6 +856,8 @@ impl Ctx {
             }
         }
         env.steps += 1;
+        // Gymnasium's TimeLimit: truncated at the limit whatever else ended the episode
+        let limited = self.max_episode_steps.is_some_and(|m| env.steps >= m);
         let y = env.sim.state();
         let mut ok = ok && y.iter().all(|v| v.is_finite());
         let mut done = false;
@@ -752,8 +889,8 @@ impl Ctx {
                 .as_ref()
                 .is_some_and(|a| (p[0] * p[0] + p[1] * p[1]).sqrt() > a.radius);
             *terminated = u8::from(outside);
-            *truncated = u8::from(!outside && env.steps >= self.episode_steps);
-            done = outside || env.steps >= self.episode_steps;
+            *truncated = u8::from((!outside && env.steps >= self.episode_steps) || limited);
+            done = outside || env.steps >= self.episode_steps || limited;
             // a finite state can still give outputs that overflow (a curvature
             // rate of a near-zero time constant): that is a failure too
             let obs_finite = self.write_obs(env, obs);
@@ -766,20 +903,31 @@ impl Ctx {
             *reward = 0.0;
             *failure = 1;
             *terminated = 1;
-            *truncated = 0;
+            *truncated = u8::from(limited);
             self.reset_env(env);
             self.write_obs(env, final_obs);
-            self.write_obs(env, obs);
+            if self.autoreset == Autoreset::SameStep {
+                self.write_obs(env, obs);
+            } else {
+                // the failed state has no finite observation: the new episode's
+                // first stands for it, and the next step (or reset) observes again
+                obs.copy_from_slice(final_obs);
+                env.pending = Pending::Observe;
+            }
             return;
         }
         if done {
             final_obs.copy_from_slice(obs);
-            let mut snap = std::mem::take(&mut env.final_state);
-            env.snapshot(&mut snap);
-            env.final_state = snap;
-            env.has_final = true;
-            self.reset_env(env);
-            self.write_obs(env, obs);
+            if self.autoreset == Autoreset::SameStep {
+                let mut snap = std::mem::take(&mut env.final_state);
+                env.snapshot(&mut snap);
+                env.final_state = snap;
+                env.has_final = true;
+                self.reset_env(env);
+                self.write_obs(env, obs);
+            } else {
+                env.pending = Pending::Reset;
+            }
         }
     }
 

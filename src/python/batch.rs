@@ -13,7 +13,7 @@ use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 use super::lock::{ForkLock, Guard};
 use super::{to_py, type_name};
 use crate::env::actions::{ActionBuffer, ActionSource};
-use crate::env::batch::{check_seed, Batch, ResetSeeds, SeedArg, StepBuffers, N_TERMS};
+use crate::env::batch::{check_seed, Autoreset, Batch, ResetSeeds, SeedArg, StepBuffers, N_TERMS};
 use crate::env::observe::ObsGroup;
 use crate::env::scene::{ActionMode, Scene, TaskKind};
 use crate::env::task::REWARD_TERMS;
@@ -256,11 +256,16 @@ struct Meta {
     seed: u64,
     num_threads: Option<usize>,
     threads: usize,
+    autoreset_mode: &'static str,
+    max_episode_steps: Option<u32>,
 }
 
 /// B snakes stepped together in Rust (the core of `softsnake.envs` and
 /// `softsnake.sb3`). `scene` is a TOML document (None: the default scene);
-/// `overrides` maps dotted scene keys to values (`{"task.kind": "goal"}`).
+/// `overrides` maps dotted scene keys to values (`{"task.kind": "goal"}`);
+/// `autoreset_mode` is one of Gymnasium's `AutoresetMode` values ("SameStep",
+/// the default, "NextStep", "Disabled"); `max_episode_steps` adds Gymnasium's
+/// TimeLimit (None: the scene's episode length only).
 /// Threads may share it: calls take turns, and each returns its own arrays.
 #[pyclass(module = "softsnake._core", frozen)]
 pub struct BatchEnv {
@@ -328,7 +333,8 @@ fn rows_f32<'py>(py: Python<'py>, v: &[f32], rows: usize, cols: usize) -> Bound<
 #[pymethods]
 impl BatchEnv {
     #[new]
-    #[pyo3(signature = (num_envs, seed=None, scene=None, num_threads=None, overrides=None))]
+    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (num_envs, seed=None, scene=None, num_threads=None, overrides=None, autoreset_mode=None, max_episode_steps=None))]
     fn new(
         py: Python<'_>,
         num_envs: &Bound<'_, PyAny>,
@@ -336,14 +342,24 @@ impl BatchEnv {
         scene: Option<&str>,
         num_threads: Option<&Bound<'_, PyAny>>,
         overrides: Option<&Bound<'_, PyDict>>,
+        autoreset_mode: Option<&str>,
+        max_episode_steps: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let num_envs = count_arg("num_envs", Some(num_envs))?.unwrap_or(0);
         let num_threads = count_arg("num_threads", num_threads)?;
+        let max_episode_steps = count_arg("max_episode_steps", max_episode_steps)?;
+        let autoreset = autoreset_mode
+            .map_or(Ok(Autoreset::default()), Autoreset::from_name)
+            .map_err(to_py)?;
         let seed = seed_arg("seed", seed)?.unwrap_or(0);
         let scene = Scene::from_toml_with_overrides(scene.unwrap_or(""), &override_list(overrides)?).map_err(to_py)?;
         let scene_toml = scene.to_toml();
-        let batch = py
+        let mut batch = py
             .detach(move || Batch::new(scene, num_envs, seed, num_threads))
+            .map_err(to_py)?;
+        batch.set_autoreset(autoreset);
+        batch
+            .set_max_episode_steps(max_episode_steps.map(|n| n as u64))
             .map_err(to_py)?;
         let sc = batch.scene();
         let meta = Meta {
@@ -376,6 +392,8 @@ impl BatchEnv {
             seed,
             num_threads,
             threads: batch.num_threads(),
+            autoreset_mode: batch.autoreset().name(),
+            max_episode_steps: batch.max_episode_steps(),
         };
         let buf = StepBuffers::new(&batch);
         Ok(BatchEnv {
@@ -485,6 +503,17 @@ impl BatchEnv {
     #[getter]
     fn threads(&self) -> usize {
         self.meta.threads
+    }
+    /// The autoreset mode: "SameStep", "NextStep" or "Disabled" (Gymnasium's
+    /// `AutoresetMode` values).
+    #[getter]
+    fn autoreset_mode(&self) -> &'static str {
+        self.meta.autoreset_mode
+    }
+    /// The TimeLimit on top of the scene's episode length, in steps (None: none).
+    #[getter]
+    fn max_episode_steps(&self) -> Option<u32> {
+        self.meta.max_episode_steps
     }
     /// Numerical failures so far (each one reset its environment).
     #[getter]

@@ -1,4 +1,5 @@
-"""The Gymnasium layer: API conformance, the same-step autoreset contract,
+"""The Gymnasium layer: API conformance, the same-step autoreset contract (every
+mode against SyncVectorEnv: test_vector.py),
 determinism, input checks, numerical-failure isolation, rewards, rendering,
 recording and pickling."""
 
@@ -13,7 +14,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env, data_equivalence
-from gymnasium.vector import AutoresetMode, SyncVectorEnv
+from gymnasium.vector import AutoresetMode
 from PIL import Image
 
 import softsnake  # noqa: F401  (registers the ids)
@@ -78,16 +79,15 @@ def test_registered_ids_make_and_make_vec():
         env = gym.make(env_id)
         assert isinstance(env.unwrapped, SoftSnakeEnv)
         assert env.unwrapped.task == task
-        assert env.spec.max_episode_steps is None  # the env truncates itself: no TimeLimit
-        assert not any(isinstance(w, gym.wrappers.TimeLimit) for w in _wrappers(env))
-        assert env.unwrapped.episode_steps == 600
+        # the TimeLimit that gym.make adds is the env's own episode length
+        assert env.spec.max_episode_steps == env.unwrapped.episode_steps == 600
         obs, info = env.reset(seed=0)
         assert obs.shape == (25,) and obs.dtype == np.float32 and info == {}
         env.close()
     venv = gym.make_vec("SoftSnake-v0", num_envs=64, vectorization_mode="vector_entry_point")
     assert isinstance(venv, SoftSnakeVectorEnv)
     assert venv.num_envs == 64
-    assert venv.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    assert venv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
     assert venv.single_observation_space == gym.spaces.Box(-np.inf, np.inf, (25,), np.float32)
     assert venv.single_action_space == gym.spaces.MultiBinary(8)
     assert venv.observation_space.shape == (64, 25) and venv.action_space.shape == (64, 8)
@@ -123,30 +123,9 @@ def test_observation_structure_and_names():
 # ---- the same-step autoreset contract ------------------------------------------------------------
 
 
-def test_vector_env_equals_sync_vector_env_of_single_envs_with_same_step_autoreset():
-    """The native vector env returns exactly what Gymnasium's own SyncVectorEnv
-    (SAME_STEP) of SoftSnakeEnvs returns: obs, rewards, flags, infos with masks,
-    final_obs and final_info, across episode ends and a numerical failure."""
-    b = 5
-    kw = dict(episode_seconds=0.5, overrides={"sensor_noise.kappa": 0.1})
-    native = SoftSnakeVectorEnv(b, **kw)
-    sync = SyncVectorEnv([lambda: SoftSnakeEnv(**kw) for _ in range(b)], autoreset_mode=AutoresetMode.SAME_STEP)
-    assert data_equivalence(native.reset(seed=3), sync.reset(seed=3), exact=True)
-    rng = np.random.default_rng(0)
-    ends = 0
-    for k in range(30):
-        a = random_valves(rng, (b, 8))
-        if k == 4:
-            native.batch._poison(1)
-            sync.envs[1].unwrapped.batch._poison(0)
-        r_native, r_sync = native.step(a), sync.step(a)
-        assert data_equivalence(r_native, r_sync, exact=True), f"step {k}"
-        ends += int(np.sum(r_native[2] | r_native[3]))
-    assert ends > b  # episode ends (10 steps) and the failure were crossed
-
-
 def test_vector_autoreset_yields_final_obs_and_final_info():
-    venv = gym.make_vec("SoftSnake-v0", num_envs=4, vectorization_mode="vector_entry_point", episode_seconds=1.0)
+    venv = gym.make_vec("SoftSnake-v0", num_envs=4, vectorization_mode="vector_entry_point", episode_seconds=1.0,
+                        autoreset_mode=AutoresetMode.SAME_STEP)
     obs, _ = venv.reset(seed=11)
     s = venv.unwrapped.observation_structure
     rng = np.random.default_rng(1)
@@ -157,13 +136,13 @@ def test_vector_autoreset_yields_final_obs_and_final_info():
         if k < steps - 1:
             assert not (term | trunc).any()
             assert "final_obs" not in infos and "final_info" not in infos
-            assert infos["_reward_terms"].all()
-            total = sum(infos["reward_terms"][t] for t in TERMS)
+            assert all(infos[f"_reward_{t}"].all() for t in TERMS)
+            total = sum(infos[f"reward_{t}"] for t in TERMS)
             np.testing.assert_allclose(total, rew, rtol=1e-5, atol=1e-7)
     # every episode ended by the time limit at the last step
     assert trunc.all() and not term.any()
     assert infos["_final_obs"].all() and infos["_final_info"].all()
-    assert "reward_terms" not in infos  # no environment goes on with step info (as SyncVectorEnv)
+    assert "reward_progress" not in infos  # no environment goes on with step info (as SyncVectorEnv)
     final = np.stack(infos["final_obs"])
     assert final.shape == (4, 25) and final.dtype == np.float32
     # the last observation is at t = 1 s (clock at 0.5 Hz: half a turn), the new one at t = 0
@@ -173,13 +152,13 @@ def test_vector_autoreset_yields_final_obs_and_final_info():
     np.testing.assert_array_equal(obs[:, s["lateral_offset"]], 0.0)
     assert not np.array_equal(final, obs)
     fi = infos["final_info"]
-    assert fi["_reward_terms"].all() and not fi["numerical_failure"].any()
-    np.testing.assert_allclose(sum(fi["reward_terms"][t] for t in TERMS), rew, rtol=1e-5, atol=1e-7)
+    assert fi["_reward_progress"].all() and not fi["numerical_failure"].any()
+    np.testing.assert_allclose(sum(fi[f"reward_{t}"] for t in TERMS), rew, rtol=1e-5, atol=1e-7)
 
 
 def test_single_env_returns_the_ended_episodes_last_observation_and_reset_starts_the_next():
     env = SoftSnakeEnv(episode_seconds=1.0)
-    venv = SoftSnakeVectorEnv(1, episode_seconds=1.0)
+    venv = SoftSnakeVectorEnv(1, episode_seconds=1.0, autoreset_mode=AutoresetMode.SAME_STEP)
     obs, _ = env.reset(seed=4)
     vobs, _ = venv.reset(seed=4)
     np.testing.assert_array_equal(obs, vobs[0])
@@ -214,7 +193,7 @@ def test_terminated_by_the_arena_is_not_truncated():
 
 def _run(num_envs, seed, threads, first_env=0, steps=30, mode="valves", spin_wait=False):
     env = SoftSnakeVectorEnv(num_envs, episode_seconds=1.0, num_threads=threads, action_mode=mode,
-                             spin_wait=spin_wait,
+                             spin_wait=spin_wait, autoreset_mode=AutoresetMode.SAME_STEP,
                              overrides={"sensor_noise.kappa": 0.2, "sensor_noise.velocity": 0.001})
     assert env.batch.spin_wait == (spin_wait and threads != 1)
     obs0, _ = env.reset(seed=seed)
@@ -431,6 +410,7 @@ def test_keywords_reach_the_scene():
 
 def test_numerical_failure_resets_only_that_env():
     kw = dict(overrides={"sensor_noise.kappa": 0.1})
+    kw = dict(kw, autoreset_mode=AutoresetMode.SAME_STEP)
     venv, twin = SoftSnakeVectorEnv(6, **kw), SoftSnakeVectorEnv(6, **kw)
     venv.reset(seed=8)
     twin.reset(seed=8)
@@ -448,7 +428,7 @@ def test_numerical_failure_resets_only_that_env():
             assert term.sum() == 1
             assert infos["_final_info"][2] and infos["final_info"]["numerical_failure"][2]
             assert list(np.flatnonzero(infos["_final_obs"])) == [2]
-            assert not infos["_reward_terms"][2] and not infos["numerical_failure"].any()
+            assert not infos["_reward_progress"][2] and not infos["numerical_failure"].any()
             assert venv.batch.failures == 1
             assert all(np.isfinite(obs[2]))
         else:
@@ -459,7 +439,7 @@ def test_numerical_failure_resets_only_that_env():
     env.batch._poison(0)
     obs, rew, term, trunc, info = env.step(np.zeros(8, np.uint8))
     assert term and not trunc and rew == 0.0 and info["numerical_failure"] is True
-    assert all(v == 0.0 for v in info["reward_terms"].values()) and np.isfinite(obs).all()
+    assert all(info[f"reward_{t}"] == 0.0 for t in TERMS) and np.isfinite(obs).all()
     obs, _ = env.reset()
     _, _, term, _, info = env.step(np.zeros(8, np.uint8))
     assert not term and info["numerical_failure"] is False
@@ -475,8 +455,8 @@ def test_reward_terms_sum_to_the_reward(scene):
     for _ in range(200):
         a = policy() if env.action_mode == "valves" else env.action_space.sample()
         _, rew, term, trunc, info = env.step(a)
-        terms = info["reward_terms"]
-        assert tuple(terms) == TERMS
+        terms = {t: info[f"reward_{t}"] for t in TERMS}
+        assert list(info) == [*(f"reward_{t}" for t in TERMS), "numerical_failure"]
         assert sum(terms.values()) == pytest.approx(rew, rel=1e-5, abs=1e-7)
         for t, v in terms.items():
             seen[t] += abs(v)
@@ -492,7 +472,7 @@ def test_square_wave_policy_moves_the_nominal_snake_forward():
     env = SoftSnakeEnv(randomize=False)
     env.reset(seed=0)
     policy = SquareWaveGaitPolicy(5, env.control_period)
-    progress = sum(env.step(policy())[4]["reward_terms"]["progress"] for _ in range(200))
+    progress = sum(env.step(policy())[4]["reward_progress"] for _ in range(200))
     assert progress > 0.5  # more than half a body length in 10 s, head first
 
 

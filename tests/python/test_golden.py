@@ -22,6 +22,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.vector import AutoresetMode
 
 import softsnake  # noqa: F401  (registers the ids)
 from softsnake import fig17
@@ -57,6 +58,31 @@ def _feed(h: Any, x: Any) -> None:
         h.update(np.ascontiguousarray(a).tobytes())
 
 
+TERMS = ("progress", "lateral", "heading", "switching", "goal")
+
+
+def _blessed_layout(info: dict[str, Any]) -> dict[str, Any]:
+    """An info in the layout its hashes were blessed in, value for value: the
+    flat weighted reward terms (``reward_<term>``, with their ``_reward_<term>``
+    masks in a vector info) as one ``reward_terms`` dict (masked by
+    ``_reward_terms``), in ``final_info`` too. The values are hashed bit for bit
+    as before; only the keys moved."""
+    out = dict(info)
+    if "final_info" in out:
+        out["final_info"] = _blessed_layout(out["final_info"])
+    if f"reward_{TERMS[0]}" not in out:
+        return out
+    terms: dict[str, Any] = {}
+    for t in TERMS:
+        terms[t] = out.pop(f"reward_{t}")
+        if f"_reward_{t}" in out:
+            terms[f"_{t}"] = out.pop(f"_reward_{t}")
+    out["reward_terms"] = terms
+    if f"_{TERMS[0]}" in terms:
+        out["_reward_terms"] = terms[f"_{TERMS[0]}"].copy()
+    return out
+
+
 class _Hashes:
     def __init__(self) -> None:
         self.h = {k: hashlib.sha256() for k in ("obs", "reward", "done", "info")}
@@ -83,7 +109,7 @@ def _single_env(env_id: str) -> dict[str, str]:
         _feed(hs.h["obs"], obs)
         _feed(hs.h["reward"], float(reward))
         _feed(hs.h["done"], (bool(terminated), bool(truncated)))
-        _feed(hs.h["info"], info)
+        _feed(hs.h["info"], _blessed_layout(info))
         if terminated or truncated:
             obs, info = env.reset()
             _feed(hs.h["obs"], obs)
@@ -93,7 +119,15 @@ def _single_env(env_id: str) -> dict[str, str]:
 
 
 def _vector_env(env_id: str) -> dict[str, str]:
-    envs = gym.make_vec(env_id, num_envs=5, vectorization_mode="vector_entry_point", episode_seconds=3.0)
+    # same-step autoreset, as these hashes were blessed with (the vector entry
+    # point's default is Gymnasium's next-step; the core's is still same-step)
+    envs = gym.make_vec(
+        env_id,
+        num_envs=5,
+        vectorization_mode="vector_entry_point",
+        episode_seconds=3.0,
+        autoreset_mode=AutoresetMode.SAME_STEP,
+    )
     rng = np.random.default_rng(12)
     hs = _Hashes()
     obs, info = envs.reset(seed=9)
@@ -104,7 +138,7 @@ def _vector_env(env_id: str) -> dict[str, str]:
         _feed(hs.h["obs"], obs)
         _feed(hs.h["reward"], reward)
         _feed(hs.h["done"], (terminated, truncated))
-        _feed(hs.h["info"], info)
+        _feed(hs.h["info"], _blessed_layout(info))
     envs.close()
     return hs.hexdigests()
 

@@ -23,9 +23,20 @@ spaces, rewards, start state, episode end, arguments, version history):
 ``print(softsnake.envs.card("SoftSnake-v0"))``; the cards are the files
 ``envs/<preset>/card.md`` of the repository, compiled into the core.
 
-The environments truncate themselves at the episode length, so the ids carry no
-``max_episode_steps`` (no TimeLimit wrapper); ``env.unwrapped.episode_steps``
-tells the length.
+The environments truncate themselves at the episode length (``episode_seconds``
+of the scene, 30 s = 600 steps). Each id's ``max_episode_steps`` is that length,
+so the TimeLimit that ``gym.make`` adds truncates at the same step as the
+environment (both flags name one truncation), and ``gym.make_vec`` passes it to
+the vector entry point, which truncates there too. Gymnasium's TimeLimit only
+shortens: an ``episode_seconds`` beyond the registered length needs
+``max_episode_steps`` raised with it (``gym.make(..., max_episode_steps=N)``).
+The ids carry no ``reward_threshold``: the return is a sum of weighted terms
+whose scale follows the scene keywords (weights, episode length, randomisation),
+and no return marks a solved task; the training report measures policies by
+drift and speed instead.
+
+The vector entry point autoresets in the next step, as Gymnasium's vector
+environments do by default (``autoreset_mode`` picks same-step or disabled).
 
 :mod:`softsnake.envs.base` holds what the environments, the SB3 ``VecEnv`` and
 the training scripts share (scenes, the scene keywords, stepping a batch).
@@ -35,7 +46,7 @@ from __future__ import annotations
 
 import gymnasium as gym
 
-from .._core import env_card
+from .._core import BatchEnv, env_card, scene_preset
 from .base import available_presets, observation_structure
 from .recording import SquareWaveGaitPolicy, default_policy, record_episode
 from .soft_snake import SoftSnakeEnv, SoftSnakeVectorEnv
@@ -82,18 +93,22 @@ def card(env_id_or_preset: str) -> str:
 
 
 def register_envs() -> None:
-    """Registers the ids of :data:`ENV_IDS` with Gymnasium (once; idempotent)."""
+    """Registers the ids of :data:`ENV_IDS` with Gymnasium (once; idempotent),
+    each with its scene's episode length as ``max_episode_steps``."""
     for env_id, preset in ENV_IDS.items():
         if env_id in gym.registry:
             continue
+        batch = BatchEnv(1, scene=scene_preset(preset), num_threads=1)
         gym.register(
             id=env_id,
             entry_point="softsnake.envs.soft_snake:SoftSnakeEnv",
             vector_entry_point="softsnake.envs.soft_snake:SoftSnakeVectorEnv",
             kwargs={"scene": preset},
-            max_episode_steps=None,
+            max_episode_steps=batch.episode_steps,
+            reward_threshold=None,
             nondeterministic=False,
         )
+        batch.close()
 
 
 register_envs()

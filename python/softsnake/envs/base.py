@@ -13,7 +13,9 @@ the Gymnasium environments (:mod:`softsnake.envs.soft_snake`), the SB3
 - building a batch: :func:`make_batch` (the batch checks seeds and actions
   itself, and every step returns new arrays);
 - what a batch looks like: :data:`REWARD_TERMS`, :func:`observation_structure`,
-  :func:`make_spaces`;
+  :func:`make_spaces` (with :data:`ACTION_SPACE_TYPES` and
+  :func:`valves_as_multidiscrete`), the step info's keys (:data:`INFO_KEYS`,
+  :func:`step_info`);
 - rendering: :class:`RenderTracker`, :func:`make_renderer`, :func:`render_frame`;
 - threads: :func:`new_lock` and :func:`serialized`, so that threads sharing an
   environment take turns (and a forked child never waits for its parent's).
@@ -41,6 +43,8 @@ from .rendering import SnakeRenderer
 
 __all__ = [
     "ACTION_MODES",
+    "ACTION_SPACE_TYPES",
+    "INFO_KEYS",
     "REWARD_TERMS",
     "SCENE_KEYWORDS",
     "SCENE_KEYWORDS_MARKER",
@@ -61,10 +65,22 @@ __all__ = [
     "resolve_scene",
     "scene_keywords_doc",
     "scene_overrides",
+    "step_info",
+    "valves_as_multidiscrete",
 ]
 
 #: Names of the reward terms, in the order of the ``terms`` array.
 REWARD_TERMS: tuple[str, ...] = tuple(BatchEnv.reward_terms())
+
+#: The keys of a step's info, flat (one number each, so that vector infos batch
+#: them into arrays): the weighted reward terms as ``reward_<term>`` (summing to
+#: the reward) and ``numerical_failure``.
+INFO_KEYS: tuple[str, ...] = (*(f"reward_{t}" for t in REWARD_TERMS), "numerical_failure")
+
+#: The action spaces that valve actions can be offered as (``action_space_type``):
+#: ``MultiBinary(A)``, or the same actions as ``MultiDiscrete([2] * A)`` for
+#: libraries without MultiBinary (RLlib, skrl). The core takes either as they are.
+ACTION_SPACE_TYPES = ("multibinary", "multidiscrete")
 
 #: Longest CoM trail a :class:`RenderTracker` keeps, in steps.
 TRAIL_MAX = 20_000
@@ -322,13 +338,16 @@ def make_batch(
     scene: str | os.PathLike[str] | None,
     num_threads: int | None,
     scene_kwargs: dict[str, Any],
+    **batch_kwargs: Any,
 ) -> tuple[BatchEnv, str, dict[str, Any]]:
-    """Builds the core batch. Returns ``(batch, scene_text, overrides)``; the
-    core's errors are re-raised with the scene's source in front."""
+    """Builds the core batch (``batch_kwargs``: the other arguments of
+    :class:`BatchEnv`, ``autoreset_mode`` and ``max_episode_steps``). Returns
+    ``(batch, scene_text, overrides)``; the core's errors are re-raised with the
+    scene's source in front."""
     text, source = resolve_scene(scene, scene_kwargs.get("task"))
     overrides = scene_overrides(**scene_kwargs)
     try:
-        batch = BatchEnv(num_envs, seed=seed, scene=text, num_threads=num_threads, overrides=overrides)
+        batch = BatchEnv(num_envs, seed=seed, scene=text, num_threads=num_threads, overrides=overrides, **batch_kwargs)
     except ValueError as e:
         raise ValueError(f"{source}: {e}") from None
     if num_threads is not None and batch.threads < num_threads:
@@ -347,12 +366,31 @@ def observation_structure(batch: BatchEnv) -> dict[str, slice]:
     return {name: slice(start, stop) for name, start, stop in batch.obs_slices}
 
 
-def make_spaces(batch: BatchEnv) -> tuple[spaces.Space, spaces.Box]:
+def valves_as_multidiscrete(space: spaces.Space) -> spaces.MultiDiscrete:
+    """The valve actions ``MultiBinary(n)`` as the same ``MultiDiscrete([2] * n)``
+    (int64): the view for libraries without MultiBinary. ``TypeError`` for any
+    other space."""
+    if not isinstance(space, spaces.MultiBinary):
+        raise TypeError(f"the action space must be MultiBinary (valve actions), got {space}")
+    return spaces.MultiDiscrete(np.full(space.shape, 2, dtype=np.int64))
+
+
+def make_spaces(batch: BatchEnv, action_space_type: str = "multibinary") -> tuple[spaces.Space, spaces.Box]:
     """``(action_space, observation_space)`` of one snake of ``batch``:
-    ``MultiBinary(A)`` in valve mode, ``Box(-1, 1, (A,))`` in gait mode, and
-    ``Box(-inf, inf, (D,), float32)``."""
+    ``MultiBinary(A)`` in valve mode (``MultiDiscrete([2] * A)`` with
+    ``action_space_type="multidiscrete"``, the same values), ``Box(-1, 1, (A,))``
+    in gait mode, and ``Box(-inf, inf, (D,), float32)``."""
+    if action_space_type not in ACTION_SPACE_TYPES:
+        raise ValueError(f"action_space_type must be one of {list(ACTION_SPACE_TYPES)}, got {action_space_type!r}")
     if batch.action_mode == "valves":
         action_space: spaces.Space = spaces.MultiBinary(batch.action_dim)
+        if action_space_type == "multidiscrete":
+            action_space = valves_as_multidiscrete(action_space)
+    elif action_space_type != "multibinary":
+        raise ValueError(
+            f"action_space_type={action_space_type!r} is a view of valve actions; this scene's action_mode is "
+            "'gait' (a Box): leave action_space_type at 'multibinary'"
+        )
     else:
         action_space = spaces.Box(-1.0, 1.0, (batch.action_dim,), np.float32)
     observation_space = spaces.Box(-np.inf, np.inf, (batch.obs_dim,), np.float32)
@@ -393,8 +431,17 @@ class BatchViews:
 
     @property
     def reward_terms(self) -> tuple[str, ...]:
-        """Names of the reward terms in ``info["reward_terms"]``."""
+        """Names of the reward terms (``info["reward_<term>"]``)."""
         return REWARD_TERMS
+
+
+def step_info(terms: np.ndarray, failure: Any) -> dict[str, Any]:
+    """One environment's step info from its row of weighted reward terms and its
+    failure flag: ``{"reward_progress": float, ..., "numerical_failure": bool}``
+    (the keys of :data:`INFO_KEYS`)."""
+    info: dict[str, Any] = dict(zip(INFO_KEYS, np.asarray(terms, dtype=np.float64).tolist()))
+    info["numerical_failure"] = bool(failure)
+    return info
 
 
 # ---- rendering ---------------------------------------------------------------------------

@@ -2,7 +2,8 @@
 
 - :class:`SoftSnakeEnv`: one snake, a ``gymnasium.Env``.
 - :class:`SoftSnakeVectorEnv`: B snakes stepped together in Rust (threads, GIL
-  released), a ``gymnasium.vector.VectorEnv`` with same-step autoreset.
+  released), a ``gymnasium.vector.VectorEnv`` with Gymnasium's three autoreset
+  modes (next-step by default).
 
 Both take the same keywords: the scene (a preset name, a TOML file or TOML
 text), the task and its reward weights (each keyword overrides one scene key,
@@ -21,7 +22,7 @@ from gymnasium.vector.utils import batch_space
 
 from .._core import BatchEnv
 from .base import (
-    REWARD_TERMS,
+    INFO_KEYS,
     BatchViews,
     RenderTracker,
     check_scene_keywords,
@@ -32,6 +33,7 @@ from .base import (
     new_lock,
     render_frame,
     serialized,
+    step_info,
 )
 from .rendering import SnakeRenderer
 
@@ -68,11 +70,12 @@ class _SnakeBase(BatchViews):
         width: int,
         height: int,
         scene_kwargs: dict[str, Any],
+        **batch_kwargs: Any,
     ) -> None:
         if render_mode is not None and render_mode not in ("rgb_array",):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self._lock = new_lock(self)
-        batch, text, overrides = make_batch(num_envs, 0, scene, num_threads, scene_kwargs)
+        batch, text, overrides = make_batch(num_envs, 0, scene, num_threads, scene_kwargs, **batch_kwargs)
         self._batch = batch
         self._scene_text = text
         self._overrides = overrides
@@ -123,11 +126,14 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
     ``Box(-inf, inf, (D,), float32)``; see :attr:`obs_names` and
     :attr:`observation_structure`.
 
-    The reward is the sum of the weighted terms of ``info["reward_terms"]``
-    (``progress``, ``lateral``, ``heading``, ``switching``, ``goal``). The episode
-    is truncated after ``episode_seconds`` (no TimeLimit wrapper needed) and
-    terminated by leaving the arena (if the scene has one) or by a numerical
-    failure (``info["numerical_failure"]``, reward 0).
+    The step info is flat, one number a key (as vector infos batch them): the
+    weighted reward terms ``info["reward_progress"]``, ``["reward_lateral"]``,
+    ``["reward_heading"]``, ``["reward_switching"]`` and ``["reward_goal"]``
+    sum to the reward, and ``info["numerical_failure"]`` flags a numerical
+    failure (reward 0). The episode is truncated after ``episode_seconds`` (the
+    registered ids' ``max_episode_steps`` is that length, so ``gym.make``'s
+    TimeLimit truncates at the same step) and terminated by leaving the arena
+    (if the scene has one) or by a numerical failure.
 
     Args:
         task: the task (a scene keyword, see below).
@@ -135,6 +141,9 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
             ``"straight_gait"``), a path to a TOML scene file, or TOML text. None:
             the preset named after ``task``.
         render_mode: None or ``"rgb_array"``.
+        action_space_type: ``"multibinary"`` (valve actions as ``MultiBinary``)
+            or ``"multidiscrete"`` (the same actions as ``MultiDiscrete([2] * A)``,
+            for libraries without MultiBinary); gait mode has a Box either way.
         num_threads: core threads (None: 1, a single snake is stepped serially).
         width, height: size of the rendered image in pixels.
         **scene_kwargs: the other scene keywords. Each of them (and ``task``)
@@ -164,6 +173,7 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
         scene: SceneArg = None,
         *,
         render_mode: str | None = None,
+        action_space_type: str = "multibinary",
         num_threads: int | None = None,
         width: int = 480,
         height: int = 480,
@@ -176,11 +186,12 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
             scene_kwargs,
             scene=self._scene_text,
             render_mode=render_mode,
+            action_space_type=action_space_type,
             num_threads=num_threads,
             width=width,
             height=height,
         )
-        self.action_space, self.observation_space = make_spaces(self._batch)
+        self.action_space, self.observation_space = make_spaces(self._batch, action_space_type)
         self._pending = False  # the core started the next episode; reset() returns it
 
     # ---- Gymnasium API ---------------------------------------------------------------------
@@ -215,19 +226,16 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
     @serialized
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """One control period. Returns ``(obs, reward, terminated, truncated, info)``
-        with ``info["reward_terms"]`` (the weighted terms, summing to the reward)
-        and ``info["numerical_failure"]``. At an episode end ``obs`` is the ended
-        episode's last observation."""
+        with the weighted reward terms ``info["reward_<term>"]`` (summing to the
+        reward) and ``info["numerical_failure"]``. At an episode end ``obs`` is the
+        ended episode's last observation."""
         if self._needs_reset:
             raise gym.error.ResetNeeded("SoftSnakeEnv: call reset() before step()")
         # the core checks the action (shape (A,), 0/1 or [-1, 1]) and names a bad entry
         obs, reward, terminated_, truncated_, final_obs, terms, failure = self._batch.step(action, single=True)
         terminated = bool(terminated_[0])
         truncated = bool(truncated_[0])
-        info = {
-            "reward_terms": dict(zip(REWARD_TERMS, terms[0].tolist())),
-            "numerical_failure": bool(failure[0]),
-        }
+        info = step_info(terms[0], failure[0])
         if terminated or truncated:
             self._pending = True  # the core started the next episode; reset() returns it
             self._pending_obs = obs
@@ -264,36 +272,70 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
         return f"SoftSnakeEnv(task={self.task!r}, action_mode={self.action_mode!r})"
 
 
+@document_scene_keywords
 class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
     """B soft snakes stepped together in Rust: a ``gymnasium.vector.VectorEnv``.
 
-    Same keywords as :class:`SoftSnakeEnv` (the scene keywords of
-    :data:`softsnake.envs.base.SCENE_KEYWORDS`) plus ``num_envs``; ``num_threads=None``
-    uses all cores (results are bit-identical for any thread count);
-    ``spin_wait=True`` keeps the core's helper threads spinning for 2 ms after a
-    step instead of sleeping (as :class:`softsnake.sb3.SoftSnakeVecEnv`). Autoreset is
-    same-step (``metadata["autoreset_mode"] = AutoresetMode.SAME_STEP``), exactly
-    as ``SyncVectorEnv(..., autoreset_mode=SAME_STEP)`` of :class:`SoftSnakeEnv`
-    would return it: an environment whose episode ended this step already holds
-    the first observation of its next episode in ``obs``; ``infos["final_obs"]``
-    (an object array, None elsewhere) holds its last observation and
-    ``infos["final_info"]`` its step info (``reward_terms``, ``numerical_failure``,
-    each with its ``_key`` mask), masked by ``infos["_final_obs"]`` and
-    ``infos["_final_info"]``. The top-level ``infos["reward_terms"]`` and
-    ``infos["numerical_failure"]`` hold the step info of the other environments
-    (masked by ``infos["_reward_terms"]`` and so on; absent when every environment ended).
-    After a numerical failure (``final_info["numerical_failure"]``) ``final_obs`` is
-    the new episode's first observation: the failed state has no finite one.
+    Takes the keywords of :class:`SoftSnakeEnv` plus ``num_envs``,
+    ``autoreset_mode``, ``max_episode_steps`` and ``spin_wait``. Every mode gives
+    exactly what ``gymnasium.vector.SyncVectorEnv(..., autoreset_mode=mode)`` of
+    :class:`SoftSnakeEnv` gives, bit for bit, at native speed.
+
+    Args:
+        num_envs: number of snakes B.
+        task, scene: as :class:`SoftSnakeEnv`.
+        autoreset_mode: a ``gymnasium.vector.AutoresetMode`` (or its value),
+            also in ``metadata["autoreset_mode"]`` and :attr:`autoreset_mode`:
+
+            - ``NEXT_STEP`` (the default, Gymnasium's): the step that ends an
+              episode returns its last observation; the next step of that
+              environment ignores its action and returns the first observation
+              of the next episode with reward 0, neither flag set and no info.
+            - ``SAME_STEP``: the step that ends an episode already returns the
+              next episode's first observation; ``infos["final_obs"]`` (an
+              object array, None elsewhere, as SyncVectorEnv has it) holds the
+              last observation and ``infos["final_info"]`` the step info, masked
+              by ``infos["_final_obs"]`` and ``infos["_final_info"]``; the
+              top-level step info holds the other environments'.
+            - ``DISABLED``: nothing resets by itself; after an episode end, reset
+              the ended environments with ``reset(options={"reset_mask": mask})``
+              (stepping one before raises ``ValueError``).
+        max_episode_steps: Gymnasium's TimeLimit, in steps: every episode is
+            truncated after at most this many steps (it never lengthens the
+            scene's ``episode_seconds``). ``gym.make_vec`` passes the id's own
+            (the scene's episode length), so that the truncations are those of
+            ``vectorization_mode="sync"``. None: the scene's length only.
+        action_space_type: ``"multibinary"`` or ``"multidiscrete"`` (valve
+            actions as ``MultiDiscrete([2] * A)`` for libraries without
+            MultiBinary, e.g. skrl; the core takes them as they are).
+        render_mode: None or ``"rgb_array"`` (``render()`` returns a tuple of B frames).
+        num_threads: core threads (None: all cores; results are bit-identical for any count).
+        spin_wait: keep the core's helper threads spinning for 2 ms after a step
+            instead of sleeping (as :class:`softsnake.sb3.SoftSnakeVecEnv`).
+        width, height: size of one rendered image.
+        **scene_kwargs: the scene keywords of :class:`SoftSnakeEnv`:
+
+            <scene keywords>
+
+    Infos follow Gymnasium's vector convention, flat: ``infos["reward_progress"]``
+    ... ``infos["reward_goal"]`` (float64 arrays of the weighted terms) and
+    ``infos["numerical_failure"]`` (bool), each with its mask
+    ``infos["_reward_progress"]`` ... (the environments that have the info this
+    step); ``reset`` returns ``{}``. After a numerical failure the new episode's
+    first observation stands for the last one: the failed state has none.
 
     ``reset(seed=s)`` seeds environment i with ``s + i``; ``seed`` may also be a list
     (one int or None per environment). ``reset(options={"reset_mask": mask})``
-    resets only the masked environments. ``render()`` returns a tuple of B frames.
+    resets only the masked environments. :meth:`call`, :meth:`get_attr` and
+    :meth:`set_attr` work as SyncVectorEnv's: ``call("render")`` gives a tuple of
+    frames; the snakes share one Python object, so other attributes are this
+    object's, once per environment.
     """
 
     metadata: dict[str, Any] = {
         "render_modes": ["rgb_array"],
         "render_fps": 20,
-        "autoreset_mode": AutoresetMode.SAME_STEP,
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
     }
 
     def __init__(
@@ -302,6 +344,9 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
         task: str | None = None,
         scene: SceneArg = None,
         *,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        max_episode_steps: int | None = None,
+        action_space_type: str = "multibinary",
         render_mode: str | None = None,
         num_threads: int | None = None,
         spin_wait: bool = False,
@@ -313,12 +358,30 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
         scene_kwargs = dict(task=task, **scene_kwargs)
         if not isinstance(spin_wait, bool):
             raise TypeError(f"spin_wait must be a bool, got {type(spin_wait).__name__}")
-        self._build(num_envs, scene, num_threads, render_mode, width, height, scene_kwargs)
+        # the core checks the mode (by its value) and the limit
+        mode = autoreset_mode.value if isinstance(autoreset_mode, AutoresetMode) else autoreset_mode
+        if not isinstance(mode, str):
+            raise TypeError(f"autoreset_mode must be a gymnasium.vector.AutoresetMode, got {type(mode).__name__}")
+        self._build(
+            num_envs,
+            scene,
+            num_threads,
+            render_mode,
+            width,
+            height,
+            scene_kwargs,
+            autoreset_mode=mode,
+            max_episode_steps=max_episode_steps,
+        )
         self._batch.spin_wait = spin_wait
+        self.autoreset_mode = AutoresetMode(self._batch.autoreset_mode)
         self._init_kwargs: dict[str, Any] = dict(
             scene_kwargs,
             num_envs=num_envs,
             scene=self._scene_text,
+            autoreset_mode=self.autoreset_mode,
+            max_episode_steps=max_episode_steps,
+            action_space_type=action_space_type,
             render_mode=render_mode,
             num_threads=num_threads,
             spin_wait=spin_wait,
@@ -326,10 +389,18 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
             height=height,
         )
         self.num_envs = self._batch.num_envs
-        self.metadata["autoreset_mode"] = AutoresetMode.SAME_STEP
-        self.single_action_space, self.single_observation_space = make_spaces(self._batch)
+        self.metadata["autoreset_mode"] = self.autoreset_mode
+        self.single_action_space, self.single_observation_space = make_spaces(self._batch, action_space_type)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        # the environments whose episode ended in the latest step (next-step: the
+        # next step resets them)
+        self._ended = np.zeros(self.num_envs, dtype=np.bool_)
+
+    @property
+    def max_episode_steps(self) -> int | None:
+        """The TimeLimit in steps (None: the scene's episode length only)."""
+        return self._batch.max_episode_steps
 
     @serialized
     def reset(
@@ -363,6 +434,10 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
             super().reset(seed=int(seed))
         self._seeded = self._seeded or core_seed is not None
         self._needs_reset = False
+        if mask is None:
+            self._ended[:] = False
+        else:
+            self._ended[mask] = False
         if self._tracker is not None:
             for i in range(n):
                 if mask is None or mask[i]:
@@ -372,28 +447,36 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
     @serialized
     def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Steps every environment; returns ``(obs, rewards, terminations,
-        truncations, infos)`` (float64 rewards, bool flags, same-step autoreset)."""
+        truncations, infos)`` (float64 rewards, bool flags; autoreset as
+        :attr:`autoreset_mode` says)."""
         if self._needs_reset:
             raise gym.error.ResetNeeded("SoftSnakeVectorEnv: call reset() before step()")
-        # the core checks the actions (shape (B, A), 0/1 or [-1, 1]) and names a bad entry
+        # the core checks the actions (shape (B, A), 0/1 or [-1, 1]) and names a bad
+        # entry; next-step: it resets the environments that ended in the latest step
         obs, reward, terminated, truncated, final_obs_rows, terms32, failure = self._batch.step(actions)
         done = terminated | truncated
-        live = ~done
+        restarted = self._ended.copy() if self.autoreset_mode == AutoresetMode.NEXT_STEP else np.zeros_like(done)
         terms = terms32.astype(np.float64)
         infos: dict[str, Any] = {}
-        if live.any():
-            infos.update(_terms_info(terms, failure, live))
-        if done.any():
-            final_obs = np.full(self.num_envs, None, dtype=object)
-            for i in np.flatnonzero(done):
-                final_obs[i] = final_obs_rows[i].copy()
-            infos["final_obs"] = final_obs
-            infos["_final_obs"] = done.copy()
-            infos["final_info"] = _terms_info(terms, failure, done)
-            infos["_final_info"] = done.copy()
+        if self.autoreset_mode == AutoresetMode.SAME_STEP:
+            live = ~done
+            if live.any():
+                infos.update(_batched_info(terms, failure, live))
+            if done.any():
+                final_obs = np.full(self.num_envs, None, dtype=object)
+                for i in np.flatnonzero(done):
+                    final_obs[i] = final_obs_rows[i].copy()
+                infos["final_obs"] = final_obs
+                infos["_final_obs"] = done.copy()
+                infos["final_info"] = _batched_info(terms, failure, done)
+                infos["_final_info"] = done.copy()
+            restarted = done
+        elif not restarted.all():
+            infos.update(_batched_info(terms, failure, ~restarted))
+        self._ended = done
         if self._tracker is not None:
             for i in range(self.num_envs):
-                if done[i]:
+                if restarted[i]:
                     self._tracker.restart(self._batch, i)
                 else:
                     self._tracker.advance(self._batch, i)
@@ -408,6 +491,64 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
             return None
         return tuple(self._frame(i) for i in range(self.num_envs))
 
+    # ---- the sub-environments' attributes (SyncVectorEnv's call, get_attr, set_attr) -------
+    @serialized
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        """Calls method ``name`` of every sub-environment, or reads its attribute,
+        and returns one result per environment (as SyncVectorEnv does).
+
+        Per environment: ``render`` (its frame; None without a render mode),
+        ``render_state`` (a dict of what a renderer draws) and ``env_model_toml``
+        (the episode's randomised model as TOML); ``action_space`` and
+        ``observation_space`` are the single spaces. Any other name is an
+        attribute shared by all snakes (``task``, ``episode_steps``,
+        ``obs_names``, ...): its value once per environment. A shared method
+        (``step``, ``reset``, ...) would act on every snake at once, so it is
+        refused with ``AttributeError``; call it on the vector environment."""
+        n = self.num_envs
+        if name == "render":
+            if self.render_mode is None:
+                gym.logger.warn("You are calling render method without specifying any render mode.")
+                return (None,) * n
+            return tuple(self._frame(i) for i in range(n))
+        if name in ("render_state", "env_model_toml"):
+            method = getattr(self._batch, name)
+            return tuple(method(i, *args, **kwargs) for i in range(n))
+        if name in ("action_space", "observation_space"):
+            return (getattr(self, f"single_{name}"),) * n
+        value = getattr(self, name)
+        if callable(value):
+            raise AttributeError(
+                f"SoftSnakeVectorEnv.call({name!r}): the snakes share one object, so {name} would run once per "
+                "environment on all of them; per-environment methods are render, render_state and env_model_toml"
+            )
+        return (value,) * n
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        """Attribute ``name`` of every sub-environment (as :meth:`call`)."""
+        return self.call(name)
+
+    @serialized
+    def set_attr(self, name: str, values: Any) -> None:
+        """Sets attribute ``name`` of the sub-environments: ``values`` is one value
+        for all, or a list or tuple of num_envs values (as SyncVectorEnv takes it).
+        The snakes share one object, so the values must be equal (``ValueError``
+        otherwise)."""
+        if not isinstance(values, (list, tuple)):
+            values = [values] * self.num_envs
+        if len(values) != self.num_envs:
+            raise ValueError(
+                "Values must be a list or tuple with length equal to the number of environments. "
+                f"Got `{len(values)}` values for {self.num_envs} environments."
+            )
+        first = values[0]
+        if any(v is not first and v != first for v in values[1:]):
+            raise ValueError(
+                f"SoftSnakeVectorEnv.set_attr({name!r}): the snakes share one object; give one value for all "
+                "environments"
+            )
+        setattr(self, name, first)
+
     @serialized
     def close_extras(self, **kwargs: Any) -> None:
         """Drops the renderer and closes the batch (stopping its helper threads;
@@ -415,16 +556,15 @@ class SoftSnakeVectorEnv(_SnakeBase, VectorEnv):
         self._close_batch()
 
 
-def _terms_info(terms: np.ndarray, failure: np.ndarray, mask: np.ndarray) -> dict[str, Any]:
-    """The step info of the environments in ``mask`` batched as Gymnasium's
-    ``VectorEnv._add_info`` batches it (zeros and False outside the mask)."""
-    rt: dict[str, Any] = {}
-    for k, name in enumerate(REWARD_TERMS):
-        rt[name] = np.where(mask, terms[:, k], 0.0)
-        rt[f"_{name}"] = mask.copy()
-    return {
-        "reward_terms": rt,
-        "_reward_terms": mask.copy(),
-        "numerical_failure": failure & mask,
-        "_numerical_failure": mask.copy(),
-    }
+def _batched_info(terms: np.ndarray, failure: np.ndarray, mask: np.ndarray) -> dict[str, Any]:
+    """The step info (:func:`~softsnake.envs.base.step_info`) of the environments
+    in ``mask``, batched as Gymnasium's ``VectorEnv._add_info`` batches it: one
+    array per key (float64 terms, bool failures; zeros and False outside the
+    mask) with its ``_key`` mask."""
+    infos: dict[str, Any] = {}
+    for k, name in enumerate(INFO_KEYS[:-1]):
+        infos[name] = np.where(mask, terms[:, k], 0.0)
+        infos[f"_{name}"] = mask.copy()
+    infos["numerical_failure"] = failure & mask
+    infos["_numerical_failure"] = mask.copy()
+    return infos
