@@ -267,3 +267,79 @@ fn friction_patches_change_the_ground_and_a_neutral_patch_changes_nothing() {
     let e = Scene::from_toml("[[friction_patches]]\nmin = [1.0, 0.0]\nmax = [0.0, 1.0]\nmu_scale = 1.0").unwrap_err();
     assert!(e.to_string().contains("friction_patches[0]"), "{e}");
 }
+
+#[test]
+fn the_autoreset_modes_give_the_same_episodes_and_the_time_limit_truncates() {
+    use softsnake::env::batch::{Autoreset, ResetSeeds};
+    // 5-step episodes with sensor noise: every observation draws from the stream
+    let scene = Scene::from_toml("episode_seconds = 0.25\n[sensor_noise]\nkappa = 0.1").unwrap();
+    let make = |mode| {
+        let mut b = Batch::new(scene.clone(), 2, 3, Some(1)).unwrap();
+        b.set_autoreset(mode);
+        b
+    };
+    let (mut same, mut next, mut off) = (
+        make(Autoreset::SameStep),
+        make(Autoreset::NextStep),
+        make(Autoreset::Disabled),
+    );
+    let (mut bs, mut bn, mut bd) = (StepBuffers::new(&same), StepBuffers::new(&next), StepBuffers::new(&off));
+    let d = same.obs_dim();
+    let mut k = 0;
+    for s in 0..5 {
+        let a = actions(0, 2, 8, s);
+        same.step(Actions::Valves(&a), bs.outputs()).unwrap();
+        next.step(Actions::Valves(&a), bn.outputs()).unwrap();
+        off.step(Actions::Valves(&a), bd.outputs()).unwrap();
+        k += 1;
+        // the ended episode's last observation is the same in every mode
+        assert_eq!(bn.reward, bs.reward);
+        assert_eq!(bd.obs, if s < 4 { bs.obs.clone() } else { bs.final_obs.clone() });
+        assert_eq!(bn.obs, bd.obs);
+    }
+    assert_eq!(bs.truncated, vec![1, 1]);
+    assert_eq!(bn.truncated, vec![1, 1]);
+    // next-step: the step after the end starts the next episode, ignoring the action
+    next.step(Actions::Valves(&actions(0, 2, 8, 99)), bn.outputs()).unwrap();
+    assert_eq!(
+        bn.obs, bs.obs,
+        "the next episode's first observation, as same-step gave it"
+    );
+    assert_eq!(
+        (bn.reward.clone(), bn.terminated.clone(), bn.truncated.clone()),
+        (vec![0.0; 2], vec![0; 2], vec![0; 2])
+    );
+    assert!(bn.terms.iter().all(|&t| t == 0.0));
+    // disabled: refused until reset, by name
+    let e = off
+        .step(Actions::Valves(&actions(0, 2, 8, k)), bd.outputs())
+        .unwrap_err();
+    assert!(e.to_string().contains("environment 0, whose episode ended"), "{e}");
+    let mut first = vec![0.0f32; 2 * d];
+    off.reset_where(ResetSeeds::Keep, Some(&[true, true]), &mut first)
+        .unwrap();
+    assert_eq!(first, bs.obs);
+    // the same episodes go on in all three
+    let a = actions(0, 2, 8, k);
+    same.step(Actions::Valves(&a), bs.outputs()).unwrap();
+    next.step(Actions::Valves(&a), bn.outputs()).unwrap();
+    off.step(Actions::Valves(&a), bd.outputs()).unwrap();
+    assert!(bs.obs == bn.obs && bn.obs == bd.obs && bs.reward == bd.reward);
+
+    // a TimeLimit of 3 steps truncates before the scene's 5
+    let mut limited = make(Autoreset::SameStep);
+    limited.set_max_episode_steps(Some(3)).unwrap();
+    assert_eq!(limited.max_episode_steps(), Some(3));
+    let mut bl = StepBuffers::new(&limited);
+    for s in 0..3 {
+        limited
+            .step(Actions::Valves(&actions(0, 2, 8, s)), bl.outputs())
+            .unwrap();
+        assert_eq!(bl.truncated, vec![u8::from(s == 2); 2]);
+    }
+    let e = limited.set_max_episode_steps(Some(0)).unwrap_err();
+    assert!(e.to_string().contains("max_episode_steps"), "{e}");
+    assert_eq!(Autoreset::from_name("NextStep").unwrap(), Autoreset::NextStep);
+    let e = Autoreset::from_name("next").unwrap_err();
+    assert!(e.to_string().contains("one of NextStep, SameStep, Disabled"), "{e}");
+}

@@ -25,17 +25,16 @@ import gymnasium as gym
 import numpy as np
 
 from .envs import ENV_IDS
+from .envs.base import valves_as_multidiscrete
 
 
 class MultiBinaryAsMultiDiscrete(gym.ActionWrapper):
-    """``MultiBinary(n)`` actions offered as ``MultiDiscrete([2] * n)`` (same values)."""
+    """``MultiBinary(n)`` actions offered as ``MultiDiscrete([2] * n)`` (same values;
+    the view that ``action_space_type="multidiscrete"`` gives the environments)."""
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
-        space = env.action_space
-        if not isinstance(space, gym.spaces.MultiBinary):
-            raise TypeError(f"the wrapped action space must be MultiBinary, got {space}")
-        self.action_space = gym.spaces.MultiDiscrete(np.full(space.shape, 2, dtype=np.int64))
+        self.action_space = valves_as_multidiscrete(env.action_space)
 
     def action(self, action: Any) -> np.ndarray:
         return np.asarray(action, dtype=np.int8)

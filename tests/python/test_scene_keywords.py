@@ -21,14 +21,16 @@ def _fronts() -> list[type]:
 
 @pytest.mark.parametrize("cls", _fronts(), ids=lambda c: c.__name__)
 def test_unknown_keyword_is_named_with_the_allowed_ones(cls):
-    with pytest.raises(TypeError, match=rf"{cls.__name__} got unexpected keyword argument\(s\) \['colour'\]") as e:
+    with pytest.raises(TypeError, match=rf"{cls.__name__} got an unexpected keyword argument 'colour'; ") as e:
         cls(colour=3)
+    with pytest.raises(TypeError, match=r"got unexpected keyword arguments 'colour', 'size'; "):
+        cls(colour=3, size=1)
     for name in SCENE_KEYWORDS:
         if name != "task":  # an explicit parameter of every front
             assert repr(name) in str(e.value)
 
 
-@pytest.mark.parametrize("cls", [c for c in _fronts() if c is not SoftSnakeVectorEnv], ids=lambda c: c.__name__)
+@pytest.mark.parametrize("cls", _fronts(), ids=lambda c: c.__name__)
 def test_docstrings_carry_the_table(cls):
     for name, kw in SCENE_KEYWORDS.items():
         assert f"``{name}``" in cls.__doc__ and kw.doc in cls.__doc__, name

@@ -276,13 +276,17 @@ SCENE_KEYWORDS: dict[str, SceneKeyword] = {
 
 
 def check_scene_keywords(owner: str, scene_kwargs: Mapping[str, Any], explicit: tuple[str, ...] = ("task",)) -> None:
-    """Raises ``TypeError`` naming the keywords of ``scene_kwargs`` that are not in
+    """Raises ``TypeError`` naming (as Python does) the keywords of ``scene_kwargs`` that are not in
     :data:`SCENE_KEYWORDS` (or are among ``owner``'s ``explicit`` parameters) and
     listing the allowed ones."""
     allowed = [k for k in SCENE_KEYWORDS if k not in explicit]
     unknown = sorted(k for k in scene_kwargs if k not in allowed)
     if unknown:
-        raise TypeError(f"{owner} got unexpected keyword argument(s) {unknown}; scene keywords are {allowed}")
+        # Python's own wording, which clients match on to drop a keyword they try (torchrl's frameskip)
+        names = ", ".join(repr(k) for k in unknown)
+        what = "an unexpected keyword argument" if len(unknown) == 1 else "unexpected keyword arguments"
+        what = f"{what} {names}"
+        raise TypeError(f"{owner} got {what}; scene keywords are {allowed}")
 
 
 def scene_keywords_doc() -> str:
