@@ -7,8 +7,11 @@ the scene keywords. A card that drifts from its environment fails here."""
 
 from __future__ import annotations
 
+import inspect
 import re
 from pathlib import Path
+
+import gymnasium as gym
 
 import pytest
 
@@ -18,7 +21,7 @@ except ModuleNotFoundError:  # Python < 3.11
     tomllib = pytest.importorskip("tomli")
 
 from softsnake._core import BatchEnv, env_card, scene_preset, scene_presets
-from softsnake.envs import ENV_IDS, card
+from softsnake.envs import ENV_IDS, SoftSnakeVectorEnv, card
 from softsnake.envs.base import SCENE_KEYWORDS, make_spaces
 
 REPO = Path(__file__).resolve().parents[2]
@@ -110,6 +113,7 @@ def check_card(preset: str, text: str) -> None:
     end = section(text, "Episode End")
     assert numbers_after(end, "episode_steps") == {batch.episode_steps}
     assert numbers_after(end, "episode_seconds") == {scene["episode_seconds"]}
+    assert numbers_after(end, "max_episode_steps") == {gym.spec(ID_OF[preset]).max_episode_steps}
     assert numbers_after(text, "control_period") == {batch.control_period}, "every stated control period"
     assert ("arena" in end) and (batch.arena_radius is None) == ("has none" in end)
 
@@ -118,6 +122,11 @@ def check_card(preset: str, text: str) -> None:
     assert [code(r[0]) for r in keywords] == list(SCENE_KEYWORDS), "the keyword table lists SCENE_KEYWORDS"
     for row in keywords:
         assert row[2] == (f"`{SCENE_KEYWORDS[code(row[0])].key}`" if SCENE_KEYWORDS[code(row[0])].key else "any")
+    defaults = {row[0].strip("`"): row[1] for row in table_rows(args) if len(row) == 3}
+    params = inspect.signature(SoftSnakeVectorEnv.__init__).parameters
+    assert defaults["autoreset_mode"] == f"`{params['autoreset_mode'].default.name}`"
+    assert defaults["max_episode_steps"] == f"`{params['max_episode_steps'].default}`"
+    assert defaults["action_space_type"] == f'`"{params["action_space_type"].default}"`'
     assert "v0" in section(text, "Version History")
 
 
@@ -164,8 +173,11 @@ def swap_lines(text: str, a: str, b: str) -> str:
         lambda t: t.replace("`control_period = 0.05`", "`control_period = 0.1`", 1),
         lambda t: swap_lines(t, "| 0 | left chamber valve of segment 0 |", "| 1 | right chamber valve of segment 0 |"),
         lambda t: t.replace("`switch_weight = 0.002`", "`switch_weight = 0.02`"),
+        lambda t: t.replace("`max_episode_steps = 600`", "`max_episode_steps = 500`"),
+        lambda t: t.replace("| `autoreset_mode` | `NEXT_STEP` |", "| `autoreset_mode` | `SAME_STEP` |"),
     ],
-    ids=["swapped-obs-rows", "renamed-term", "episode-steps", "control-period", "swapped-valves", "weight"],
+    ids=["swapped-obs-rows", "renamed-term", "episode-steps", "control-period", "swapped-valves", "weight",
+         "max-episode-steps", "autoreset-default"],
 )
 def test_a_broken_card_fails_the_check(mutate) -> None:
     text = env_card("straight")
