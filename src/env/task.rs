@@ -3,7 +3,7 @@
 //!
 //! The reward is a sum of named terms, each already multiplied by its weight,
 //! in the order of [`REWARD_TERMS`]; the terms are returned beside the reward
-//! (Python: `info["reward_terms"]`). Lengths are measured in body lengths `L`
+//! (Python: `info["reward_<term>"]`). Lengths are measured in body lengths `L`
 //! so that one set of weights fits snakes of any size.
 
 use rand::Rng;

@@ -193,7 +193,7 @@ def test_rllib_env_creator():
     assert isinstance(env.action_space, gym.spaces.MultiDiscrete) and env.action_space.nvec.tolist() == [2] * 8
     obs, _ = env.reset(seed=0)
     obs, r, term, trunc, info = env.step(env.action_space.sample())
-    assert obs.shape == (25,) and math.isfinite(r) and "reward_terms" in info
+    assert obs.shape == (25,) and math.isfinite(r) and "reward_progress" in info
     gait = rllib.env_creator({"env_id": "SoftSnakeGait-v0"})
     assert isinstance(gait.action_space, gym.spaces.Box)  # not wrapped
     with pytest.raises(ValueError, match="env_id must be one of"):

@@ -14,7 +14,7 @@ id                     scene preset       what
 >>> import gymnasium as gym
 >>> import softsnake
 >>> env = gym.make("SoftSnake-v0", episode_seconds=5.0)
->>> envs = gym.make_vec("SoftSnake-v0", num_envs=64, vectorization_mode="vector_entry_point")
+>>> envs = gym.make_vec("SoftSnake-v0", num_envs=64)  # the vector entry point, in Rust
 
 Each id has an ``entry_point`` (:class:`SoftSnakeEnv`) and a
 ``vector_entry_point`` (:class:`SoftSnakeVectorEnv`, B snakes stepped in Rust).
