@@ -12,7 +12,6 @@ import re
 from pathlib import Path
 
 import gymnasium as gym
-
 import pytest
 
 try:

@@ -66,6 +66,7 @@ def test_torchrl_gym_wrapper_over_the_native_vector_env(mode):
 
 
 def test_skrl_default_trainer_on_the_multidiscrete_view(tmp_path):
+    import skrl  # noqa: PLC0415
     from skrl.agents.torch.base import ExperimentCfg  # noqa: PLC0415
     from skrl.agents.torch.ppo import PPO, PPO_CFG  # noqa: PLC0415
     from skrl.envs.wrappers.torch import wrap_env  # noqa: PLC0415
@@ -115,6 +116,8 @@ def test_skrl_default_trainer_on_the_multidiscrete_view(tmp_path):
     SequentialTrainer(cfg={"timesteps": 800, "disable_progressbar": True}, env=env, agents=agent).train()
     assert any(not torch.equal(a, b) for a, b in zip(before, models["policy"].parameters()))
     env.close()
+    # the trainer's exit hook logs at info level after pytest has closed its streams
+    skrl.logger.setLevel("WARNING")
 
 
 def test_cleanrl_style_ppo_over_make_vec_with_vector_wrappers():
