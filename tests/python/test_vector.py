@@ -133,7 +133,7 @@ def test_the_specs_carry_the_episode_length() -> None:
     envs = gym.make_vec("SoftSnake-v0", 2)
     assert envs.unwrapped.max_episode_steps == 600 and envs.spec.max_episode_steps == 600
     envs.close()
-    with pytest.raises(ValueError, match="max_episode_steps"):
+    with pytest.raises(ValueError, match="^invalid value for `max_episode_steps`: 0"):
         SoftSnakeVectorEnv(2, max_episode_steps=0)
     with pytest.raises(TypeError, match="max_episode_steps"):
         SoftSnakeVectorEnv(2, max_episode_steps=2.5)
@@ -142,7 +142,7 @@ def test_the_specs_carry_the_episode_length() -> None:
 def test_autoreset_mode_is_checked_by_name() -> None:
     assert SoftSnakeVectorEnv(1).autoreset_mode == AutoresetMode.NEXT_STEP
     assert SoftSnakeVectorEnv(1, autoreset_mode="SameStep").autoreset_mode == AutoresetMode.SAME_STEP
-    with pytest.raises(ValueError, match="autoreset_mode.*NextStep, SameStep, Disabled"):
+    with pytest.raises(ValueError, match="^invalid value for `autoreset_mode`.*NextStep, SameStep, Disabled"):
         SoftSnakeVectorEnv(1, autoreset_mode="next")
     with pytest.raises(TypeError, match="autoreset_mode"):
         SoftSnakeVectorEnv(1, autoreset_mode=1)

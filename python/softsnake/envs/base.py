@@ -353,6 +353,8 @@ def make_batch(
     try:
         batch = BatchEnv(num_envs, seed=seed, scene=text, num_threads=num_threads, overrides=overrides, **batch_kwargs)
     except ValueError as e:
+        if any(f"`{name}`" in str(e) for name in batch_kwargs):
+            raise  # a batch argument, not the scene
         raise ValueError(f"{source}: {e}") from None
     if num_threads is not None and batch.threads < num_threads:
         warnings.warn(
