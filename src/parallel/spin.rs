@@ -19,10 +19,42 @@
 //! new process id and starts new ones.
 
 use std::panic::{catch_unwind, AssertUnwindSafe};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Condvar, Mutex};
-use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
+
+use sync::{fence, relax, Arc, AtomicBool, AtomicU64, Builder, Condvar, JoinHandle, Mutex, Ordering};
+
+/// The synchronisation the team is built of: the standard library's, or under
+/// `--cfg loom` the loom model checker's, which explores the interleavings of
+/// the handshake (`cargo test --lib loom` with `RUSTFLAGS="--cfg loom"`).
+#[cfg(not(loom))]
+mod sync {
+    pub(super) use std::sync::atomic::{fence, AtomicBool, AtomicU64, Ordering};
+    pub(super) use std::sync::{Arc, Condvar, Mutex};
+    pub(super) use std::thread::{Builder, JoinHandle};
+
+    /// One turn of a wait for another thread: spin a little, then give the core
+    /// away (it may be the one the other thread waits for).
+    #[inline]
+    pub(super) fn relax(turn: u32) {
+        if turn < 1 << 12 {
+            std::hint::spin_loop();
+        } else {
+            std::thread::yield_now();
+        }
+    }
+}
+
+#[cfg(loom)]
+mod sync {
+    pub(super) use loom::sync::atomic::{fence, AtomicBool, AtomicU64, Ordering};
+    pub(super) use loom::sync::{Arc, Condvar, Mutex};
+    pub(super) use loom::thread::{Builder, JoinHandle};
+
+    /// One turn of a wait: a yield, so that the model checker runs the others.
+    pub(super) fn relax(turn: u32) {
+        loom::thread::yield_now();
+    }
+}
 
 /// The job of one round: a pointer to the caller's closure and the chunk index.
 #[derive(Clone, Copy)]
@@ -49,7 +81,10 @@ struct Shared {
 impl Shared {
     fn notify(&self) {
         // the helper sets `parked` and re-reads `posted`/`stop` under `lock`
-        // before it waits, so either it sees the new round or we see it parked
+        // before it waits, so either it sees the new round or we see it parked:
+        // a store then a load on each side, which only a full fence on both
+        // sides orders (the caller stored `posted` or `stop` just before)
+        fence(Ordering::SeqCst);
         if self.parked.load(Ordering::SeqCst) {
             let _g = self.lock.lock().unwrap_or_else(|e| e.into_inner());
             self.wake.notify_one();
@@ -128,7 +163,7 @@ fn wait_for_job(sh: &Shared, budget: Duration, ready: &dyn Fn(&Shared) -> bool) 
     let mut preempted = false;
     let mut k = 0u32;
     while !budget.is_zero() && !ready(sh) {
-        std::hint::spin_loop();
+        relax(0);
         k = k.wrapping_add(1);
         if k % 256 == 0 {
             let now = Instant::now();
@@ -147,6 +182,8 @@ fn wait_for_job(sh: &Shared, budget: Duration, ready: &dyn Fn(&Shared) -> bool) 
     }
     let mut g = sh.lock.lock().unwrap_or_else(|e| e.into_inner());
     sh.parked.store(true, Ordering::SeqCst);
+    // pairs with the fence in `Shared::notify`
+    fence(Ordering::SeqCst);
     while !ready(sh) {
         g = sh.wake.wait(g).unwrap_or_else(|e| e.into_inner());
     }
@@ -235,7 +272,7 @@ impl SpinTeam {
             });
             let sh = Arc::clone(&shared);
             let spin = self.spin;
-            let spawned = std::thread::Builder::new()
+            let spawned = Builder::new()
                 .name(format!("softsnake-spin-{}", self.helpers.len() + 1))
                 .spawn(move || helper_loop(&sh, spin));
             let Ok(handle) = spawned else {
@@ -293,16 +330,11 @@ impl SpinTeam {
                 continue;
             }
             let round = sh.posted.load(Ordering::SeqCst);
-            let mut k = 0u32;
+            let mut turn = 0u32;
             while sh.done.load(Ordering::SeqCst) != round {
-                // the helper is inside an item: spin a little, then give the core
-                // away (it may be the one the helper waits for)
-                k = k.saturating_add(1);
-                if k < 1 << 12 {
-                    std::hint::spin_loop();
-                } else {
-                    std::thread::yield_now();
-                }
+                // the helper is inside an item
+                relax(turn);
+                turn = turn.saturating_add(1);
             }
             helper_panicked |= sh.panicked.swap(false, Ordering::SeqCst);
         }
@@ -332,7 +364,7 @@ impl Drop for SpinTeam {
     }
 }
 
-#[cfg(test)]
+#[cfg(all(test, not(loom)))]
 mod tests {
     use super::*;
     use std::sync::atomic::AtomicUsize;
@@ -441,5 +473,52 @@ mod tests {
             hits.fetch_add(1, Ordering::SeqCst);
         });
         assert_eq!(hits.load(Ordering::SeqCst), 2);
+    }
+}
+
+/// The handshake under the loom model checker: every interleaving of the caller
+/// and a helper (within loom's preemption bound), over two rounds, the helper
+/// asleep or not, its job taken back or not.
+#[cfg(all(test, loom))]
+mod loom_tests {
+    use super::*;
+    use loom::sync::atomic::AtomicUsize;
+
+    #[test]
+    fn every_item_runs_once_and_a_round_ends_after_every_call_it_made() {
+        let mut model = loom::model::Builder::new();
+        // the waits yield in loops: allow their branches; two preemptions cover
+        // the handshake's races (a post against a park, a take-back against a take)
+        model.max_branches = 1_000_000;
+        model.preemption_bound = Some(2);
+        model.check(|| {
+            let mut team = SpinTeam::new(2, Duration::ZERO);
+            for _round in 0..2 {
+                let next = AtomicUsize::new(0);
+                let hits = [AtomicUsize::new(0), AtomicUsize::new(0)];
+                let (started, finished) = (AtomicUsize::new(0), AtomicUsize::new(0));
+                team.run(&|k| {
+                    if k == 1 {
+                        started.store(1, Ordering::SeqCst);
+                    }
+                    loop {
+                        let i = next.fetch_add(1, Ordering::SeqCst);
+                        if i >= hits.len() {
+                            break;
+                        }
+                        hits[i].fetch_add(1, Ordering::SeqCst);
+                    }
+                    if k == 1 {
+                        finished.store(1, Ordering::SeqCst);
+                    }
+                });
+                for h in &hits {
+                    assert_eq!(h.load(Ordering::SeqCst), 1);
+                }
+                // a helper that took its job has returned from it
+                assert_eq!(started.load(Ordering::SeqCst), finished.load(Ordering::SeqCst));
+            }
+            drop(team);
+        });
     }
 }
