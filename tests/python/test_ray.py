@@ -198,6 +198,150 @@ def test_rllib_env_creator():
     assert isinstance(gait.action_space, gym.spaces.Box)  # not wrapped
     with pytest.raises(ValueError, match="env_id must be one of"):
         rllib.env_creator({"env_id": "Snake-v9"})
+    with pytest.raises(ValueError, match="is 'SoftSnakeGoal-v0', but this RLlib env name is 'SoftSnake-v0'"):
+        rllib.env_creator({"env_id": "SoftSnakeGoal-v0"}, env_id="SoftSnake-v0")
+    # a seed in env_config reaches every sub-env of a runner alike: RLlib's seed is the way
+    with pytest.raises(ValueError, match=r"env_config takes no 'seed'.*config.debugging\(seed=...\)"):
+        rllib.env_creator({"seed": 0})
+    with pytest.raises(ValueError, match="seed must be a non-negative int"):
+        env.reset(seed=-1)
+    # the Gymnasium class handed an env_config (RLlib's class convention) names the class to use
+    with pytest.raises(TypeError, match=r"task must be a str or None, got dict.*softsnake.rllib.SoftSnakeEnv"):
+        ss.envs.SoftSnakeEnv({"episode_seconds": 2.0})
+
+
+def _rllib_config(mode="sync", seed=7, env="SoftSnake-v0", num_envs=2):
+    from ray.rllib.algorithms.ppo import PPOConfig
+
+    config = (
+        PPOConfig()
+        .environment(env, env_config={"episode_seconds": 2.0})
+        .env_runners(
+            num_env_runners=2, num_envs_per_env_runner=num_envs, rollout_fragment_length=16, gym_env_vectorize_mode=mode
+        )
+        .training(train_batch_size_per_learner=64, minibatch_size=32, num_epochs=1, lr=3e-4)
+        .rl_module(model_config={"fcnet_hiddens": [16, 16]})
+    )
+    return config.debugging(seed=seed) if seed is not None else config
+
+
+def _runner_snakes(config, worker_index):
+    """The snakes (randomised models as TOML) of the sub-envs of env runner ``worker_index``
+    of ``config``, built in this process by RLlib's own SingleAgentEnvRunner, after its
+    first (seeded) reset."""
+    from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
+
+    runner = SingleAgentEnvRunner(config=config, worker_index=worker_index, num_workers=config.num_env_runners)
+    try:
+        runner.sample(num_timesteps=4, random_actions=True)  # episodes are 40 steps: still the first snakes
+        return _snakes(runner.env.unwrapped)
+    finally:
+        runner.stop()
+
+
+def _snakes(env):
+    """The current randomised model of each sub-env of an env runner's vector env, as TOML."""
+    if hasattr(env, "envs"):  # Gymnasium's SyncVectorEnv of single envs
+        return [e.unwrapped.batch.env_model_toml(0) for e in env.envs]
+    return [env.batch.env_model_toml(i) for i in range(env.num_envs)]  # one SoftSnakeVectorEnv
+
+
+def test_rllib_every_sub_env_of_every_runner_draws_its_own_snakes(local_ray):
+    assert "SoftSnake-v0" in rllib.register()
+    config = _rllib_config()
+    algo = config.build_algo()
+    try:
+        result = algo.train()  # 2 remote runners x 2 sub-envs x 16 steps
+        assert result["env_runners"]["num_env_steps_sampled_lifetime"] >= 64
+
+        def snakes(runner):  # nested: pickled by value to the runner actors
+            env = runner.env.unwrapped
+            return runner.worker_index, [e.unwrapped.batch.env_model_toml(0) for e in env.envs]
+
+        remote = dict(algo.env_runner_group.foreach_env_runner(snakes, local_env_runner=False))
+    finally:
+        algo.stop()
+    assert sorted(remote) == [1, 2] and all(len(m) == 2 for m in remote.values())
+    every = remote[1] + remote[2]
+    assert len(set(every)) == 4  # RLlib's seeds S + w + i alone repeat across runners
+    # the same seed gives the same snakes again, runner by runner, sub-env by sub-env
+    for w in (1, 2):
+        assert _runner_snakes(config, w) == remote[w]
+    # another seed, other snakes (RLlib's seed + w and Gymnasium's + i make seeds 7 and 8 share
+    # snakes shifted by one sub-env); no seed: distinct snakes from entropy
+    assert set(_runner_snakes(_rllib_config(seed=1007), 1)).isdisjoint(every)
+    unseeded = _runner_snakes(_rllib_config(seed=None, num_envs=3), 1)
+    assert len(set(unseeded)) == 3 and set(unseeded).isdisjoint(every)
+
+
+def test_rllib_vector_entry_point_steps_one_batch_per_runner(local_ray):
+    from ray.rllib.algorithms.ppo import PPOConfig
+
+    rllib.register()
+    config = _rllib_config(mode="vector_entry_point", num_envs=3)
+    per_runner = {w: _runner_snakes(config, w) for w in (0, 1, 2)}
+    every = [m for models in per_runner.values() for m in models]
+    assert len(every) == 9 and len(set(every)) == 9
+    assert _runner_snakes(config, 1) == per_runner[1]  # the same seed, the same snakes
+    unseeded = _runner_snakes(_rllib_config(mode="vector_entry_point", seed=None, num_envs=3), 1)
+    assert len(set(unseeded)) == 3 and set(unseeded).isdisjoint(every)
+    # RLlib's class convention in this mode: RLlib calls the class with num_envs
+    vector = rllib.SoftSnakeEnv({"num_envs": 3, "episode_seconds": 2.0})
+    assert isinstance(vector.unwrapped, ss.envs.SoftSnakeVectorEnv) and vector.num_envs == 3
+    vector.reset(seed=7)
+    assert _snakes(vector.unwrapped) == per_runner[0]  # the local runner's: seed 7 + 0
+    vector.close()
+    with pytest.raises(ValueError, match="RLlib's env runners need next-step autoreset.*same-step"):
+        rllib.env_creator({"num_envs": 2, "autoreset_mode": "same-step"})
+    # PPO trains on it: one SoftSnakeVectorEnv per runner (here the local one), MultiDiscrete actions
+    local = (
+        PPOConfig()
+        .environment("SoftSnake-v0", env_config={"episode_seconds": 2.0})
+        .env_runners(
+            num_env_runners=0,
+            num_envs_per_env_runner=4,
+            rollout_fragment_length=32,
+            gym_env_vectorize_mode="vector_entry_point",
+        )
+        .training(train_batch_size_per_learner=128, minibatch_size=64, num_epochs=1)
+        .rl_module(model_config={"fcnet_hiddens": [16, 16]})
+        .debugging(seed=0)
+    )
+    algo = local.build_algo()
+    try:
+        env = algo.env_runner.env.unwrapped
+        assert isinstance(env, ss.envs.SoftSnakeVectorEnv) and env.num_envs == 4
+        assert algo.env_runner.env.single_action_space == gym.spaces.MultiDiscrete([2] * 8)
+        for _ in range(2):
+            result = algo.train()
+            assert math.isfinite(result["learners"]["default_policy"]["total_loss"])
+        assert result["env_runners"]["num_env_steps_sampled_lifetime"] >= 256
+        assert result["env_runners"]["num_episodes_lifetime"] >= 4  # 40-step episodes ended and restarted
+        assert len(set(_snakes(env))) == 4
+    finally:
+        algo.stop()
+
+
+def test_rllib_class_convention(local_ray):
+    from ray.rllib.algorithms.ppo import PPOConfig
+
+    config = (
+        PPOConfig()
+        .environment(rllib.SoftSnakeEnv, env_config={"env_id": "SoftSnakeGoal-v0", "episode_seconds": 2.0})
+        .env_runners(num_env_runners=0, num_envs_per_env_runner=2, rollout_fragment_length=32)
+        .training(train_batch_size_per_learner=64, minibatch_size=32, num_epochs=1)
+        .rl_module(model_config={"fcnet_hiddens": [16, 16]})
+        .debugging(seed=3)
+    )
+    algo = config.build_algo()
+    try:
+        result = algo.train()
+        assert math.isfinite(result["learners"]["default_policy"]["total_loss"])
+        env = algo.env_runner.env.unwrapped
+        assert [e.unwrapped.task for e in env.envs] == ["goal", "goal"]
+        assert len(set(_snakes(env))) == 2
+    finally:
+        algo.stop()
 
 
 def test_rllib_ppo_takes_training_iterations(local_ray):

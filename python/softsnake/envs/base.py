@@ -325,7 +325,12 @@ def make_batch(
 ) -> tuple[BatchEnv, str, dict[str, Any]]:
     """Builds the core batch. Returns ``(batch, scene_text, overrides)``; the
     core's errors are re-raised with the scene's source in front."""
-    text, source = resolve_scene(scene, scene_kwargs.get("task"))
+    task = scene_kwargs.get("task")
+    if task is not None and not isinstance(task, str):
+        hint = " (an RLlib env_config? RLlib's class convention takes softsnake.rllib.SoftSnakeEnv)"
+        hint = hint if isinstance(task, Mapping) else ""
+        raise TypeError(f"task must be a str or None, got {type(task).__name__}{hint}")
+    text, source = resolve_scene(scene, task)
     overrides = scene_overrides(**scene_kwargs)
     try:
         batch = BatchEnv(num_envs, seed=seed, scene=text, num_threads=num_threads, overrides=overrides)
