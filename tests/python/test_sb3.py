@@ -1,9 +1,13 @@
 """The Stable-Baselines3 layer: SB3's env checker, the native VecEnv's same-step
 autoreset (terminal_observation, TimeLimit.truncated), seeding, VecMonitor and
-VecNormalize, the attribute/method plumbing, and a tiny PPO run."""
+VecNormalize, the attribute/method plumbing, a tiny PPO run, and SB3's
+SubprocVecEnv over the Gymnasium ids."""
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
 import warnings
 
 import numpy as np
@@ -269,3 +273,60 @@ def test_infos_without_reward_terms_keep_the_rest_and_the_array_has_them():
             assert d2.all() and all("terminal_observation" in x for x in i2)
     with pytest.raises(ValueError):
         lean.step_reward_terms[0, 0] = 1.0  # a read-only view
+
+
+# a program that never imports softsnake: SubprocVecEnv's children find the id by the
+# "softsnake:" prefix, which makes Gymnasium import softsnake (and so register the ids)
+SUBPROC_MODULE_ID = """
+import sys
+import numpy as np
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import SubprocVecEnv
+
+for method in sys.argv[1:]:
+    env = make_vec_env("softsnake:SoftSnake-v0", n_envs=2, seed=0, vec_env_cls=SubprocVecEnv,
+                       vec_env_kwargs={"start_method": method}, env_kwargs={"episode_seconds": 2.0})
+    obs, ended = env.reset(), 0
+    for _ in range(45):
+        obs, rewards, dones, infos = env.step(np.ones((2, 8), np.int8))
+        ended += int(dones.sum())
+    print(method, obs.shape, ended, env.get_attr("spec")[0].id)
+    env.close()
+print("softsnake" in sys.modules)
+"""
+
+# a script that imports softsnake at module level: the children run the main module's
+# imports (spawn) or are forked from a server that did (forkserver), so the bare id works
+SUBPROC_SCRIPT = """
+import sys
+import softsnake  # registers the ids, in this process and in SubprocVecEnv's children
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import SubprocVecEnv
+
+if __name__ == "__main__":
+    env = make_vec_env("SoftSnake-v0", n_envs=2, vec_env_cls=SubprocVecEnv,
+                       vec_env_kwargs={"start_method": sys.argv[1]})
+    print(env.reset().shape, env.get_attr("spec")[0].id)
+    env.close()
+"""
+
+
+def test_subproc_vec_env_children_find_the_ids(tmp_path):
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    res = subprocess.run(
+        [sys.executable, "-c", SUBPROC_MODULE_ID, "spawn", "forkserver"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    # 2 envs x 40-step episodes in 45 steps; the parent never imported softsnake
+    assert res.stdout.splitlines() == ["spawn (2, 25) 2 SoftSnake-v0", "forkserver (2, 25) 2 SoftSnake-v0", "False"]
+    script = tmp_path / "train.py"
+    script.write_text(SUBPROC_SCRIPT)
+    res = subprocess.run(
+        [sys.executable, str(script), "forkserver"], capture_output=True, text=True, timeout=300, env=env
+    )
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert res.stdout.splitlines() == ["(2, 25) SoftSnake-v0"]
