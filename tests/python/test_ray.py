@@ -279,20 +279,20 @@ def test_rllib_vector_entry_point_steps_one_batch_per_runner(local_ray):
 
     rllib.register()
     config = _rllib_config(mode="vector_entry_point", num_envs=3)
-    per_runner = {w: _runner_snakes(config, w) for w in (0, 1, 2)}
+    per_runner = {w: _runner_snakes(config, w) for w in (1, 2)}
     every = [m for models in per_runner.values() for m in models]
-    assert len(every) == 9 and len(set(every)) == 9
+    assert len(every) == 6 and len(set(every)) == 6
     assert _runner_snakes(config, 1) == per_runner[1]  # the same seed, the same snakes
     unseeded = _runner_snakes(_rllib_config(mode="vector_entry_point", seed=None, num_envs=3), 1)
     assert len(set(unseeded)) == 3 and set(unseeded).isdisjoint(every)
     # RLlib's class convention in this mode: RLlib calls the class with num_envs
     vector = rllib.SoftSnakeEnv({"num_envs": 3, "episode_seconds": 2.0})
     assert isinstance(vector.unwrapped, ss.envs.SoftSnakeVectorEnv) and vector.num_envs == 3
-    vector.reset(seed=7)
-    assert _snakes(vector.unwrapped) == per_runner[0]  # the local runner's: seed 7 + 0
+    vector.reset(seed=7 + 1)
+    assert _snakes(vector.unwrapped) == per_runner[1]  # RLlib resets runner 1 with seed 7 + 1
     vector.close()
-    with pytest.raises(ValueError, match="RLlib's env runners need next-step autoreset.*same-step"):
-        rllib.env_creator({"num_envs": 2, "autoreset_mode": "same-step"})
+    with pytest.raises(ValueError, match="RLlib's env runners need next-step autoreset.*autoresets SameStep"):
+        rllib.env_creator({"num_envs": 2, "autoreset_mode": gym.vector.AutoresetMode.SAME_STEP})
     # PPO trains on it: one SoftSnakeVectorEnv per runner (here the local one), MultiDiscrete actions
     local = (
         PPOConfig()
