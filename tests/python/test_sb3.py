@@ -314,7 +314,7 @@ if __name__ == "__main__":
 def test_subproc_vec_env_children_find_the_ids(tmp_path):
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     res = subprocess.run(
-        [sys.executable, "-c", SUBPROC_MODULE_ID, "spawn", "forkserver"],
+        [sys.executable, "-c", SUBPROC_MODULE_ID, "spawn"],  # spawn: the children inherit nothing
         capture_output=True,
         text=True,
         timeout=300,
@@ -322,9 +322,10 @@ def test_subproc_vec_env_children_find_the_ids(tmp_path):
     )
     assert res.returncode == 0, res.stderr[-3000:]
     # 2 envs x 40-step episodes in 45 steps; the parent never imported softsnake
-    assert res.stdout.splitlines() == ["spawn (2, 25) 2 SoftSnake-v0", "forkserver (2, 25) 2 SoftSnake-v0", "False"]
+    assert res.stdout.splitlines() == ["spawn (2, 25) 2 SoftSnake-v0", "False"]
     script = tmp_path / "train.py"
     script.write_text(SUBPROC_SCRIPT)
+    # forkserver: SB3's default start method where the platform has it
     res = subprocess.run(
         [sys.executable, str(script), "forkserver"], capture_output=True, text=True, timeout=300, env=env
     )
