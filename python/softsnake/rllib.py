@@ -37,11 +37,12 @@ randomised model, the target, the sensor noise):
   here reseed from a hash of that seed and the index RLlib does not fold in: in
   the default ``"sync"`` (and ``"async"``) mode, each sub-environment from
   ``(S + w + i, worker_index, vector_index)`` of its ``EnvContext``; in the
-  ``"vector_entry_point"`` mode, sub-environment ``i`` of the batch from
-  ``(S + w, 0, i)``. The same seed gives the same snakes again. As RLlib adds the
-  runner's index to its seed and Gymnasium the sub-environment's, seeds ``S`` and
-  ``S + 1`` share snakes shifted by one sub-environment (one runner in the
-  ``"vector_entry_point"`` mode): seeds of independent runs are best far apart;
+  ``"vector_entry_point"`` mode (where RLlib hands over a plain dict, no
+  ``EnvContext``), sub-environment ``i`` of the batch from ``(S + w, 0, i)``.
+  The same seed gives the same snakes again. As RLlib adds the runner's index to
+  its seed and Gymnasium the sub-environment's, seeds ``S`` and ``S + 1`` share
+  snakes shifted by one sub-environment (one runner in the ``"vector_entry_point"``
+  mode): seeds of independent runs are best far apart;
 - without it, RLlib resets with no seed and each environment draws its first seed
   from entropy (the vector environment one for its batch, sub-environment ``i``
   taking that ``+ i``), so the snakes differ too, from run to run as well.
