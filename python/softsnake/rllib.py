@@ -1,4 +1,4 @@
-"""The Gymnasium environments for RLlib (``pip install softsnake[ray]``).
+"""The Gymnasium environments for RLlib (``pip install ".[ray]"`` from the source folder).
 
     from ray.rllib.algorithms.ppo import PPOConfig
     import softsnake.rllib
