@@ -23,6 +23,7 @@ import numpy as np
 
 import softsnake as ss
 import softsnake.fig17 as f17
+from softsnake.extras import COLORMAP
 
 HERE = Path(__file__).resolve().parent
 REFERENCE = HERE / "fig17_reference.json"
@@ -60,7 +61,7 @@ def plot(speeds: np.ndarray, path: Path, title: str) -> None:
 
     fig, ax = plt.subplots(figsize=(7, 4.5))
     levels = np.arange(0.0, speeds.max() + 2.0, 2.0)
-    cs = ax.contourf(f17.FREQS, f17.PRESSURES, speeds, levels=levels, cmap="jet")
+    cs = ax.contourf(f17.FREQS, f17.PRESSURES, speeds, levels=levels, cmap=COLORMAP)
     ax.contour(f17.FREQS, f17.PRESSURES, speeds, levels=levels[::5], colors="k", linewidths=0.5)
     best = f17.optimal_frequencies(speeds)
     ax.plot(best, f17.PRESSURES, "w.--", lw=1, label="fastest frequency")

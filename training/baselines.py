@@ -14,9 +14,10 @@
   turns the snake left). Its gains come from a small grid search on tuning
   seeds (:func:`tune_heading_controller`).
 
-``python -m training.baselines --out training/baselines.json`` runs the
-frequency sweep and the tuning and writes the parameters that ``evaluate.py``
-uses (the committed ``training/baselines.json``).
+``python -m training.baselines`` runs the frequency sweep and the tuning and
+writes the parameters to ``runs/baselines/baselines.json`` (``--out``). The
+evaluation reads the committed ``training/baselines.json``; to replace it, give
+that path to ``--out`` (nothing overwrites it by default).
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from softsnake import SquareWaveValves
+from softsnake.cli_args import guarded, parser
 from softsnake.envs.base import make_batch
 
 from .episodes import eval_env_kwargs, run_episodes
@@ -322,11 +324,23 @@ def make_baseline(name: str, obs_names: list[str], params: dict[str, Any] | None
     raise ValueError(f"unknown baseline {name!r}")
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", type=Path, default=BASELINES_JSON)
-    p.add_argument("--pressure", type=float, default=3.75)
+#: Where ``python -m training.baselines`` writes unless told: beside the other runs,
+#: never over the committed :data:`BASELINES_JSON`.
+DEFAULT_OUT = Path("runs") / "baselines" / "baselines.json"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line's parser."""
+    p = parser("training.baselines", __doc__)
+    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="the JSON file to write")
+    p.add_argument("--pressure", type=float, default=3.75, help="supply pressure of the gaits, psi")
     p.add_argument("--quick", action="store_true", help="a tiny grid (for tests)")
+    return p
+
+
+@guarded("training.baselines")
+def main(argv: list[str] | None = None) -> int:
+    p = build_parser()
     args = p.parse_args(argv)
     res = compute_baselines(args.pressure, quick=args.quick)
     args.out.parent.mkdir(parents=True, exist_ok=True)

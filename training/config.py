@@ -22,20 +22,24 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-import yaml
+from softsnake.extras import require
+
+yaml = require("yaml", "rl", "training", "pyyaml")
 
 __all__ = [
     "ENV_IDS",
     "OWN_KEYS",
     "PPO_KEYS",
-    "REPO",
     "TASK_OF_ID",
+    "TRAINING_DIR",
     "TrainConfig",
     "load_config",
     "ppo_kwargs",
 ]
 
-REPO = Path(__file__).resolve().parent.parent
+#: This package's folder: training/ of the repository, or the installed package,
+#: with configs/, policies/ and baselines.json beside the code.
+TRAINING_DIR = Path(__file__).resolve().parent
 
 #: Gymnasium ids of the tasks (the names the configs are keyed by).
 ENV_IDS = {"straight": "SoftSnake-v0", "goal": "SoftSnakeGoal-v0", "speed": "SoftSnakeSpeed-v0"}

@@ -11,6 +11,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from softsnake.envs.base import REWARD_TERMS, make_batch
+from softsnake.progress import progress
 
 __all__ = ["BatchPolicy", "Episodes", "eval_env_kwargs", "run_episodes"]
 
@@ -84,10 +85,12 @@ def run_episodes(
     seconds: float,
     num_threads: int | None = None,
     spin_wait: bool = False,
+    show_progress: bool = False,
 ) -> Episodes:
     """Runs ``policy`` on the snakes of ``seeds`` (one episode each, stream
     ``seeds[i]``) for ``seconds`` and records the state every control step
-    (``num_threads``, ``spin_wait``: the core's threads, as ``SoftSnakeVecEnv``)."""
+    (``num_threads``, ``spin_wait``: the core's threads, as ``SoftSnakeVecEnv``);
+    ``show_progress``: a progress bar of the control steps, on stderr."""
     n = len(seeds)
     batch, _, _ = make_batch(n, int(seeds[0]), None, num_threads, dict(env_kwargs))
     batch.spin_wait = spin_wait
@@ -123,7 +126,8 @@ def run_episodes(
     terms = np.zeros((n, len(REWARD_TERMS)))
     goal_times: list[list[float]] = [[] for _ in range(n)]
     failures0 = batch.failures
-    for k in range(steps):
+    name = getattr(policy, "name", "policy")
+    for k in progress(range(steps), desc=f"{name}, {n} snakes", unit="steps", enabled=show_progress):
         a = np.asarray(policy(obs, k * dt))
         obs, reward, terminated, truncated, _, step_terms, _ = batch.step(a)
         if terminated.any() or truncated.any():

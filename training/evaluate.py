@@ -15,7 +15,7 @@ all below, see ``training/seeds.py``), the same snakes for every policy (checked
 Writes into ``--out``: ``summary.json`` (per policy: mean, std, median, min, max
 of ``heading_drift_deg_per_m``, ``lateral_deviation_m``, ``speed_mm_s``,
 ``speed_bl_s``, ``valve_switches_per_s`` and more, ``success_rate`` and
-``time_to_goal_s`` for ``goal``; and the issue's targets, checked),
+``time_to_goal_s`` for ``goal``; and the targets of the trained policies, checked),
 ``summary.md`` and ``summary.csv`` (the table), ``per_snake.csv``, and the plots
 ``trajectories.png`` (all policies overlaid), ``heading.png`` (heading against
 time, as the paper's Fig. 16), ``curvatures.png`` (segment curvatures against
@@ -32,6 +32,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from softsnake.cli_args import guarded, parser
 from softsnake.envs.base import make_batch
 
 from .baselines import BASELINE_NAMES, load_baselines, make_baseline
@@ -100,11 +101,13 @@ def evaluate(
     run_dir: str | Path | None = None,
     num_threads: int | None = None,
     scene_overrides: dict[str, Any] | None = None,
+    show_progress: bool = False,
 ) -> dict[str, Any]:
     """Runs every policy on the same held-out snakes and writes the outputs;
     returns the summary. ``scene_overrides`` (dotted scene keys) apply to every
     policy's environment after its own keywords; ``physics_dt`` is
-    ``EVAL_PHYSICS_DT`` (5 ms) unless they set it."""
+    ``EVAL_PHYSICS_DT`` (5 ms) unless they set it. ``show_progress``: a
+    progress bar per policy, on stderr."""
     check_held_out(seed, episodes)
     scene_overrides = {"physics_dt": EVAL_PHYSICS_DT, **(scene_overrides or {})}
     if task not in ENV_IDS:
@@ -130,7 +133,7 @@ def evaluate(
         pol = load_policy(spec, obs_names, baselines)
         kw = eval_env_kwargs(task, seconds, getattr(pol, "env_kwargs", None), scene_overrides)
         t0 = time.perf_counter()
-        ep = run_episodes(pol, seeds, kw, seconds, num_threads=num_threads)
+        ep = run_episodes(pol, seeds, kw, seconds, num_threads=num_threads, show_progress=show_progress)
         wall = time.perf_counter() - t0
         if models_ref is None:
             models_ref = ep.models
@@ -205,8 +208,9 @@ def evaluate(
     return summary
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def build_parser() -> argparse.ArgumentParser:
+    """The command line's parser."""
+    p = parser("training.evaluate", __doc__)
     p.add_argument(
         "--policy",
         action="append",
@@ -214,23 +218,33 @@ def main(argv: list[str] | None = None) -> int:
         help="PATH.zip (or its directory), open-loop or heading-controller; repeatable "
         "(default: the committed policy and both baselines)",
     )
-    p.add_argument("--task", default="straight", choices=list(ENV_IDS))
+    p.add_argument("--task", default="straight", choices=list(ENV_IDS), help="the task of the held-out snakes")
     p.add_argument("--episodes", type=int, default=50, help="number of held-out snakes")
     p.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED, help="snake i uses the stream seed + i (>= 10000)")
-    p.add_argument("--out", type=Path, required=True)
-    p.add_argument("--episode-seconds", type=float, default=None, help="default: 120 (straight, goal), 60 (speed)")
-    p.add_argument("--run-dir", type=Path, default=None, help="a training run directory for the learning curve")
-    p.add_argument("--no-gif", action="store_true")
-    p.add_argument("--no-plots", action="store_true")
-    p.add_argument("--gif-seconds", type=float, default=12.0)
-    p.add_argument("--num-threads", type=int, default=None)
+    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument(
+        "--episode-seconds", type=float, default=None, help="episode length, s (default: 120; 60 for speed)"
+    )
+    curve = "a training run folder for the learning curve (default: the first trained policy's folder)"
+    p.add_argument("--run-dir", type=Path, default=None, help=curve)
+    p.add_argument("--no-gif", action="store_true", help="no GIFs of the gaits")
+    p.add_argument("--no-plots", action="store_true", help="no trajectory, heading and curvature plots")
+    p.add_argument("--gif-seconds", type=float, default=12.0, help="simulated seconds in each GIF")
+    p.add_argument("--num-threads", type=int, default=None, help="the core's threads (default: all cores)")
     p.add_argument(
         "--override",
         action="append",
         default=[],
         metavar="KEY=VALUE",
-        help="a dotted scene key for every policy's environment (repeatable); default physics_dt=0.005",
+        help="a dotted scene key for every policy's environment (repeatable; default: physics_dt=0.005)",
     )
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    return p
+
+
+@guarded("training.evaluate")
+def main(argv: list[str] | None = None) -> int:
+    p = build_parser()
     args = p.parse_args(argv)
     if args.episodes < 1:
         p.error("--episodes must be >= 1")
@@ -250,9 +264,10 @@ def main(argv: list[str] | None = None) -> int:
             run_dir=args.run_dir,
             num_threads=args.num_threads,
             scene_overrides=overrides or None,
+            show_progress=not args.no_progress,
         )
     except (ValueError, FileNotFoundError) as e:
-        p.error(str(e))
+        p.error(" ".join(str(e).split()))
     print(f"wrote {args.out / 'summary.json'}")
     return 0
 

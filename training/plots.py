@@ -12,19 +12,25 @@ from typing import Any
 
 import numpy as np
 
+from softsnake.extras import pyplot
+
 from .config import ENV_IDS
 from .metrics import SMOOTH_SECONDS, smooth
 
-__all__ = ["copy_learning_curve", "plot_all", "plot_learning_curve", "write_gif"]
+__all__ = ["GIF_SIZE", "GIF_SPEEDUP", "copy_learning_curve", "plot_all", "plot_learning_curve", "write_gif"]
+
+#: The GIFs of the gaits play at this many times real time ...
+GIF_SPEEDUP = 2.0
+#: ... and are this many pixels square (the snake about 60 px long).
+GIF_SIZE = 480
 
 
 def plot_learning_curve(run_dir: Path, path: Path | None = None) -> Path | None:
     """Episode return (VecMonitor) and validation drift/speed against
-    environment steps, from a run directory."""
-    import matplotlib  # noqa: PLC0415
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    environment steps, from a run directory, with the final model (the saved
+    ``model.zip``, at ``run.json``'s ``env_steps``) marked on each panel."""
+    plt = pyplot("the learning curve")
+    from matplotlib.ticker import EngFormatter, MaxNLocator  # noqa: PLC0415
 
     run_dir = Path(run_dir)
     mon = run_dir / "monitor.csv"
@@ -52,7 +58,6 @@ def plot_learning_curve(run_dir: Path, path: Path | None = None) -> Path | None:
         axes[0].plot(steps, r, ".", ms=2, alpha=0.3, color="C0")
         if len(r) >= w:
             axes[0].plot(steps[w - 1 :], np.convolve(r, np.ones(w) / w, "valid"), color="C0", label=f"mean of {w}")
-            axes[0].legend(fontsize=8)
     axes[0].set_title("episode return (training snakes)")
     axes[0].set_xlabel("environment steps")
     if val.exists():
@@ -63,13 +68,20 @@ def plot_learning_curve(run_dir: Path, path: Path | None = None) -> Path | None:
             axes[1].plot(ts, [float(r["drift_deg_per_m"]) for r in rows], "o-", color="C3")
             axes[1].axhline(3.0, ls="--", color="k", lw=0.8, label="target 3 deg/m")
             axes[1].set_yscale("log")
-            axes[1].legend(fontsize=8)
             axes[2].plot(ts, [float(r["speed_mm_s"]) for r in rows], "o-", color="C2")
     axes[1].set_title("heading drift (validation snakes), deg/m")
     axes[2].set_title("speed (validation snakes), mm/s")
+    final = run.get("env_steps")
     for ax in axes:
+        if final:
+            ax.axvline(float(final), color="k", ls=":", lw=1.2, label=f"final model ({float(final) / 1e3:.0f}k steps)")
         ax.set_xlabel("environment steps")
         ax.grid(alpha=0.3)
+        # at most 5 ticks, as 200k, 400k, ...: the labels never run together
+        ax.xaxis.set_major_locator(MaxNLocator(nbins=5))
+        ax.xaxis.set_major_formatter(EngFormatter(sep=""))
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
     fig.suptitle(f"PPO learning curve: {run_dir.name}")
     fig.tight_layout()
     path = path or run_dir / "learning_curve.png"
@@ -81,10 +93,7 @@ def plot_learning_curve(run_dir: Path, path: Path | None = None) -> Path | None:
 def plot_all(out: Path, eps: dict[str, Any], labels: dict[str, str]) -> None:
     """``trajectories.png``, ``heading.png`` and ``curvatures.png`` of the
     episodes ``eps`` of each policy (``labels``: their names)."""
-    import matplotlib  # noqa: PLC0415
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    plt = pyplot("the evaluation's figures")
 
     colours = {label: f"C{k}" for k, label in enumerate(eps)}
     zorder = {label: 10 - k for k, label in enumerate(eps)}  # the first policy on top
@@ -200,7 +209,9 @@ class _SingleEnvPolicy:
 
 
 def write_gif(path: Path, policy: Any, env_kwargs: dict[str, Any], task: str, seed: int, seconds: float) -> Path:
-    """A GIF of ``policy`` on the snake of ``seed`` for ``seconds`` (twice real time)."""
+    """A GIF of ``policy`` on the snake of ``seed`` for ``seconds``, at
+    :data:`GIF_SPEEDUP` times real time, labelled with the policy's name, the
+    time and the speed-up."""
     from softsnake.envs import record_episode  # noqa: PLC0415
 
     kw = dict(env_kwargs)
@@ -212,10 +223,11 @@ def write_gif(path: Path, policy: Any, env_kwargs: dict[str, Any], task: str, se
         policy=single,
         path=path,
         seed=seed,
-        fps=2.0 / dt,  # twice real time
+        fps=GIF_SPEEDUP / dt,
         max_steps=int(round(seconds / dt)),
-        width=200,
-        height=200,
+        label=getattr(policy, "name", None),
+        width=GIF_SIZE,
+        height=GIF_SIZE,
         **kw,
     )
 

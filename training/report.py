@@ -1,5 +1,5 @@
-"""The written results of an evaluation: the targets of the issue
-(:func:`check_targets`), the tables (``summary.md``, ``summary.csv``,
+"""The written results of an evaluation: the targets a trained policy is held
+to (:func:`check_targets`), the tables (``summary.md``, ``summary.csv``,
 ``per_snake.csv``) and ``report.md``."""
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from .baselines import BASELINE_NAMES
+from .plots import GIF_SPEEDUP
 
 __all__ = ["TABLE", "check_targets", "json_default", "write_report", "write_tables"]
 
@@ -29,7 +30,9 @@ TABLE = [
 
 
 def check_targets(results: dict[str, Any], task: str) -> dict[str, Any]:
-    """The issue's targets for each trained policy, when both baselines ran."""
+    """The targets of each trained policy on the straight task, when both
+    baselines ran: drift at most 3 deg/m, at least as fast as the open-loop gait,
+    faster than the heading controller and drifting no more than it."""
     if task != "straight" or not all(b in results for b in BASELINE_NAMES):
         return {}
     ol, hc = results["open-loop"], results["heading-controller"]
@@ -90,7 +93,7 @@ def write_tables(out: Path, summary: dict[str, Any], per_snake: list[dict[str, A
         lines.append("| " + " | ".join(cells) + " |")
         csv_rows.append(row)
     if summary.get("targets"):
-        lines += ["", "## Targets", ""]
+        lines += ["", "## Targets of the trained policies", ""]
         for label, t in summary["targets"].items():
             lines += [
                 f"- {summary['policies'][label]['name']}: drift {t['drift_deg_per_m']:.2f} deg/m "
@@ -144,8 +147,9 @@ def write_report(out: Path, summary: dict[str, Any], pols: dict[str, Any], gif: 
         else:
             run = r.get("run") or {}
             frac = run.get("env_time_fraction")
+            config = Path(str(run.get("config_path") or "")).name or "unknown"
             lines.append(
-                f"- **{r['name']}** (`{label}`): PPO, config `{run.get('config_path')}`, "
+                f"- **{r['name']}**: PPO trained by `python -m training.train` with the config `{config}`, "
                 f"{run.get('env_steps')} environment steps in {float(run.get('wall_time_s') or 0):.0f} s "
                 f"(environment step {100 * float(frac or 0):.1f} % of the training wall time)."
             )
@@ -166,7 +170,7 @@ def write_report(out: Path, summary: dict[str, Any], pols: dict[str, Any], gif: 
             "",
         ]
     if gif:
-        lines += ["## The gaits (held-out snake 0, twice real time)", ""]
+        lines += [f"## The gaits (held-out snake 0, {GIF_SPEEDUP:g} times real time)", ""]
         lines += [f"- {r['name']}: ![]({r['gif']})" for r in summary["policies"].values() if r.get("gif")]
         lines.append("")
     if curve:

@@ -12,11 +12,13 @@ from typing import Any
 
 import numpy as np
 
-from .config import REPO
+from softsnake.extras import require
 
-__all__ = ["COMMITTED_POLICY", "ModelPolicy", "SB3Policy"]
+from .config import TRAINING_DIR
 
-COMMITTED_POLICY = REPO / "training" / "policies" / "straight" / "model.zip"
+__all__ = ["COMMITTED_POLICY", "ModelPolicy", "SB3Policy", "policy_name"]
+
+COMMITTED_POLICY = TRAINING_DIR / "policies" / "straight" / "model.zip"
 
 
 class ModelPolicy:
@@ -38,12 +40,37 @@ class ModelPolicy:
         return np.asarray(a, np.uint8)
 
 
+def _steps(n: float) -> str:
+    """``480k``, ``1M``, ``1.5M``: a step count as the tables write it."""
+    return f"{n / 1e6:.3g}M" if n >= 1e6 else f"{n / 1e3:.3g}k"
+
+
+def policy_name(path: Path, run: dict[str, Any]) -> str:
+    """How reports name a saved policy: ``committed policy (PPO, straight, 1M
+    steps)`` or ``PPO, straight_short, 480k steps`` (the config and steps of its
+    ``run.json``), or the name of its folder when it has no ``run.json``."""
+    if not run:
+        return f"policy {path.parent.name or path.stem}"
+    what = ", ".join(
+        x
+        for x in (
+            "PPO",
+            Path(str(run.get("config_path") or "")).stem or None,
+            f"{_steps(float(run['env_steps']))} steps" if run.get("env_steps") else None,
+        )
+        if x
+    )
+    committed = path.resolve() == COMMITTED_POLICY.resolve()
+    return f"committed policy ({what})" if committed else what
+
+
 class SB3Policy(ModelPolicy):
     """A trained SB3 model (``model.zip``) with its ``vecnormalize.pkl`` (beside
     it) and the environment keywords it was trained with (``run.json`` beside it),
     as a deterministic :class:`BatchPolicy`."""
 
     def __init__(self, path: str | Path, name: str | None = None) -> None:
+        require("stable_baselines3", "rl", "a trained policy", "stable-baselines3")
         import torch  # noqa: PLC0415
         from stable_baselines3 import PPO  # noqa: PLC0415
 
@@ -67,4 +94,4 @@ class SB3Policy(ModelPolicy):
         run = path.parent / "run.json"
         self.run: dict[str, Any] = json.loads(run.read_text()) if run.is_file() else {}
         self.env_kwargs: dict[str, Any] = dict(self.run.get("env_kwargs", {}))
-        self.name = name or ("committed policy" if path.resolve() == COMMITTED_POLICY.resolve() else str(path))
+        self.name = name or policy_name(path, self.run)

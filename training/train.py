@@ -35,9 +35,12 @@ from typing import Any, Callable
 
 import numpy as np
 
+from softsnake.cli_args import existing_file, guarded, parser
+from softsnake.extras import require
+
 from . import config as config_module
 from .callbacks import make_callbacks
-from .config import OWN_KEYS, PPO_KEYS, TrainConfig, load_config, ppo_kwargs
+from .config import OWN_KEYS, PPO_KEYS, TRAINING_DIR, TrainConfig, load_config, ppo_kwargs
 from .plots import plot_learning_curve
 from .seeds import HELD_OUT_MIN, TRAIN_SEEDS, VALIDATION_SEEDS, check_training_seeds
 
@@ -159,6 +162,7 @@ def train(
     ``on_validation`` is called with every validation row (``timesteps``,
     drift, lateral, speed, switches, return, ``score``; lower score is better)
     as it is measured."""
+    require("stable_baselines3", "rl", "training", "stable-baselines3")
     import torch  # noqa: PLC0415
     from stable_baselines3 import PPO  # noqa: PLC0415
     from stable_baselines3.common.vec_env import VecNormalize  # noqa: PLC0415
@@ -184,7 +188,7 @@ def train(
     try:
         import tensorboard  # noqa: F401, PLC0415
     except ImportError:
-        print("tensorboard is not installed (pip install softsnake[rl]): no TensorBoard logs")
+        print("tensorboard is not installed (pip install '.[rl]' in the softsnake folder): no TensorBoard logs")
         tb_dir = None
 
     prev: dict[str, Any] = {}
@@ -230,6 +234,9 @@ def train(
     remaining = max(0, total - model.num_timesteps)
     t0 = time.perf_counter()
     steps0 = model.num_timesteps
+    if progress_bar:  # SB3's bar needs tqdm and rich (both in the rl extra)
+        require("tqdm", "rl", "the progress bar of training (or --no-progress-bar)")
+        require("rich", "rl", "the progress bar of training (or --no-progress-bar)")
     if remaining > 0:
         model.learn(
             remaining,
@@ -291,17 +298,32 @@ def train(
     return run
 
 
-def main(argv: list[str] | None = None) -> int:
-    # the help ends with the config's keys (config.py's docstring)
-    description = f"{__doc__}\n{config_module.__doc__}"
-    p = argparse.ArgumentParser(description=description, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--config", required=True, type=Path, help="zoo-style YAML (training/configs/*.yaml)")
+def build_parser() -> argparse.ArgumentParser:
+    """The command line's parser; its help ends with the config's keys (config.py's docstring)."""
+    p = parser("training.train", f"{__doc__}\n{config_module.__doc__}")
+    p.add_argument(
+        "--config",
+        required=True,
+        type=existing_file,
+        help=f"zoo-style YAML, for example {TRAINING_DIR / 'configs' / 'straight.yaml'}",
+    )
     p.add_argument("--out", required=True, type=Path, help="run directory")
     p.add_argument("--timesteps", type=int, default=None, help="total environment steps (default: the config's)")
-    p.add_argument("--seed", type=int, default=None, help="PPO seed; the snakes' streams are seed .. seed + n_envs - 1")
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="PPO seed; the snakes' streams are seed .. seed + n_envs - 1 (default: the config's)",
+    )
     p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in --out")
-    p.add_argument("--no-progress-bar", action="store_true")
-    p.add_argument("--verbose", type=int, default=0)
+    p.add_argument("--no-progress-bar", action="store_true", help="no progress bar")
+    p.add_argument("--verbose", type=int, default=0, help="SB3's verbosity: 0, 1 or 2")
+    return p
+
+
+@guarded("training.train")
+def main(argv: list[str] | None = None) -> int:
+    p = build_parser()
     args = p.parse_args(argv)
     run = train(
         args.config,

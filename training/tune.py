@@ -45,11 +45,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
-from softsnake.cli_args import keywords_from
+from softsnake.cli_args import existing_file, guarded, keywords_from, parser
+from softsnake.extras import pyplot
 
-from .config import REPO, TASK_OF_ID, TrainConfig, load_config
+from .config import TASK_OF_ID, TRAINING_DIR, TrainConfig, load_config, yaml
 
 #: The search space's keys and their defaults (the values of straight.yaml).
 SPACE_KEYS = ("learning_rate", "n_steps", "ent_coef", "net")
@@ -62,7 +62,7 @@ def runtime_env() -> dict[str, Any]:
     workers (a cluster's nodes have softsnake installed, not this repository).
     A program that connects to Ray itself before :func:`run_tune` passes it to
     ``ray.init`` (or ``softsnake.ray_util.init``)."""
-    return {"py_modules": [str(REPO / "training")], "excludes": ["policies", "__pycache__"]}
+    return {"py_modules": [str(TRAINING_DIR)], "excludes": ["policies", "__pycache__"]}
 
 
 def _lr(text: str) -> float | str:
@@ -357,10 +357,7 @@ def write_tables(out: Path, trials: list[dict[str, Any]], configs: list[dict[str
 
 
 def plot_results(out: Path, curves: list, trials: list[dict[str, Any]], configs: list[dict[str, Any]]) -> None:
-    import matplotlib  # noqa: PLC0415
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
+    plt = pyplot("the search's figures")
 
     labels = [_cfg_label(c["config"]) for c in configs]
     colour = {lab: f"C{i % 10}" for i, lab in enumerate(labels)}
@@ -398,23 +395,43 @@ def plot_results(out: Path, curves: list, trials: list[dict[str, Any]], configs:
     plt.close(fig)
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--config", type=Path, default=REPO / "training" / "configs" / "straight_short.yaml")
-    p.add_argument("--out", type=Path, required=True)
+def build_parser() -> argparse.ArgumentParser:
+    """The command line's parser."""
+    p = parser("training.tune", __doc__)
+    p.add_argument(
+        "--config",
+        type=existing_file,
+        default=TRAINING_DIR / "configs" / "straight_short.yaml",
+        help="the base config (zoo-style YAML) of every trial",
+    )
+    p.add_argument("--out", type=Path, required=True, help="output folder")
     p.add_argument("--seeds", type=int, default=2, help="seeds per configuration")
-    p.add_argument("--lr", nargs="+", type=_lr, default=None, help="learning rates (numbers or lin_<x>)")
-    p.add_argument("--n-steps", nargs="+", type=int, default=None)
-    p.add_argument("--ent-coef", nargs="+", type=float, default=None)
-    p.add_argument("--net", nargs="+", type=int, default=None, help="hidden units per layer (2 layers)")
+    p.add_argument(
+        "--lr", nargs="+", type=_lr, default=None, help="learning rates, numbers or lin_<x> (default: the config's)"
+    )
+    p.add_argument("--n-steps", nargs="+", type=int, default=None, help="PPO n_steps values (default: the config's)")
+    p.add_argument(
+        "--ent-coef", nargs="+", type=float, default=None, help="entropy coefficients (default: the config's)"
+    )
+    p.add_argument(
+        "--net", nargs="+", type=int, default=None, help="hidden units per layer, 2 layers (default: the config's)"
+    )
     p.add_argument("--samples", type=int, default=0, help="0: the full grid; M: M random configurations")
     p.add_argument("--timesteps", type=int, default=None, help="per trial (default: the config's n_timesteps)")
     p.add_argument("--validations", type=int, default=4, help="validations per trial (reports to Tune)")
     p.add_argument("--n-envs", type=int, default=None, help="snakes per trial (default: the config's)")
-    p.add_argument("--cpus-per-trial", type=int, default=1)
+    p.add_argument("--cpus-per-trial", type=int, default=1, help="CPUs (and threads) of each trial")
     p.add_argument("--address", default=None, help="Ray cluster (default: RAY_ADDRESS, else a local instance)")
-    p.add_argument("--num-cpus", type=int, default=None, help="CPUs of a local Ray instance")
-    p.add_argument("--storage", default=None, help="Ray Tune storage (shared or s3:// on a cluster)")
+    p.add_argument("--num-cpus", type=int, default=None, help="CPUs of a local Ray instance (default: all)")
+    p.add_argument(
+        "--storage", default=None, help="Ray Tune storage, shared or s3:// on a cluster (default: OUT/ray_results)"
+    )
+    return p
+
+
+@guarded("training.tune")
+def main(argv: list[str] | None = None) -> int:
+    p = build_parser()
     args = p.parse_args(argv)
     space = {
         k: v

@@ -10,9 +10,9 @@ of Luo, Agheli & Onal (Soft Robotics, 2014).
 Reinforcement learning: ``import softsnake`` registers the Gymnasium ids
 ``SoftSnake-v0``, ``SoftSnakeGoal-v0``, ``SoftSnakeSpeed-v0`` and ``SoftSnakeGait-v0``
 (see :mod:`softsnake.envs`); :mod:`softsnake.sb3` has a native Stable-Baselines3
-``VecEnv`` (needs ``pip install softsnake[rl]``). :mod:`softsnake.tools` reads
+``VecEnv`` (needs the rl extra, ``pip install '.[rl]'``). :mod:`softsnake.tools` reads
 marker recordings, measures them as the paper does and fits a model to them
-(needs ``pip install softsnake[tools]``).
+(needs the tools extra, ``pip install '.[tools]'``; :mod:`softsnake.extras` lists the extras).
 """
 
 from . import envs  # registers the Gymnasium ids SoftSnake-v0, ...

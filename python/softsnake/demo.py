@@ -24,6 +24,8 @@ import numpy as np
 
 import softsnake as ss
 from softsnake import fig17
+from softsnake.cli_args import guarded, parser
+from softsnake.extras import COLORMAP, pyplot
 
 
 def _speed(traj, t0: float) -> float:
@@ -42,11 +44,10 @@ def _finish(fig, ax, path: Path, xlabel: str, ylabel: str, title: str, legend_fo
     _save(fig, path)
 
 
-def _save(fig, path: Path) -> None:
-    """Saves ``fig`` to ``path`` (120 dpi, tight layout) and closes it."""
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
-    fig.tight_layout()
+def _save(fig, path: Path, rect: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 1.0)) -> None:
+    """Saves ``fig`` to ``path`` (120 dpi, tight layout inside ``rect``) and closes it."""
+    plt = pyplot("the demo's figures")
+    fig.tight_layout(rect=rect)
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
@@ -56,15 +57,38 @@ def _body(model, traj, k: int) -> np.ndarray:
     return ss.body_outline(model, traj.theta[k], traj.links[k], traj.kappa[k], samples=12)
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder")
-    p.add_argument("--full-sweep", action="store_true", help="the paper's 56 x 31 grid for Fig. 17")
-    args = p.parse_args(argv)
-    import matplotlib
+def plot_fig6(model, traj, path: Path) -> Path:
+    """Fig. 6: the head's path and the body at the first and last record of
+    ``traj``; the legend below the axis label."""
+    plt = pyplot("the demo's figures")
+    fig, ax = plt.subplots(figsize=(9, 2.2))
+    head = traj.links[:, 0, :]
+    ax.plot(head[:, 0], head[:, 1], lw=0.8, label="head")
+    for k, style in [(0, "k-"), (len(traj.t) - 1, "r-")]:
+        body = _body(model, traj, k)
+        ax.plot(body[:, 0], body[:, 1], style, lw=2, label=f"body at t = {traj.t[k]:.0f} s")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_title("Fig. 6: serpentine locomotion")
+    # a figure legend in a strip of its own at the bottom: never over the x label
+    fig.legend(loc="lower center", ncol=3, fontsize=8, frameon=False)
+    _save(fig, path, rect=(0.0, 0.12, 1.0, 1.0))
+    return path
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+def build_parser() -> argparse.ArgumentParser:
+    """The command line's parser."""
+    p = parser("softsnake.demo", __doc__)
+    p.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder")
+    p.add_argument("--full-sweep", action="store_true", help="the paper's 56 x 31 grid for Fig. 17 (default: 15 x 7)")
+    return p
+
+
+@guarded("softsnake.demo")
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    plt = pyplot("the demo's figures")
 
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -88,18 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         "![](fig6_trajectory.png) ![](fig7_com.png)",
         "",
     ]
-    fig, ax = plt.subplots(figsize=(9, 3))
-    head = traj.links[:, 0, :]
-    ax.plot(head[:, 0], head[:, 1], lw=0.8, label="head")
-    for k, style in [(0, "k-"), (len(traj.t) - 1, "r-")]:
-        body = _body(model, traj, k)
-        ax.plot(body[:, 0], body[:, 1], style, lw=2, label=f"body at t = {traj.t[k]:.0f} s")
-    ax.set_aspect("equal")
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.45), ncol=3, fontsize=8)
-    ax.set_title("Fig. 6: serpentine locomotion")
-    _save(fig, out / "fig6_trajectory.png")
+    plot_fig6(model, traj, out / "fig6_trajectory.png")
 
     fig, axs = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     axs[0].plot(traj.t, traj.com[:, 0], label="x")
@@ -157,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     speeds, wall = fig17.sweep(dt=sweep_dt, freqs=freqs, pressures=pressures, model=model)
     fig, ax = plt.subplots(figsize=(7, 4.5))
     levels = np.arange(0.0, speeds.max() + 2.0, 2.0)
-    cs = ax.contourf(freqs, pressures, speeds, levels=levels, cmap="jet")
+    cs = ax.contourf(freqs, pressures, speeds, levels=levels, cmap=COLORMAP)
     ax.contour(freqs, pressures, speeds, levels=levels[::5], colors="k", linewidths=0.5)
     fig.colorbar(cs, label="CoM speed (mm/s)")
     ax.set_xlabel("frequency (Hz)")

@@ -5,7 +5,7 @@ the ``RAY_ADDRESS`` environment variable, else starts a local Ray instance on th
 machine (``num_cpus`` of its cores). The sweep (:mod:`softsnake.sweep`), the
 hyperparameter search (``training.tune``) and the RLlib environments
 (:mod:`softsnake.rllib`) all call it, so the same command runs on a laptop and on a
-cluster. Ray is an optional extra: ``pip install softsnake[ray]``.
+cluster. Ray is an optional extra: ``pip install '.[ray]'`` in the source folder.
 """
 
 from __future__ import annotations
@@ -13,16 +13,12 @@ from __future__ import annotations
 import os
 from typing import Any
 
-INSTALL_HINT = "Ray is not installed: pip install 'softsnake[ray]' (ray[tune,rllib])"
+from .extras import require
 
 
-def require_ray() -> Any:
-    """The ``ray`` module, or an ImportError that says how to install it."""
-    try:
-        import ray  # noqa: PLC0415
-    except ImportError as e:  # pragma: no cover - depends on the environment
-        raise ImportError(INSTALL_HINT) from e
-    return ray
+def require_ray(feature: str = "Ray support") -> Any:
+    """The ``ray`` module, or a ``MissingExtraError`` naming the ray extra."""
+    return require("ray", "ray", feature)
 
 
 def init(

@@ -5,7 +5,7 @@
 >>> venv = SoftSnakeVecEnv(num_envs=8, seed=0)
 >>> model = PPO("MlpPolicy", venv, n_steps=32, batch_size=64).learn(512)  # doctest: +SKIP
 
-Needs ``stable-baselines3`` (``pip install softsnake[rl]``); ``import softsnake``
+Needs ``stable-baselines3`` (the rl extra: ``pip install '.[rl]'``); ``import softsnake``
 does not import this module.
 
 The autoreset is SB3's (same step): when ``dones[i]``, ``obs[i]`` already is the
@@ -25,7 +25,14 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+
+from .extras import require
+
+try:
+    from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices, VecEnvStepReturn
+except ImportError:  # without the rl extra: an error that names it
+    require("stable_baselines3", "rl", "softsnake.sb3", "stable-baselines3")
+    raise
 
 from .envs import base
 from .envs.rendering import SnakeRenderer

@@ -40,6 +40,9 @@ from typing import Any
 import numpy as np
 
 from ._core import SimulationError, SnakeModel, SquareWaveValves, rollout, rollout_many
+from .cli_args import guarded, parser
+from .extras import COLORMAP, pyplot
+from .progress import progress
 
 #: Keys of a point that set the gait; every other key is a SnakeModel field.
 GAIT_KEYS = ("frequency", "pressure")
@@ -48,6 +51,33 @@ METRICS = ("speed_mm_s", "displacement_speed_mm_s", "heading_rate_deg_s", "faile
 #: The paper's Fig. 17 grid: 56 frequencies x 31 pressures.
 FIG17 = {"frequency": (0.16, 1.5, 56), "pressure": (3.125, 5.0, 31)}
 _DEFAULT_GAIT = {"frequency": 0.5, "pressure": 3.75}
+#: Plot labels of the metrics.
+METRIC_LABELS = {
+    "speed_mm_s": "CoM path speed (mm/s)",
+    "displacement_speed_mm_s": "CoM displacement speed (mm/s)",
+    "heading_rate_deg_s": "heading rate (deg/s)",
+    "failed": "failed (1) or not (0)",
+}
+#: Plot labels of the sweep parameters: the gait's, and the SnakeModel fields with
+#: their units (docs/model.md, section 1); other fields are labelled by name.
+PARAMETER_LABELS = {
+    "frequency": "valve frequency (Hz)",
+    "pressure": "supply pressure (psi)",
+    "n_links": "number of links N",
+    "l1": "link half-length l1 (m)",
+    "l2": "segment length l2 (m)",
+    "mass": "link mass m (kg)",
+    "inertia": "link inertia J (kg m^2)",
+    "gravity": "gravity g (m/s^2)",
+    "mu_t": "tangential friction factor U_t",
+    "mu_n": "normal friction factor U_n",
+    "friction_eps": "tanh friction velocity scale (m/s)",
+    "tau1": "chamber time constant tau1 (s)",
+    "tau2": "curvature time constant tau2 (s)",
+    "kappa_max": "saturation curvature (1/m)",
+    "p_sat": "saturation pressure (psi)",
+    "tail_drag": "tail drag (N)",
+}
 
 
 @dataclass(frozen=True)
@@ -195,13 +225,15 @@ def sweep(
     use_ray: bool = False,
     cpus_per_task: int = 1,
     num_threads: int | None = None,
+    show_progress: bool = False,
 ) -> np.ndarray:
     """The metrics (len(points), len(METRICS)) of all points. In this process
     (``use_ray=False``: one ``run_chunk`` per chunk on ``num_threads`` threads) or
     as one Ray task per chunk with ``cpus_per_task`` CPUs (and as many threads),
     on the Ray instance this process is connected to (:func:`softsnake.ray_util.init`
     connects, or starts a local one); ``num_threads`` there overrides the threads per
-    task. The result is the same bit for bit."""
+    task. The result is the same bit for bit. ``show_progress``: a progress bar of
+    the chunks done (:func:`softsnake.progress.progress`), on stderr."""
     settings = settings or Settings()
     if not points:
         raise ValueError("points must not be empty")
@@ -209,8 +241,14 @@ def sweep(
         raise ValueError(f"cpus_per_task must be a positive integer, got {cpus_per_task!r}")
     model_json = (model or SnakeModel.paper_simulation()).to_json()
     chunks = chunk(points, chunk_size)
+    bar = progress(total=len(chunks), desc=f"sweep of {len(points)} points", unit="chunks", enabled=show_progress)
     if not use_ray:
-        return np.concatenate([run_chunk(c, model_json, settings, num_threads) for c in chunks])
+        with bar:
+            out = []
+            for c in chunks:
+                out.append(run_chunk(c, model_json, settings, num_threads))
+                bar.update()
+        return np.concatenate(out)
     from . import ray_util  # noqa: PLC0415
 
     ray = ray_util.require_ray()
@@ -220,6 +258,11 @@ def sweep(
     mj, st = ray.put(model_json), ray.put(settings)
     threads = num_threads or cpus_per_task
     refs = [task.remote(c, mj, st, threads) for c in chunks]
+    with bar:
+        pending = list(refs)
+        while pending:  # the bar counts chunks as they finish; the table keeps their order
+            done, pending = ray.wait(pending, num_returns=1)
+            bar.update(len(done))
     return np.concatenate(ray.get(refs))
 
 
@@ -264,11 +307,7 @@ def plot_contour(
 ) -> Path:
     """Filled contours of ``metric`` over axes ``x`` and ``y`` (the points whose other
     parameters equal those of the first point)."""
-    import matplotlib  # noqa: PLC0415
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt  # noqa: PLC0415
-
+    plt = pyplot("the sweep's contour plot")
     if metric not in METRICS:
         raise ValueError(f"metric must be one of {METRICS}, got {metric!r}")
     for a in (x, y):
@@ -286,15 +325,17 @@ def plot_contour(
         z[yi[points[i][y]], xi[points[i][x]]] = metrics[i, col]
     fig, ax = plt.subplots(figsize=(7, 4.5))
     if len(xs) > 1 and len(ys) > 1:
-        cs = ax.contourf(xs, ys, z, levels=20, cmap="jet")
+        cs = ax.contourf(xs, ys, z, levels=20, cmap=COLORMAP)
         ax.contour(xs, ys, z, levels=cs.levels[::4], colors="k", linewidths=0.5)
     else:
-        cs = ax.scatter(*np.meshgrid(xs, ys), c=z, cmap="jet")
-    fig.colorbar(cs, label=metric)
-    ax.set_xlabel(x)
-    ax.set_ylabel(y)
+        cs = ax.scatter(*np.meshgrid(xs, ys), c=z, cmap=COLORMAP)
+    label = METRIC_LABELS[metric]
+    fig.colorbar(cs, label=label)
+    ax.set_xlabel(PARAMETER_LABELS.get(x, x))
+    ax.set_ylabel(PARAMETER_LABELS.get(y, y))
     fixed = ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}" for k, v in rest.items())
-    ax.set_title(title or f"{metric}, {len(xs)} x {len(ys)} grid" + (f" ({fixed})" if fixed else ""))
+    name = label.split(" (")[0]
+    ax.set_title(title or f"{name}, {len(xs)} x {len(ys)} grid" + (f" ({fixed})" if fixed else ""))
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -307,33 +348,50 @@ def _parse_axis(text: str) -> tuple[str, list[Any]]:
         raise ValueError(f"--axis must be NAME=LO:HI:N or NAME=V1,V2,..., got {text!r}")
     name, spec = text.split("=", 1)
     conv = int if name == "n_links" else float
-    if ":" in spec:
-        lo, hi, n = spec.split(":")
-        vals = [conv(v) for v in np.linspace(float(lo), float(hi), int(n))]
-    else:
-        vals = [conv(v) for v in spec.split(",")]
+    try:
+        if ":" in spec:
+            lo, hi, n = spec.split(":")
+            vals = [conv(v) for v in np.linspace(float(lo), float(hi), int(n))]
+        else:
+            vals = [conv(v) for v in spec.split(",")]
+    except ValueError:
+        raise ValueError(f"--axis must be NAME=LO:HI:N or NAME=V1,V2,... with numbers, got {text!r}") from None
     return name, vals
 
 
-def main(argv: list[str] | None = None) -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def build_parser() -> argparse.ArgumentParser:
+    """The command line's parser."""
+    p = parser("softsnake.sweep", __doc__)
     p.add_argument("--grid", choices=["fig17"], default=None, help="the paper's Fig. 17 frequency x pressure grid")
     p.add_argument("--scale", type=int, default=1, help="resolution factor of --grid fig17 (10: 551 x 301)")
-    p.add_argument("--axis", action="append", default=[], help="NAME=LO:HI:N or NAME=V1,V2 (repeatable)")
-    p.add_argument("--duration", type=float, default=30.0)
-    p.add_argument("--dt", type=float, default=1e-2)
-    p.add_argument("--solver", default="implicit")
+    p.add_argument(
+        "--axis",
+        action="append",
+        default=[],
+        metavar="NAME=LO:HI:N|NAME=V1,V2",
+        help="a sweep parameter (frequency, pressure or a SnakeModel field) and its values; repeatable",
+    )
+    p.add_argument("--duration", type=float, default=30.0, help="rollout duration, s")
+    p.add_argument("--dt", type=float, default=1e-2, help="simulation step, s")
+    p.add_argument("--solver", default="implicit", help="euler, rk4, dopri5 or implicit")
     p.add_argument("--transient", type=float, default=10.0, help="s skipped before the metrics")
     p.add_argument("--chunk-size", type=int, default=64, help="points per chunk (one Ray task each)")
     p.add_argument("--ray", action="store_true", help="run the chunks as Ray tasks")
     p.add_argument("--address", default=None, help="Ray cluster address (default: RAY_ADDRESS, else local Ray)")
-    p.add_argument("--num-cpus", type=int, default=None, help="CPUs of a local Ray instance")
-    p.add_argument("--cpus-per-task", type=int, default=1)
+    p.add_argument("--num-cpus", type=int, default=None, help="CPUs of a local Ray instance (default: all)")
+    p.add_argument("--cpus-per-task", type=int, default=1, help="CPUs (and rollout threads) of each Ray task")
     p.add_argument(
         "--threads", type=int, default=None, help="rollout threads (default: all cores; with --ray: --cpus-per-task)"
     )
-    p.add_argument("--out", type=Path, default=Path("runs/sweep"))
-    p.add_argument("--no-plot", action="store_true")
+    p.add_argument("--out", type=Path, default=Path("runs/sweep"), help="output folder")
+    p.add_argument("--no-plot", action="store_true", help="no sweep.png")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return p
+
+
+@guarded("softsnake.sweep")
+def main(argv: list[str] | None = None) -> int:
+    p = build_parser()
     args = p.parse_args(argv)
     if args.grid == "fig17":
         axes: dict[str, Any] = dict(fig17_axes(args.scale))
@@ -362,6 +420,7 @@ def main(argv: list[str] | None = None) -> int:
         use_ray=args.ray,
         cpus_per_task=args.cpus_per_task,
         num_threads=args.threads,
+        show_progress=not args.no_progress,
     )
     wall = time.perf_counter() - t0
     args.out.mkdir(parents=True, exist_ok=True)

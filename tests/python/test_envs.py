@@ -401,7 +401,7 @@ def test_broken_scenes_and_unknown_keywords_raise_naming_the_field(tmp_path):
     with pytest.raises(ValueError, match="colour"):
         SoftSnakeEnv(overrides={"task.colour": 1.0})
     with pytest.raises(ValueError, match="render_mode"):
-        SoftSnakeEnv(render_mode="human")
+        SoftSnakeEnv(render_mode="window")
     with pytest.raises(ValueError, match="seed"):
         SoftSnakeEnv().reset(seed=-1)
     with pytest.raises(ValueError, match="option"):

@@ -15,8 +15,9 @@ import numpy as np
 from PIL import Image
 
 from .._core import SquareWaveValves
+from .rendering import caption
 
-__all__ = ["SquareWaveGaitPolicy", "default_policy", "record_episode"]
+__all__ = ["SquareWaveGaitPolicy", "default_policy", "gif_timing", "record_episode"]
 
 
 class SquareWaveGaitPolicy:
@@ -65,13 +66,29 @@ def default_policy(env: gym.Env) -> Callable[[Any], np.ndarray]:
     return lambda obs: zeros.copy()
 
 
+def gif_timing(fps: float) -> tuple[int, int]:
+    """``(stride, delay_ms)``: a GIF keeps every ``stride``-th frame and shows each
+    for ``delay_ms``, so that it plays at ``fps`` source frames per second. GIF
+    delays are whole hundredths of a second, and viewers slow delays under 20 ms
+    down, so 40 fps (25 ms) becomes every second frame for 50 ms. When no
+    stride up to 10 fits within 0.5 %, every frame is kept at the nearest delay."""
+    delay = 1000.0 / fps
+    for stride in range(1, 11):
+        d = stride * delay
+        if d >= 20.0 and abs(d - 10.0 * round(d / 10.0)) <= 0.005 * d:
+            return stride, int(10 * round(d / 10.0))
+    return 1, max(20, int(10 * round(delay / 10.0)))
+
+
 def _write_gif(frames: list[np.ndarray], path: Path, fps: float) -> None:
+    """``frames``: every ``gif_timing(fps)[0]``-th frame of the episode."""
     images = [Image.fromarray(f) for f in frames]
+    delay = gif_timing(fps)[1]
     images[0].save(
         path,
         save_all=True,
         append_images=images[1:],
-        duration=max(10, int(round(1000.0 / fps))),
+        duration=delay,
         loop=0,
         optimize=False,
     )
@@ -97,6 +114,7 @@ def record_episode(
     seed: int | None = 0,
     fps: float = 20,
     max_steps: int | None = None,
+    label: str | None = None,
     **make_kwargs: Any,
 ) -> Path:
     """Runs one episode and writes it as an animation; returns the path written.
@@ -111,11 +129,16 @@ def record_episode(
             it a GIF is written beside, with a warning).
         seed: the reset seed.
         fps: frames per second of the animation (20 at the default 0.05 s control
-            period is real time).
+            period is real time). A GIF shows whole hundredths of a second per
+            frame: it keeps every k-th frame where that makes ``fps`` exact
+            (:func:`gif_timing`).
         max_steps: stop after this many steps (None: at the episode end).
+        label: written at the top of every frame (say, the policy's name), with
+            the speed-up over real time the animation plays at.
 
-    The frames are the reset state and the state after every step but the one
-    that ends the episode (the core has already reset that snake).
+    The frames are the reset state and the state after every step (every k-th
+    for a GIF, as above) but the one that ends the episode (the core has already
+    reset that snake).
     """
     own = isinstance(env_or_id, str)
     if not own and make_kwargs:
@@ -129,6 +152,8 @@ def record_episode(
     try:
         if policy is None:
             policy = default_policy(env)
+        mp4 = path.suffix.lower() == ".mp4"
+        stride = 1 if mp4 else gif_timing(fps)[0]  # frames a GIF drops are not drawn
         obs, _ = env.reset(seed=seed)
         frames = [env.render()]
         steps = 0
@@ -139,7 +164,12 @@ def record_episode(
                 # the core resets a snake in the step that ends its episode, so the
                 # final state cannot be drawn: the animation ends one frame earlier
                 break
-            frames.append(env.render())
+            if steps % stride == 0:
+                frames.append(env.render())
+        if label is not None:
+            period = float(env.unwrapped.control_period)
+            speed = fps * period if mp4 else stride * period / (gif_timing(fps)[1] / 1000.0)
+            frames = [caption(f, [label, f"{speed:.3g}x real time"]) for f in frames]
     finally:
         if own:
             env.close()

@@ -9,16 +9,18 @@ the CoM.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from PIL import Image, ImageDraw
+from PIL import Image, ImageDraw, ImageFont
 
 from .._core import SnakeModel, body_outline
+from ..extras import require
 
-__all__ = ["SnakeRenderer"]
+__all__ = ["HumanWindow", "SnakeRenderer", "caption"]
 
 _BACKGROUND = (246, 244, 238)
 _GRID = (222, 219, 210)
@@ -31,6 +33,33 @@ _HEAD = (200, 50, 50)
 _VALVE_ON = (220, 80, 60)
 _VALVE_OFF = (200, 200, 200)
 _TEXT = (40, 40, 40)
+
+
+@functools.lru_cache(maxsize=8)
+def _font(size: int) -> Any:
+    """Pillow's default font at ``size`` pixels (its small bitmap font on Pillow
+    without FreeType or before 10.1)."""
+    try:
+        return ImageFont.load_default(size=size)
+    except (TypeError, ImportError, OSError):
+        return ImageFont.load_default()
+
+
+def _text_size(height: int) -> int:
+    """Text height for an image ``height`` pixels high: 11 px at 200, 16 px at 480."""
+    return max(11, int(round(height / 30)))
+
+
+def caption(frame: np.ndarray, lines: Sequence[str]) -> np.ndarray:
+    """``frame`` (H, W, 3) with ``lines`` written at its top right, a line each."""
+    img = Image.fromarray(frame)
+    draw = ImageDraw.Draw(img)
+    size = _text_size(img.height)
+    font = _font(size)
+    for k, text in enumerate(lines):
+        w = draw.textlength(text, font=font)
+        draw.text((img.width - 8 - w, 6 + k * (size + 4)), text, fill=_TEXT, font=font)
+    return np.array(img, dtype=np.uint8)
 
 
 def _nice_spacing(target: float) -> float:
@@ -61,7 +90,7 @@ class SnakeRenderer:
         goal_radius: float = 0.5,
         width: int = 480,
         height: int = 480,
-        view_body_lengths: float = 8.0,
+        view_body_lengths: float = 5.0,
     ) -> None:
         if int(width) < 16 or int(height) < 16:
             raise ValueError(f"render size must be at least 16 x 16 pixels, got {width} x {height}")
@@ -137,12 +166,54 @@ class SnakeRenderer:
         for j, v in enumerate(valves):
             x0 = 8 + 10 * (j // 2) * 2 + 9 * (j % 2)
             draw.rectangle([x0, h - 16, x0 + 7, h - 8], fill=_VALVE_ON if v > 0.5 else _VALVE_OFF)
-        draw.text((8, 6), f"t = {state['t']:.2f} s", fill=_TEXT)
+        size = _text_size(h)
+        font = _font(size)
+        draw.text((8, 6), f"t = {state['t']:.2f} s", fill=_TEXT, font=font)
         scale_px = self.grid * s
         draw.line([(w - 8 - scale_px, h - 10), (w - 8, h - 10)], fill=_TEXT, width=2)
-        draw.text((w - 8 - scale_px, h - 24), f"{self.grid * 100:g} cm", fill=_TEXT)
+        draw.text((w - 8 - scale_px, h - 14 - size), f"{self.grid * 100:g} cm", fill=_TEXT, font=font)
         return np.array(img, dtype=np.uint8)
 
     @staticmethod
     def _disc(c: tuple[float, float], r: float) -> list[float]:
         return [c[0] - r, c[1] - r, c[0] + r, c[1] + r]
+
+
+class HumanWindow:
+    """A pygame window that shows frames at ``fps`` (``render_mode="human"``).
+
+    Opened at the first :meth:`show`; needs pygame (the human extra). Without a
+    display, SDL's dummy video driver (``SDL_VIDEODRIVER=dummy``) draws into
+    memory.
+    """
+
+    def __init__(self, fps: float, title: str = "softsnake") -> None:
+        if not (fps > 0 and math.isfinite(fps)):
+            raise ValueError(f"fps must be a finite number > 0, got {fps}")
+        self.fps, self.title = float(fps), title
+        self.pygame = require("pygame", "human", 'render_mode="human"')
+        self.screen: Any = None
+        self.clock: Any = None
+
+    def show(self, frame: np.ndarray) -> None:
+        """Draws ``frame`` (H, W, 3 uint8), handles the window's events and waits
+        so that frames come at most ``fps`` per second."""
+        pg = self.pygame
+        h, w = frame.shape[:2]
+        if self.screen is None:
+            pg.display.init()
+            pg.display.set_caption(self.title)
+            self.screen = pg.display.set_mode((w, h))
+            self.clock = pg.time.Clock()
+        # pygame surfaces are (W, H): swap the image's axes
+        surface = pg.surfarray.make_surface(np.ascontiguousarray(frame.transpose(1, 0, 2)))
+        self.screen.blit(surface, (0, 0))
+        pg.event.pump()
+        pg.display.flip()
+        self.clock.tick(self.fps)
+
+    def close(self) -> None:
+        """Closes the window (safe to call twice)."""
+        if self.screen is not None:
+            self.pygame.display.quit()
+            self.screen = None

@@ -33,7 +33,7 @@ from .base import (
     render_frame,
     serialized,
 )
-from .rendering import SnakeRenderer
+from .rendering import HumanWindow, SnakeRenderer
 
 __all__ = ["SoftSnakeEnv", "SoftSnakeVectorEnv"]
 
@@ -69,8 +69,9 @@ class _SnakeBase(BatchViews):
         height: int,
         scene_kwargs: dict[str, Any],
     ) -> None:
-        if render_mode is not None and render_mode not in ("rgb_array",):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        modes = type(self).metadata["render_modes"]
+        if render_mode is not None and render_mode not in modes:
+            raise ValueError(f"render_mode must be None or one of {modes}, got {render_mode!r}")
         self._lock = new_lock(self)
         batch, text, overrides = make_batch(num_envs, 0, scene, num_threads, scene_kwargs)
         self._batch = batch
@@ -84,9 +85,14 @@ class _SnakeBase(BatchViews):
         self._needs_reset = True  # as Gymnasium: step() only after reset()
         self.metadata = dict(type(self).metadata)
         self.metadata["render_fps"] = max(1, int(round(1.0 / batch.control_period)))
+        # a missing pygame fails here, naming the extra, not at the first frame
+        self._window = HumanWindow(self.metadata["render_fps"]) if render_mode == "human" else None
 
     def _close_batch(self) -> None:
         self._renderer = None
+        window = getattr(self, "_window", None)
+        if window is not None:
+            window.close()
         batch = getattr(self, "_batch", None)  # None when the constructor failed
         if batch is not None:
             batch.close()
@@ -134,7 +140,8 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
         scene: a preset name (``"straight"``, ``"goal"``, ``"speed"``,
             ``"straight_gait"``), a path to a TOML scene file, or TOML text. None:
             the preset named after ``task``.
-        render_mode: None or ``"rgb_array"``.
+        render_mode: None, ``"rgb_array"`` (``render()`` returns the image) or
+            ``"human"`` (a pygame window, the human extra).
         num_threads: core threads (None: 1, a single snake is stepped serially).
         width, height: size of the rendered image in pixels.
         **scene_kwargs: the other scene keywords. Each of them (and ``task``)
@@ -157,6 +164,10 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
     observation of that already started episode. A numerically failed episode
     has no finite last state: its last observation is that of the new episode.
     """
+
+    #: ``"human"`` shows each step in a pygame window (the human extra) at
+    #: ``render_fps``, the control rate; ``"rgb_array"`` returns the images.
+    metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
 
     def __init__(
         self,
@@ -210,6 +221,8 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
         self._needs_reset = False
         if self._tracker is not None:
             self._tracker.restart(self._batch, 0)
+        if self.render_mode == "human":
+            self.render()
         return obs[0], {}
 
     @serialized
@@ -238,6 +251,8 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
             self._pending = False
             if self._tracker is not None:
                 self._tracker.advance(self._batch, 0)
+        if self.render_mode == "human":
+            self.render()
         return obs[0], float(reward[0]), terminated, truncated, info
 
     @serialized
@@ -245,12 +260,18 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
         """An (height, width, 3) uint8 image (render_mode ``"rgb_array"``): the body,
         its CoM trail, the target line or goal, a grid; the camera follows the CoM.
         After an episode end it shows the episode's final state (kept by the core,
-        which has already reset the snake). None (with a warning) without a render mode."""
+        which has already reset the snake). With ``"human"`` the image goes to a
+        pygame window (``reset`` and ``step`` call this, as Gymnasium's
+        environments do) and None is returned. None (with a warning) without a
+        render mode."""
         if self.render_mode is None:
             gym.logger.warn(
                 "You are calling render method without specifying any render mode. "
                 'You can specify the render_mode at initialization, e.g. SoftSnakeEnv(render_mode="rgb_array")'
             )
+            return None
+        if self._window is not None:
+            self._window.show(self._frame(0))
             return None
         return self._frame(0)
 

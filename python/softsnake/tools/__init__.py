@@ -2,7 +2,7 @@
 the paper does (Algorithms 1-2, CoM velocity, heading, tail angle, shape RMS),
 make synthetic recordings, and fit a model to a recording of a known valve
 schedule (system identification). Needs the ``tools`` extra
-(``pip install softsnake[tools]``: scipy, cma, matplotlib).
+(``pip install '.[tools]'`` in the source folder: scipy, cma, matplotlib).
 
 - :mod:`softsnake.tools.recording`: the CSV layouts, ``read_recording``, ``read_schedule``;
 - :mod:`softsnake.tools.measure`: the measurements (``python -m softsnake.tools.measure``);

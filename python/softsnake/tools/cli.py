@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 from .._core import SnakeModel, rollout
-from ..cli_args import keywords_from
+from ..cli_args import guarded, keywords_from, parser
 from .measure import compare, measure_recording, measure_trajectory, summary
 from .recording import MISSING, UNITS, read_recording, read_schedule
 
@@ -47,24 +46,11 @@ def _print_residuals(res: dict[str, float]) -> None:
     print(f"mean CoM speed       {speeds}")
 
 
-def _guarded(run):
-    """Runs a command; bad input (a ValueError such as RecordingError) prints one line and exits with 2."""
-
-    def main(argv: list[str] | None = None) -> int:
-        try:
-            return run(argv)
-        except (ValueError, OSError) as e:
-            print(f"error: {e}", file=sys.stderr)
-            return 2
-
-    return main
-
-
-@_guarded
-def measure_main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(
-        prog="python -m softsnake.tools.measure",
-        description="Measure a marker recording as the paper does (Algorithms 1-2, CoM velocity, heading, tail angle); "
+def build_measure_parser() -> argparse.ArgumentParser:
+    """The parser of ``python -m softsnake.tools.measure``."""
+    ap = parser(
+        "softsnake.tools.measure",
+        "Measure a marker recording as the paper does (Algorithms 1-2, CoM velocity, heading, tail angle); "
         "with --valves and --compare, also simulate a model on the schedule and compare (Figs. 10-16).",
     )
     _recording_args(ap)
@@ -73,7 +59,12 @@ def measure_main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dt", type=float, default=0.005, help="simulation step, s (default 0.005)")
     ap.add_argument("--plots", help="directory for the plots")
     ap.add_argument("--json", help="write the measurements as JSON here")
-    args = ap.parse_args(argv)
+    return ap
+
+
+@guarded("softsnake.tools.measure")
+def measure_main(argv: list[str] | None = None) -> int:
+    args = build_measure_parser().parse_args(argv)
     model = _load_model(args.model)
     rec = _read(args, model)
     m = measure_recording(rec, model, args.marker_offset)
@@ -114,13 +105,13 @@ def measure_main(argv: list[str] | None = None) -> int:
     return 0
 
 
-@_guarded
-def fit_main(argv: list[str] | None = None) -> int:
-    from .fit import DEFAULT_GROUPS, PARAM_GROUPS, fit_model
+def build_fit_parser() -> argparse.ArgumentParser:
+    """The parser of ``python -m softsnake.tools.fit``."""
+    from .fit import DEFAULT_GROUPS, PARAM_GROUPS
 
-    ap = argparse.ArgumentParser(
-        prog="python -m softsnake.tools.fit",
-        description="Fit friction, actuator constants and per-segment non-uniformities to a marker recording of a "
+    ap = parser(
+        "softsnake.tools.fit",
+        "Fit friction, actuator constants and per-segment non-uniformities to a marker recording of a "
         "known valve schedule (CMA-ES over batches of simulated candidates, then Gauss-Newton); write the calibrated "
         "model as TOML.",
     )
@@ -144,13 +135,21 @@ def fit_main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--refine", type=int, default=3, help="Levenberg-Marquardt evaluations at --refine-dt (default 3; 0: none)"
     )
-    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--seed", type=int, default=1, help="seed of CMA-ES")
     ap.add_argument("--threads", type=int, help="threads for the batches (default: all cores)")
     ap.add_argument("--truth", help="the true model TOML of a synthetic recording: print the errors")
     ap.add_argument("--plots", help="directory for the plots of the recording beside the fitted model")
     ap.add_argument("--report", help="write the fit (values, sd, residuals, timings) as JSON here")
-    ap.add_argument("-v", "--verbose", action="store_true")
-    args = ap.parse_args(argv)
+    ap.add_argument("-v", "--verbose", action="store_true", help="print each CMA-ES generation and Gauss-Newton stage")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bar")
+    return ap
+
+
+@guarded("softsnake.tools.fit")
+def fit_main(argv: list[str] | None = None) -> int:
+    from .fit import fit_model
+
+    args = build_fit_parser().parse_args(argv)
     model = _load_model(args.model)
     rec = _read(args, model)
     sched = read_schedule(args.valves, model.n_links)
@@ -164,6 +163,7 @@ def fit_main(argv: list[str] | None = None) -> int:
             "marker_offset", "dt", "popsize", "polish", "refine_dt", "refine", "seed", "verbose",
             max_generations="generations", num_threads="threads",
         ),
+        show_progress=not args.no_progress,
     )
     Path(args.out).write_text(res.toml())
     truth = _load_model(args.truth) if args.truth else None

@@ -7,16 +7,12 @@ from pathlib import Path
 import numpy as np
 
 from .._core import SnakeModel
+from ..extras import pyplot
 from .measure import Measurements, align_path, body_shapes, in_com_frame, shape_rms
 
 
 def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+    return pyplot("the plots of softsnake.tools")
 
 
 def plot_all(model: SnakeModel, rec: Measurements, sim: Measurements | None, out: str | Path) -> list[Path]:

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .._core import SnakeModel, ValveSchedule, rollout
+from ..cli_args import guarded, parser
 from .measure import marker_offset_of, markers_of
 from .recording import Recording, write_recording, write_schedule
 
@@ -114,15 +115,22 @@ def example_truth() -> SnakeModel:
     )
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m softsnake.tools.synthetic", description=__doc__.split("\n\n")[0])
+def build_parser() -> argparse.ArgumentParser:
+    """The command line's parser."""
+    ap = parser("softsnake.tools.synthetic", __doc__.split("\n\n")[0])
     ap.add_argument("--out", required=True, help="output directory")
     ap.add_argument("--model", help="true model TOML (default: a non-uniform paper_robot)")
-    ap.add_argument("--duration", type=float, default=30.0)
-    ap.add_argument("--fps", type=float, default=15.0)
+    ap.add_argument("--duration", type=float, default=30.0, help="recording length, s")
+    ap.add_argument("--fps", type=float, default=15.0, help="camera frames per second")
     ap.add_argument("--noise", type=float, default=1e-3, help="marker noise, m")
     ap.add_argument("--dropped", type=int, default=5, help="frames to drop")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, default=0, help="seed of the noise and the dropped frames")
+    return ap
+
+
+@guarded("softsnake.tools.synthetic")
+def main(argv: list[str] | None = None) -> int:
+    ap = build_parser()
     args = ap.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -37,10 +37,13 @@ import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from ..._core import SnakeModel, Trajectory, ValveSchedule, rollout_models, scene_preset
+from ...extras import require
+from ...progress import progress
 from ..measure import Measurements, align_path, compare, measure_recording, measure_trajectory
 from ..recording import Recording
 
@@ -173,6 +176,8 @@ class Problem:
     evaluations: int = 0
     batches: int = 0
     sim_seconds: float = 0.0
+    #: a progress bar (``softsnake.progress.progress``) counting the simulations
+    bar: Any = None
 
     def __post_init__(self) -> None:
         self.duration = float(self.rec.t[-1])
@@ -188,6 +193,8 @@ class Problem:
         self.sim_seconds += time.perf_counter() - t0
         self.evaluations += len(models)
         self.batches += 1
+        if self.bar is not None:
+            self.bar.update(len(models))
         return out
 
     def _sample(self, traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
@@ -309,7 +316,7 @@ class _Stage:
         return np.stack([(r - r0) / h if r is not None else np.zeros_like(r0) for r in rs], axis=1)
 
     def cma(self, popsize: int, generations: int, sigma0: float, seed: int, history, verbose) -> None:
-        import cma
+        cma = require("cma", "tools", "softsnake.tools.fit")
 
         z0 = self.x[self.active]
         if len(z0) == 1:  # CMA-ES needs two dimensions: a 1-D stage goes straight to Gauss-Newton
@@ -377,6 +384,7 @@ def fit_model(
     num_threads: int | None = None,
     one_at_a_time: bool = False,
     verbose: bool = False,
+    show_progress: bool = False,
 ) -> FitResult:
     """Fits ``params`` of ``base`` to the recording ``rec`` of ``schedule``.
 
@@ -392,11 +400,16 @@ def fit_model(
     simulation step of the candidates (implicit solver). The uncertainties and
     residuals are those at the finest step used. ``one_at_a_time`` simulates
     each candidate by itself, one after the other (what the batch saves).
+    ``show_progress``: a progress bar of the simulations run, on stderr.
     """
+    require("cma", "tools", "softsnake.tools.fit")
+    require("scipy", "tools", "softsnake.tools.fit")
     t_start = time.perf_counter()
     rec_m = measure_recording(rec, base, marker_offset)
     par = Parametrisation(base, params)
     prob = Problem(rec_m, schedule, par, dt=dt, num_threads=num_threads, one_at_a_time=one_at_a_time)
+    # the bar counts simulations (closed at the end; an error leaves it where it stopped)
+    prob.bar = progress(desc="fit", unit="simulations", enabled=show_progress)
     x = par.start(rest_offsets(rec_m, schedule))
     history: list[tuple[int, float]] = []
     generations = 0
@@ -434,6 +447,7 @@ def fit_model(
     model = par.model(x)
     wall = time.perf_counter() - t_start
     traj = prob.simulate([model])[0]
+    prob.bar.close()
     resid = compare(base, rec_m, measure_trajectory(traj, rec_m.t))
     return FitResult(
         model=model,
