@@ -17,7 +17,15 @@ from softsnake.extras import pyplot
 from .config import ENV_IDS
 from .metrics import SMOOTH_SECONDS, smooth
 
-__all__ = ["GIF_SIZE", "GIF_SPEEDUP", "copy_learning_curve", "plot_all", "plot_learning_curve", "write_gif"]
+__all__ = [
+    "GIF_SIZE",
+    "GIF_SPEEDUP",
+    "copy_learning_curve",
+    "learning_curve_figure",
+    "plot_all",
+    "plot_learning_curve",
+    "write_gif",
+]
 
 #: The GIFs of the gaits play at this many times real time ...
 GIF_SPEEDUP = 2.0
@@ -26,6 +34,20 @@ GIF_SIZE = 480
 
 
 def plot_learning_curve(run_dir: Path, path: Path | None = None) -> Path | None:
+    """Writes :func:`learning_curve_figure` of a run directory to ``path``
+    (default: its ``learning_curve.png``); None when the run has no logs."""
+    plt = pyplot("the learning curve")
+    run_dir = Path(run_dir)
+    if not (run_dir / "monitor.csv").exists() and not (run_dir / "validation.csv").exists():
+        return None
+    fig = learning_curve_figure(run_dir)
+    path = path or run_dir / "learning_curve.png"
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
+
+
+def learning_curve_figure(run_dir: Path) -> Any:
     """Episode return (VecMonitor) and validation drift/speed against
     environment steps, from a run directory, with the final model (the saved
     ``model.zip``, at ``run.json``'s ``env_steps``) marked on each panel."""
@@ -33,10 +55,7 @@ def plot_learning_curve(run_dir: Path, path: Path | None = None) -> Path | None:
     from matplotlib.ticker import EngFormatter, MaxNLocator  # noqa: PLC0415
 
     run_dir = Path(run_dir)
-    mon = run_dir / "monitor.csv"
     val = run_dir / "validation.csv"
-    if not mon.exists() and not val.exists():
-        return None
     run = json.loads((run_dir / "run.json").read_text()) if (run_dir / "run.json").exists() else {}
     n_envs = int(run.get("config", {}).get("n_envs", 1))
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
@@ -84,10 +103,7 @@ def plot_learning_curve(run_dir: Path, path: Path | None = None) -> Path | None:
             ax.legend(fontsize=8)
     fig.suptitle(f"PPO learning curve: {run_dir.name}")
     fig.tight_layout()
-    path = path or run_dir / "learning_curve.png"
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
-    return path
+    return fig
 
 
 def plot_all(out: Path, eps: dict[str, Any], labels: dict[str, str]) -> None:

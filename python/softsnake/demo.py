@@ -19,6 +19,7 @@ import argparse
 import math
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -57,9 +58,9 @@ def _body(model, traj, k: int) -> np.ndarray:
     return ss.body_outline(model, traj.theta[k], traj.links[k], traj.kappa[k], samples=12)
 
 
-def plot_fig6(model, traj, path: Path) -> Path:
-    """Fig. 6: the head's path and the body at the first and last record of
-    ``traj``; the legend below the axis label."""
+def fig6_figure(model, traj) -> Any:
+    """Fig. 6 (a matplotlib figure): the head's path and the body at the first
+    and last record of ``traj``, the legend in a strip below the axis label."""
     plt = pyplot("the demo's figures")
     fig, ax = plt.subplots(figsize=(9, 2.2))
     head = traj.links[:, 0, :]
@@ -73,8 +74,8 @@ def plot_fig6(model, traj, path: Path) -> Path:
     ax.set_title("Fig. 6: serpentine locomotion")
     # a figure legend in a strip of its own at the bottom: never over the x label
     fig.legend(loc="lower center", ncol=3, fontsize=8, frameon=False)
-    _save(fig, path, rect=(0.0, 0.12, 1.0, 1.0))
-    return path
+    fig.tight_layout(rect=(0.0, 0.12, 1.0, 1.0))
+    return fig
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -112,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
         "![](fig6_trajectory.png) ![](fig7_com.png)",
         "",
     ]
-    plot_fig6(model, traj, out / "fig6_trajectory.png")
+    _save(fig6_figure(model, traj), out / "fig6_trajectory.png", rect=(0.0, 0.12, 1.0, 1.0))
 
     fig, axs = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     axs[0].plot(traj.t, traj.com[:, 0], label="x")

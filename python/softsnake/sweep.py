@@ -305,8 +305,25 @@ def plot_contour(
     metric: str = "speed_mm_s",
     title: str | None = None,
 ) -> Path:
+    """Writes :func:`contour_figure` to ``path`` (``sweep.png``)."""
+    plt = pyplot("the sweep's contour plot")
+    fig = contour_figure(points, metrics, x, y, metric, title)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def contour_figure(
+    points: Sequence[dict[str, Any]],
+    metrics: np.ndarray,
+    x: str = "frequency",
+    y: str = "pressure",
+    metric: str = "speed_mm_s",
+    title: str | None = None,
+) -> Any:
     """Filled contours of ``metric`` over axes ``x`` and ``y`` (the points whose other
-    parameters equal those of the first point)."""
+    parameters equal those of the first point), a matplotlib figure with the
+    quantities and units on its axes and colour bar."""
     plt = pyplot("the sweep's contour plot")
     if metric not in METRICS:
         raise ValueError(f"metric must be one of {METRICS}, got {metric!r}")
@@ -337,9 +354,7 @@ def plot_contour(
     name = label.split(" (")[0]
     ax.set_title(title or f"{name}, {len(xs)} x {len(ys)} grid" + (f" ({fixed})" if fixed else ""))
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return Path(path)
+    return fig
 
 
 def _parse_axis(text: str) -> tuple[str, list[Any]]:
