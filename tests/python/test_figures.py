@@ -158,8 +158,9 @@ def test_learning_curve_ticks_stay_apart_and_the_final_model_is_marked(tmp_path)
     for ax in fig.axes:
         boxes = [t.get_window_extent(r) for t in ax.get_xticklabels() if t.get_text()]
         assert len(boxes) >= 3
+        width = np.mean([b.width for b in boxes])
         for a, b in zip(boxes, boxes[1:]):
-            assert a.x1 + 2 < b.x0, "tick labels run together"
+            assert b.x0 - a.x1 > 0.5 * width, "tick labels run together"
         finals = [ln for ln in ax.get_lines() if ln.get_label().startswith("final model")]
         assert len(finals) == 1 and finals[0].get_xdata()[0] == 480_000
         assert "final model (480k steps)" in [t.get_text() for t in ax.get_legend().get_texts()]
