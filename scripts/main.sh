@@ -6,16 +6,18 @@
 # evaluation of that policy, the committed one (training/policies/straight/)
 # and both baselines (the open-loop square-wave gait and the heading
 # controller) on 50 held-out randomised snakes: runs/main/report.md and plots.
+# Each phase is announced and timed (scripts/common.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-python3 -m venv .venv
-# shellcheck disable=SC1091
-. .venv/bin/activate
-python -m pip install -q --upgrade pip
-python -m pip install -q -e ".[rl,plot]"
-python -m softsnake.demo --out runs/demo "$@"
-python -m training.train --config training/configs/straight_short.yaml --out runs/main/train
-python -m training.evaluate \
+# shellcheck source=scripts/common.sh
+. scripts/common.sh
+
+setup "rl,plot"
+phase "the paper's simulations: runs/demo" python -m softsnake.demo --out runs/demo "$@"
+phase "PPO training (straight_short.yaml): runs/main/train" \
+    python -m training.train --config training/configs/straight_short.yaml --out runs/main/train
+phase "evaluation on 50 held-out snakes: runs/main" \
+    python -m training.evaluate \
     --policy runs/main/train/model.zip \
     --policy training/policies/straight/model.zip \
     --policy open-loop --policy heading-controller \

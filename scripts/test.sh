@@ -3,25 +3,17 @@
 # the Python test dependencies from PyPI, the Rust extension built by maturin)
 # and runs all the checks and tests: formatting, lints, `cargo test`, pytest.
 # Any failure, and pytest finding no tests (exit code 5), fails the script.
+# Each phase is announced and timed (scripts/common.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# shellcheck source=scripts/common.sh
+. scripts/common.sh
 
-echo "== setup"
-python3 -m venv .venv
-# shellcheck disable=SC1091
-. .venv/bin/activate
-python -m pip install -q --upgrade pip
 # the ray extra too: tests/python/test_ray.py fails (it does not skip) without Ray
-python -m pip install -q -e ".[test,ray]"
-
-echo "== formatting and lints"
-cargo fmt --check
-cargo clippy --all-targets -- -D warnings
-cargo clippy --features python --lib -- -D warnings
-ruff check python tests training benchmarks
-
-echo "== Rust tests (the physics core, no Python)"
-cargo test
-
-echo "== Python tests"
-python -m pytest
+setup "test,ray"
+phase "formatting (cargo fmt)" cargo fmt --check
+phase "lints (clippy)" cargo clippy --all-targets -- -D warnings
+phase "lints (clippy, the Python binding)" cargo clippy --features python --lib -- -D warnings
+phase "lints (ruff)" ruff check python tests training benchmarks
+phase "Rust tests (the physics core, no Python)" cargo test
+phase "Python tests" python -m pytest
