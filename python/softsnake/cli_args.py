@@ -3,7 +3,7 @@ arguments on as keywords.
 
 - :func:`parser`: an ``argparse.ArgumentParser`` whose program name is the one
   the user typed (``python -m MODULE``, or the installed ``softsnake-...``
-  command) and whose help shows each option's default.
+  command), whose help shows each option's default and whose errors are one line.
 - :func:`guarded`: a ``main(argv)`` whose user mistakes (a bad value, a missing
   file, a missing extra) end in one line on stderr and exit code 2, as
   argparse's own errors do, instead of a traceback.
@@ -66,6 +66,14 @@ class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
         return f"{text} (default: {default})"
 
 
+class _Parser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line (no usage block): the
+    mistake, then where the options are listed. Exit code 2, as argparse's."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def command_name(module: str) -> str:
     """How the user ran the command line of ``module`` (``"training.evaluate"``):
     the installed ``softsnake-...`` script's name, else ``python -m MODULE``."""
@@ -75,7 +83,7 @@ def command_name(module: str) -> str:
 
 def parser(module: str, description: str | None = None, **kwargs: Any) -> argparse.ArgumentParser:
     """The parser of the command line of ``module``, named :func:`command_name`."""
-    return argparse.ArgumentParser(
+    return _Parser(
         prog=command_name(module),
         description=plain(description) if description else None,
         formatter_class=_HelpFormatter,

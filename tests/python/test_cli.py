@@ -122,6 +122,9 @@ def test_user_mistakes_are_one_line_errors_with_exit_code_2(tmp_path, capsys):
     assert "--axis" in _one_line_error(capsys)
     assert cli.measure_main([str(tmp_path / "missing.csv")]) == 2
     assert "missing.csv" in _one_line_error(capsys)
+    with pytest.raises(SystemExit) as e:  # argparse's own checks, in one line too
+        sweep.main(["--scale", "ten"])
+    assert e.value.code == 2 and "--scale" in _one_line_error(capsys)
 
 
 def test_a_missing_config_file_is_refused_by_name(tmp_path):
@@ -133,9 +136,9 @@ def test_a_missing_config_file_is_refused_by_name(tmp_path):
         timeout=120,
     )
     assert res.returncode == 2
-    assert "Traceback" not in res.stderr
-    assert res.stderr.strip().splitlines()[-1] == (
+    assert res.stderr == (
         "python -m training.train: error: argument --config: no such file: missing.yaml"
+        " (see python -m training.train --help)\n"
     )
 
 
