@@ -89,11 +89,10 @@ def test_a_labelled_gif_plays_at_its_stated_speed(tmp_path):
 
 
 def test_evaluation_gifs_are_labelled_big_and_twice_real_time(tmp_path):
+    from softsnake.envs.base import make_batch
     from training.baselines import make_baseline
     from training.episodes import eval_env_kwargs
     from training.plots import GIF_SIZE, GIF_SPEEDUP, write_gif
-
-    from softsnake.envs.base import make_batch
 
     kw = eval_env_kwargs("straight", 120.0)
     probe, _, _ = make_batch(1, 0, None, 1, kw)
