@@ -23,7 +23,7 @@ import numpy as np
 
 import softsnake as ss
 import softsnake.fig17 as f17
-from softsnake.extras import COLORMAP
+from softsnake.extras import COLORMAP, pyplot
 
 HERE = Path(__file__).resolve().parent
 REFERENCE = HERE / "fig17_reference.json"
@@ -54,11 +54,7 @@ def load_reference(path: Path = REFERENCE) -> dict:
 
 
 def plot(speeds: np.ndarray, path: Path, title: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot("the Fig. 17 benchmark's plot")
     fig, ax = plt.subplots(figsize=(7, 4.5))
     levels = np.arange(0.0, speeds.max() + 2.0, 2.0)
     cs = ax.contourf(f17.FREQS, f17.PRESSURES, speeds, levels=levels, cmap=COLORMAP)
