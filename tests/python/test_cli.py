@@ -152,3 +152,15 @@ def test_baselines_write_beside_the_runs_not_over_the_committed_file(tmp_path, m
     assert baselines.main([]) == 0
     assert json.loads((tmp_path / "runs" / "baselines" / "baselines.json").read_text()) == {"pressure_psi": 3.75}
     assert baselines.BASELINES_JSON.read_bytes() == committed
+
+
+def test_the_version_has_one_home():
+    """pyproject.toml takes the version from Cargo.toml (maturin's dynamic
+    version), the extension reports the crate's: the installed package agrees."""
+    from importlib.metadata import version
+
+    import softsnake
+
+    cargo = re.search(r'^version = "([^"]+)"', (REPO / "Cargo.toml").read_text(), re.M).group(1)
+    assert softsnake.__version__ == cargo == version("softsnake")
+    assert 'dynamic = ["version"]' in (REPO / "pyproject.toml").read_text()
