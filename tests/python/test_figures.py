@@ -52,6 +52,20 @@ def test_human_mode_shows_every_step_in_a_window(monkeypatch):
     ref.close()
 
 
+def test_without_a_display_the_window_uses_the_dummy_driver(monkeypatch):
+    pygame = pytest.importorskip("pygame")
+    from softsnake.envs.rendering import HumanWindow
+
+    for name in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER"):
+        monkeypatch.delenv(name, raising=False)
+    monkeypatch.setattr(sys, "platform", "linux")
+    window = HumanWindow(20)
+    window.show(np.zeros((24, 32, 3), np.uint8))
+    # SDL's own pick here, "offscreen", loads EGL: a later import of torch's triton crashes
+    assert pygame.display.get_driver() == "dummy"
+    window.close()
+
+
 # ---- GIFs ------------------------------------------------------------------------------------------
 
 

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import functools
 import math
+import os
+import sys
 from collections.abc import Sequence
 from typing import Any
 
@@ -179,12 +181,22 @@ class SnakeRenderer:
         return [c[0] - r, c[1] - r, c[0] + r, c[1] + r]
 
 
+def headless() -> bool:
+    """Whether this is a Linux (or BSD) machine without a display to open windows on."""
+    if not sys.platform.startswith(("linux", "freebsd", "openbsd", "netbsd")):
+        return False
+    return not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
 class HumanWindow:
     """A pygame window that shows frames at ``fps`` (``render_mode="human"``).
 
-    Opened at the first :meth:`show`; needs pygame (the human extra). Without a
-    display, SDL's dummy video driver (``SDL_VIDEODRIVER=dummy``) draws into
-    memory.
+    Opened at the first :meth:`show`; needs pygame (the human extra). On a
+    machine without a display (Linux: neither ``DISPLAY`` nor ``WAYLAND_DISPLAY``
+    set) and without an ``SDL_VIDEODRIVER`` of the user's, SDL's dummy driver
+    draws into memory: SDL's own choice there, its offscreen driver, loads EGL
+    into the process, after which loading torch's triton crashes it (as
+    Gymnasium's ``check_env``, which renders every mode, would do).
     """
 
     def __init__(self, fps: float, title: str = "softsnake") -> None:
@@ -201,6 +213,8 @@ class HumanWindow:
         pg = self.pygame
         h, w = frame.shape[:2]
         if self.screen is None:
+            if headless() and "SDL_VIDEODRIVER" not in os.environ:
+                os.environ["SDL_VIDEODRIVER"] = "dummy"
             pg.display.init()
             pg.display.set_caption(self.title)
             self.screen = pg.display.set_mode((w, h))
