@@ -16,4 +16,7 @@ phase "lints (clippy)" cargo clippy --all-targets -- -D warnings
 phase "lints (clippy, the Python binding)" cargo clippy --features python --lib -- -D warnings
 phase "lints (ruff)" ruff check python tests training benchmarks
 phase "Rust tests (the physics core, no Python)" cargo test
+# the spinning helpers' handshake under the loom model checker (its own build)
+phase "model check of the thread handshake (loom)" \
+    env RUSTFLAGS="--cfg loom" CARGO_TARGET_DIR=target/loom cargo test --release --lib loom
 phase "Python tests" python -m pytest
