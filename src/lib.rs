@@ -35,7 +35,7 @@ mod python;
 
 pub use error::{Result, SnakeError};
 pub use model::gaits::{Serpentine, SquareWaveValves, ValveSchedule};
-pub use model::params::{ActuatorParams, FrictionLaw, Model, SegmentVariation, SnakeModel};
+pub use model::params::{ActuatorKind, ActuatorParams, FrictionLaw, Model, SegmentVariation, SnakeModel};
 pub use sim::periodic::{periodic_gait, periodic_many, PeriodicGait, PeriodicOptions};
 pub use sim::{
     rollout, rollout_many, rollout_models, Drive, Observation, RolloutOptions, Simulator, StateObservation, Trajectory,

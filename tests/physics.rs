@@ -6,30 +6,14 @@ use softsnake::{
     Trajectory,
 };
 
+mod common;
+use common::{run, TIGHT};
+
 fn model(f: impl FnOnce(&mut SnakeModel)) -> Model {
     let mut s = SnakeModel::paper_simulation();
     f(&mut s);
     Model::new(s).unwrap()
 }
-
-fn run(m: &Model, drive: Drive, duration: f64, dt: f64, solver: Solver, record_dt: f64) -> Trajectory {
-    rollout(
-        m,
-        drive,
-        &RolloutOptions {
-            duration,
-            dt,
-            solver,
-            record_dt,
-        },
-    )
-    .unwrap()
-}
-
-const TIGHT: Solver = Solver::Dopri5 {
-    rtol: 1e-10,
-    atol: 1e-13,
-};
 
 fn all_solvers() -> Vec<(Solver, f64)> {
     vec![

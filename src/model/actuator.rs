@@ -54,6 +54,43 @@ pub fn actuator_rates(
     }
 }
 
+/// The chamber pressures' rates of a compliant model and each segment's pressure
+/// moment (docs/model.md section 8.2), N m:
+/// `a_j(dp_j) = EI_j g_j kappa_max tanh(dp_j / p_sat)`, the moment that holds the
+/// unloaded segment at today's steady curvature `kappa_ss` against its elastic
+/// moment `EI_j (kappa_j - b_j)`.
+///
+/// `act` holds `[p_left, p_right, kappa]` per segment (the kinematic layout); the
+/// curvature entries of `dact` are left to the caller (they are the curvature
+/// rates, which are states of a compliant model).
+pub fn compliant_pressure_rates(
+    model: &Model,
+    act: &[f64],
+    valves: &[f64],
+    pressure: f64,
+    dact: &mut [f64],
+    moment: &mut [f64],
+) {
+    for j in 0..model.n_segments() {
+        let (pl, pr) = (act[3 * j], act[3 * j + 1]);
+        let inv_t1 = 1.0 / model.seg_tau1[j];
+        dact[3 * j] = (pressure * valves[2 * j] - pl) * inv_t1;
+        dact[3 * j + 1] = (pressure * valves[2 * j + 1] - pr) * inv_t1;
+    }
+    compliant_moments(model, act, moment);
+}
+
+/// The pressure moments `a_j(dp_j)` of [`compliant_pressure_rates`] alone, N m.
+pub fn compliant_moments(model: &Model, act: &[f64], moment: &mut [f64]) {
+    let a = &model.spec().actuator;
+    for j in 0..model.n_segments() {
+        let (pl, pr) = (act[3 * j], act[3 * j + 1]);
+        let asym = model.seg_asym[j];
+        let dp = (1.0 + asym) * pr - (1.0 - asym) * pl;
+        moment[j] = model.seg_stiffness[j] * model.seg_gain[j] * a.kappa_sat(dp);
+    }
+}
+
 /// The curvatures and their rates of [`actuator_rates`] alone (no state rates, no
 /// curvature accelerations): what the implicit step and the observations need.
 pub fn actuator_curvatures(model: &Model, act: &[f64], k: &mut [f64], kd: &mut [f64]) {

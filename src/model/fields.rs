@@ -4,7 +4,7 @@
 //! every check to this module and to [`SnakeModel::validate`].
 
 use crate::error::{Result, SnakeError};
-use crate::model::params::{FrictionLaw, Model, SnakeModel};
+use crate::model::params::{ActuatorKind, FrictionLaw, Model, SnakeModel};
 
 /// A field value as a binding hands it over, before it is checked.
 #[derive(Debug, Clone, PartialEq)]
@@ -59,7 +59,7 @@ impl FieldValue {
 }
 
 /// Every field of a model, in the order of [`SnakeModel::to_fields`].
-pub const FIELDS: [&str; 22] = [
+pub const FIELDS: [&str; 25] = [
     "n_links",
     "l1",
     "l2",
@@ -70,6 +70,8 @@ pub const FIELDS: [&str; 22] = [
     "mu_n",
     "friction",
     "friction_eps",
+    "actuator",
+    "bending_stiffness",
     "tau1",
     "tau2",
     "kappa_max",
@@ -80,6 +82,7 @@ pub const FIELDS: [&str; 22] = [
     "segment_tau1_scale",
     "segment_tau2_scale",
     "segment_asymmetry",
+    "segment_stiffness_scale",
     "link_friction_scale",
     "tail_drag",
 ];
@@ -126,6 +129,13 @@ impl SnakeModel {
                 }
             }
             "friction_eps" => s.friction_eps = v.number(name)?,
+            "actuator" => {
+                s.actuator.kind = match v {
+                    FieldValue::Str(kind) => ActuatorKind::parse(&kind)?,
+                    other => return Err(SnakeError::wrong_type(name, "a str", other.type_name())),
+                }
+            }
+            "bending_stiffness" => s.actuator.bending_stiffness = v.number(name)?,
             "tau1" => s.actuator.tau1 = v.number(name)?,
             "tau2" => s.actuator.tau2 = v.number(name)?,
             "kappa_max" => s.actuator.kappa_max = v.number(name)?,
@@ -136,6 +146,7 @@ impl SnakeModel {
             "segment_tau1_scale" => s.segments.tau1_scale = v.list(name)?,
             "segment_tau2_scale" => s.segments.tau2_scale = v.list(name)?,
             "segment_asymmetry" => s.segments.asymmetry = v.list(name)?,
+            "segment_stiffness_scale" => s.segments.stiffness_scale = v.list(name)?,
             "link_friction_scale" => s.link_friction_scale = v.list(name)?,
             "tail_drag" => s.tail_drag = v.number(name)?,
             other => {
@@ -180,6 +191,8 @@ impl SnakeModel {
             Float(s.mu_n),
             Str(s.friction.name().into()),
             Float(s.friction_eps),
+            Str(s.actuator.kind.name().into()),
+            Float(s.actuator.bending_stiffness),
             Float(s.actuator.tau1),
             Float(s.actuator.tau2),
             Float(s.actuator.kappa_max),
@@ -190,6 +203,7 @@ impl SnakeModel {
             List(s.segments.tau1_scale.clone()),
             List(s.segments.tau2_scale.clone()),
             List(s.segments.asymmetry.clone()),
+            List(s.segments.stiffness_scale.clone()),
             List(s.link_friction_scale.clone()),
             Float(s.tail_drag),
         ];
@@ -216,6 +230,15 @@ mod tests {
             SnakeModel::with_fields(SnakeModel::paper_simulation(), fields, true).unwrap(),
             m
         );
+        let mut soft = SnakeModel::paper_robot();
+        soft.actuator.kind = ActuatorKind::Compliant;
+        soft.actuator.bending_stiffness = 2e-3;
+        soft.segments.stiffness_scale = vec![1.0, 0.9, 1.1, 1.2];
+        let fields = soft.to_fields().into_iter().map(|(k, v)| (k.to_string(), v)).collect();
+        assert_eq!(
+            SnakeModel::with_fields(SnakeModel::paper_simulation(), fields, true).unwrap(),
+            soft
+        );
         let paper = SnakeModel::paper_simulation();
         let e = |name: &str, v: FieldValue| {
             SnakeModel::with_fields(paper.clone(), vec![(name.into(), v)], true)
@@ -229,6 +252,9 @@ mod tests {
             "n_links must be an int, got float"
         );
         assert!(e("friction", FieldValue::Str("sticky".into())).contains("tanh"));
+        assert!(e("actuator", FieldValue::Str("rigid".into())).contains("compliant"));
+        assert_eq!(e("actuator", FieldValue::Int(1)), "actuator must be a str, got int");
+        assert!(e("bending_stiffness", FieldValue::Float(0.0)).contains("`actuator.bending_stiffness`"));
         assert!(e("segment_gain", FieldValue::Float(1.0)).starts_with("segment_gain must be a sequence"));
         assert!(e("colour", FieldValue::Int(1)).contains("n_links, l1"));
         // the rod inertia follows the geometry unless given

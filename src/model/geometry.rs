@@ -294,6 +294,71 @@ impl Shape {
     }
 }
 
+impl Shape {
+    /// The columns of the chain's Jacobian in the curvatures at the shape of the
+    /// last [`Shape::compute`] with these `l1`, `l2`, `kappa`: `drho[j * n + i] =
+    /// d rho_i / d kappa_j` (m^2), link i's centre relative to the CoM, at fixed CoM
+    /// and heading (docs/model.md section 8.1). The link angles' columns are
+    /// constant, `d theta_i / d kappa_j = l2 ([j >= i] - (j + 1) / N)`. Each column
+    /// is the velocity recursion of [`Shape::compute`] for a unit rate of one
+    /// curvature: O(N) per column without trigonometry, O(N^2) in all.
+    pub fn kappa_jacobian(&self, l1: f64, l2: f64, kappa: &[f64], drho: &mut [Vec2]) {
+        let n = self.n;
+        let n_seg = n - 1;
+        debug_assert_eq!(kappa.len(), n_seg);
+        debug_assert!(drho.len() >= n * n_seg);
+        let inv_n = 1.0 / n as f64;
+        // the link angles' rate of link k for a unit rate of kappa_j (psi_dot = 0)
+        let wd = |k: usize, j: usize| {
+            let a_j = (j + 1) as f64 * inv_n;
+            if k <= j {
+                l2 * (1.0 - a_j)
+            } else {
+                -l2 * a_j
+            }
+        };
+        for j in 0..n_seg {
+            drho[j * n] = [0.0; 2];
+        }
+        // segment by segment from the head, every column at once: what does not
+        // depend on the column (chord direction, sinc) is computed once
+        for i in 0..n_seg {
+            let [cx, sx] = self.half[i];
+            let u = self.tangent[i];
+            let uc = [u[0] * cx + u[1] * sx, u[1] * cx - u[0] * sx];
+            let uc_p = perp(uc);
+            let (sc, sc1, _) = sinc_jet_sc(0.5 * l2 * kappa[i], sx, cx);
+            let (p0, p1) = (perp(self.tangent[i]), perp(self.tangent[i + 1]));
+            for j in 0..n_seg {
+                let (w0, w1) = (wd(i, j), wd(i + 1, j));
+                let a = if i == j { 0.5 * l2 * l2 * sc1 } else { 0.0 };
+                let b = l2 * sc * 0.5 * (w0 + w1);
+                let mut dqd = [-(a * uc[0] + b * uc_p[0]), -(a * uc[1] + b * uc_p[1])];
+                if l1 > 0.0 {
+                    for k in 0..2 {
+                        dqd[k] -= l1 * (w0 * p0[k] + w1 * p1[k]);
+                    }
+                }
+                let prev = drho[j * n + i];
+                drho[j * n + i + 1] = [prev[0] + dqd[0], prev[1] + dqd[1]];
+            }
+        }
+        // relative to the CoM
+        for col in drho[..n * n_seg].chunks_exact_mut(n) {
+            let mut m = [0.0; 2];
+            for c in col.iter() {
+                m[0] += c[0];
+                m[1] += c[1];
+            }
+            let m = [m[0] * inv_n, m[1] * inv_n];
+            for c in col.iter_mut() {
+                c[0] -= m[0];
+                c[1] -= m[1];
+            }
+        }
+    }
+}
+
 /// Link angles and link centres of a snake whose CoM is at `p` with heading `psi`
 /// (the mean link angle) and segment curvatures `kappa` (N-1 values, 1/m).
 /// Returns `(theta, centres)`. A convenience for drawing and for tests; the

@@ -43,6 +43,47 @@ impl FrictionLaw {
     }
 }
 
+/// How a segment's curvature follows its chamber pressures (docs/model.md sections 4 and 8).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ActuatorKind {
+    /// The curvature follows the pressures with the lag `tau2` whatever the body
+    /// meets (docs/model.md section 4.3).
+    #[default]
+    Kinematic,
+    /// The curvature is a degree of freedom driven by the pressure moment, the
+    /// elastomer's stiffness and damping and the loads of the body (section 8).
+    Compliant,
+}
+
+impl ActuatorKind {
+    /// Parses `"kinematic"` or `"compliant"`.
+    pub fn parse(s: &str) -> Result<Self> {
+        match s {
+            "kinematic" => Ok(ActuatorKind::Kinematic),
+            "compliant" => Ok(ActuatorKind::Compliant),
+            other => Err(SnakeError::invalid("actuator", other, "\"kinematic\" or \"compliant\"")),
+        }
+    }
+    /// The kind's name as used in TOML/JSON and Python.
+    pub fn name(self) -> &'static str {
+        match self {
+            ActuatorKind::Kinematic => "kinematic",
+            ActuatorKind::Compliant => "compliant",
+        }
+    }
+    fn is_kinematic(&self) -> bool {
+        *self == ActuatorKind::Kinematic
+    }
+}
+
+/// Bending stiffness `EI` of a soft segment of the paper's prototype, N m^2
+/// (docs/model.md section 8.2): Ecoflex 00-30 (the paper's elastomer), whose
+/// 100 % modulus of 10 psi (Smooth-On's technical bulletin) is, for a neo-Hookean
+/// rubber, `1.75 mu`, so `E = 3 mu = 118 kPa`, on a solid 20 mm x 15 mm section
+/// bent about its 15 mm side, `I = 15 mm (20 mm)^3 / 12 = 1.0e-8 m^4`.
+pub const PAPER_BENDING_STIFFNESS: f64 = 1.18e-3;
+
 /// Constants of the pneumatic actuator model (docs/model.md section 4, paper Eq. 22).
 ///
 /// Each chamber is an RC circuit fed through its tubing, `tau1 p_c' = P v_c - p_c`
@@ -54,6 +95,13 @@ impl FrictionLaw {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ActuatorParams {
+    /// How the curvature follows the pressures: `kinematic` (the default) or
+    /// `compliant` (docs/model.md section 8).
+    #[serde(skip_serializing_if = "ActuatorKind::is_kinematic")]
+    pub kind: ActuatorKind,
+    /// Bending stiffness `EI` of a segment, N m^2 (read by the `compliant` kind;
+    /// its damping is `EI tau2`, its pressure moment `EI kappa_ss`).
+    pub bending_stiffness: f64,
     /// Chamber filling time constant (tubing + chamber), s.
     pub tau1: f64,
     /// Curvature response time constant of the elastomer, s.
@@ -73,6 +121,8 @@ impl Default for ActuatorParams {
     /// 0.16-1.5 Hz range (Fig. 17). See the README for the measured sweep.
     fn default() -> Self {
         ActuatorParams {
+            kind: ActuatorKind::Kinematic,
+            bending_stiffness: PAPER_BENDING_STIFFNESS,
             tau1: 0.12,
             tau2: 0.30,
             kappa_max: 24.0,
@@ -107,6 +157,10 @@ pub struct SegmentVariation {
     /// Left/right asymmetry `a` of each segment in (-1, 1): the right chamber acts
     /// with gain `1 + a`, the left with `1 - a` (nominal 0).
     pub asymmetry: Vec<f64>,
+    /// Multiplier of `bending_stiffness` for each segment (nominal 1; read by the
+    /// `compliant` actuator).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub stiffness_scale: Vec<f64>,
 }
 
 impl SegmentVariation {
@@ -116,6 +170,7 @@ impl SegmentVariation {
             && self.tau1_scale.is_empty()
             && self.tau2_scale.is_empty()
             && self.asymmetry.is_empty()
+            && self.stiffness_scale.is_empty()
     }
 }
 
@@ -287,14 +342,26 @@ impl SnakeModel {
         check_positive("actuator.p_sat", a.p_sat)?;
         check_positive("actuator.p_max", a.p_max)?;
         check_range("actuator.p_max", a.p_max, 0.0, 1e3)?;
+        check_positive("actuator.bending_stiffness", a.bending_stiffness)?;
+        check_range("actuator.bending_stiffness", a.bending_stiffness, 0.0, 1e3)?;
+        if a.kind == ActuatorKind::Compliant && self.inertia <= 0.0 {
+            // the links' rotational inertia is what keeps the shape's mass matrix
+            // positive definite (docs/model.md section 8.1)
+            return Err(SnakeError::invalid(
+                "inertia",
+                self.inertia,
+                "a finite number > 0 with actuator = \"compliant\"",
+            ));
+        }
         let n_seg = self.n_links - 1;
         let s = &self.segments;
-        let lists: [(&str, &Vec<f64>); 5] = [
+        let lists: [(&str, &Vec<f64>); 6] = [
             ("segments.gain", &s.gain),
             ("segments.offset", &s.offset),
             ("segments.tau1_scale", &s.tau1_scale),
             ("segments.tau2_scale", &s.tau2_scale),
             ("segments.asymmetry", &s.asymmetry),
+            ("segments.stiffness_scale", &s.stiffness_scale),
         ];
         for (name, list) in lists {
             check_per_segment(name, list, n_seg)?;
@@ -327,6 +394,10 @@ impl SnakeModel {
         }
         for (i, &k) in s.asymmetry.iter().enumerate() {
             check_indexed("segments.asymmetry", i, |f| check_range(f, k, -0.99, 0.99))?;
+        }
+        for (i, &k) in s.stiffness_scale.iter().enumerate() {
+            check_indexed("segments.stiffness_scale", i, |f| check_positive(f, k))?;
+            check_indexed("segments.stiffness_scale", i, |f| check_range(f, k, 0.0, 1e6))?;
         }
         Ok(())
     }
@@ -373,6 +444,10 @@ pub struct Model {
     pub(crate) seg_tau1: Vec<f64>,
     pub(crate) seg_tau2: Vec<f64>,
     pub(crate) seg_asym: Vec<f64>,
+    /// Compliant segments only (empty for the kinematic actuator): bending
+    /// stiffness `EI_j` (N m^2) and damping `c_j = EI_j tau2_j` (N m^2 s).
+    pub(crate) seg_stiffness: Vec<f64>,
+    pub(crate) seg_damping: Vec<f64>,
     /// Per-link friction force scales, N: `m g mu_t` and `m g mu_n` with the
     /// per-link spread and the tail drag folded in.
     pub(crate) link_ft: Vec<f64>,
@@ -390,10 +465,20 @@ impl Model {
             .iter()
             .map(|k| k * spec.actuator.tau1)
             .collect();
-        let seg_tau2 = fill(&s.tau2_scale, 1.0)
+        let seg_tau2: Vec<f64> = fill(&s.tau2_scale, 1.0)
             .iter()
             .map(|k| k * spec.actuator.tau2)
             .collect();
+        let (seg_stiffness, seg_damping): (Vec<f64>, Vec<f64>) = if spec.actuator.kind == ActuatorKind::Compliant {
+            let ei: Vec<f64> = fill(&s.stiffness_scale, 1.0)
+                .iter()
+                .map(|k| k * spec.actuator.bending_stiffness)
+                .collect();
+            let c = ei.iter().zip(&seg_tau2).map(|(e, t)| e * t).collect();
+            (ei, c)
+        } else {
+            (Vec::new(), Vec::new())
+        };
         let mg = spec.mass * spec.gravity;
         let scale = |i: usize| spec.link_friction_scale.get(i).copied().unwrap_or(1.0);
         let tail = |i: usize| if i + 1 == spec.n_links { spec.tail_drag } else { 0.0 };
@@ -407,6 +492,8 @@ impl Model {
             seg_tau1,
             seg_tau2,
             seg_asym: fill(&s.asymmetry, 0.0),
+            seg_stiffness,
+            seg_damping,
             spec,
         })
     }
@@ -429,6 +516,19 @@ impl Model {
     #[inline]
     pub fn is_complete(&self) -> bool {
         self.spec.l1 > 0.0
+    }
+    /// True for compliant segments (docs/model.md section 8).
+    #[inline]
+    pub fn is_compliant(&self) -> bool {
+        self.spec.actuator.kind == ActuatorKind::Compliant
+    }
+    /// Per-segment bending stiffness `EI_j`, N m^2 (empty for the kinematic actuator).
+    pub fn segment_stiffness(&self) -> &[f64] {
+        &self.seg_stiffness
+    }
+    /// Per-segment damping `c_j = EI_j tau2_j`, N m^2 s (empty for the kinematic actuator).
+    pub fn segment_damping(&self) -> &[f64] {
+        &self.seg_damping
     }
     /// Per-segment curvature offsets, 1/m.
     pub fn segment_offset(&self) -> &[f64] {
@@ -457,6 +557,28 @@ mod tests {
             assert_eq!(SnakeModel::from_json(&m.to_json()).unwrap(), m);
         }
         assert!((SnakeModel::paper_robot().body_length() - 0.24).abs() < 1e-12);
+    }
+
+    #[test]
+    fn compliant_models_round_trip_and_kinematic_ones_serialise_as_before() {
+        let mut m = SnakeModel::paper_robot();
+        let kinematic = m.to_toml();
+        assert!(!kinematic.contains("kind"), "{kinematic}");
+        m.actuator.kind = ActuatorKind::Compliant;
+        m.actuator.bending_stiffness = 5e-4;
+        m.segments.stiffness_scale = vec![1.0, 0.8, 1.2, 1.1];
+        let toml = m.to_toml();
+        assert!(toml.contains("kind = \"compliant\""), "{toml}");
+        assert_eq!(SnakeModel::from_toml(&toml).unwrap(), m);
+        assert_eq!(SnakeModel::from_json(&m.to_json()).unwrap(), m);
+        let compiled = Model::new(m).unwrap();
+        assert!(compiled.is_compliant());
+        assert_eq!(compiled.segment_stiffness()[1], 0.8 * 5e-4);
+        assert_eq!(compiled.segment_damping()[2], 1.2 * 5e-4 * 0.3);
+        let plain = Model::new(SnakeModel::paper_robot()).unwrap();
+        assert!(!plain.is_compliant() && plain.segment_stiffness().is_empty());
+        let bad = SnakeModel::from_toml(&kinematic.replace("[actuator]", "[actuator]\nkind = \"rigid\""));
+        assert!(matches!(bad, Err(SnakeError::Parse { .. })), "{bad:?}");
     }
 
     #[test]
@@ -500,6 +622,56 @@ mod tests {
             (
                 "segments.asymmetry[0]",
                 Box::new(|m| m.segments.asymmetry = vec![1.0, 0.0, 0.0, 0.0]),
+            ),
+            // the compliant segment's stiffness and damping (c = EI tau2)
+            (
+                "actuator.bending_stiffness",
+                Box::new(|m| m.actuator.bending_stiffness = 0.0),
+            ),
+            (
+                "actuator.bending_stiffness",
+                Box::new(|m| m.actuator.bending_stiffness = -1e-3),
+            ),
+            (
+                "actuator.bending_stiffness",
+                Box::new(|m| m.actuator.bending_stiffness = f64::NAN),
+            ),
+            (
+                "actuator.bending_stiffness",
+                Box::new(|m| m.actuator.bending_stiffness = f64::INFINITY),
+            ),
+            (
+                "segments.stiffness_scale[1]",
+                Box::new(|m| m.segments.stiffness_scale = vec![1.0, 0.0, 1.0, 1.0]),
+            ),
+            (
+                "segments.stiffness_scale[3]",
+                Box::new(|m| m.segments.stiffness_scale = vec![1.0, 1.0, 1.0, f64::NAN]),
+            ),
+            (
+                "segments.stiffness_scale",
+                Box::new(|m| m.segments.stiffness_scale = vec![1.0; 2]),
+            ),
+            (
+                "actuator.tau2",
+                Box::new(|m| {
+                    m.actuator.kind = ActuatorKind::Compliant;
+                    m.actuator.tau2 = -0.3
+                }),
+            ),
+            (
+                "segments.tau2_scale[0]",
+                Box::new(|m| {
+                    m.actuator.kind = ActuatorKind::Compliant;
+                    m.segments.tau2_scale = vec![0.0, 1.0, 1.0, 1.0]
+                }),
+            ),
+            (
+                "inertia",
+                Box::new(|m| {
+                    m.actuator.kind = ActuatorKind::Compliant;
+                    m.inertia = 0.0
+                }),
             ),
         ];
         for (field, mutate) in cases {

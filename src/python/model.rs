@@ -8,9 +8,11 @@ use super::*;
 /// length, m; 0 = simplified model), l2 (segment arc length, m), mass (per link,
 /// kg), inertia (per link, kg m^2; default m (2 l1 + l2)^2 / 12), gravity (m/s^2),
 /// mu_t, mu_n (friction factors), friction ("tanh" or "coulomb"), friction_eps
-/// (m/s), tau1, tau2 (actuator time constants, s), kappa_max (1/m), p_sat, p_max
-/// (psi), segment_gain, segment_offset (1/m), segment_tau1_scale,
-/// segment_tau2_scale, segment_asymmetry (per-segment lists of N-1 values),
+/// (m/s), actuator ("kinematic" or "compliant": segments that feel their load),
+/// bending_stiffness (EI of a compliant segment, N m^2), tau1, tau2 (actuator
+/// time constants, s), kappa_max (1/m), p_sat, p_max (psi), segment_gain,
+/// segment_offset (1/m), segment_tau1_scale, segment_tau2_scale,
+/// segment_asymmetry, segment_stiffness_scale (per-segment lists of N-1 values),
 /// link_friction_scale (N values), tail_drag (tubing drag at the tail, N).
 /// Unset fields take the `paper_simulation()` values.
 #[pyclass(module = "softsnake._core", frozen, eq)]
@@ -144,6 +146,14 @@ impl SnakeModel {
     #[getter]
     fn friction_eps(&self) -> f64 {
         self.spec.friction_eps
+    }
+    #[getter]
+    fn actuator(&self) -> &'static str {
+        self.spec.actuator.kind.name()
+    }
+    #[getter]
+    fn bending_stiffness(&self) -> f64 {
+        self.spec.actuator.bending_stiffness
     }
     /// Body length 2 l1 N + l2 (N - 1), m.
     #[getter]

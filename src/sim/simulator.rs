@@ -2,14 +2,16 @@
 //! (a prescribed gait or valves), and the stepping loop for every solver.
 
 use crate::error::{check_positive, check_range, Result, SnakeError};
-use crate::model::actuator::{actuator_curvatures, actuator_rates, ActuatorDecay, ACT_STATE_PER_SEGMENT};
+use crate::model::actuator::{
+    actuator_curvatures, actuator_rates, compliant_pressure_rates, ActuatorDecay, ACT_STATE_PER_SEGMENT,
+};
 use crate::model::gaits::{Serpentine, SquareWaveValves, ValveSchedule};
 use crate::model::geometry::{CurvatureBuffers, Shape, Vec2};
 use crate::model::ground::{Ground, NoGround};
 use crate::model::params::{FrictionLaw, Model};
 use crate::solver::dynamics::{
-    angular_momentum, angular_momentum_parts, body_rhs, idx, implicit_velocity, kinetic_energy, ImplicitWorkspace,
-    VelocityStepInput,
+    angular_momentum, angular_momentum_parts, body_rhs, compliant_rhs, idx, implicit_velocity, kinetic_energy,
+    CompliantWorkspace, ImplicitWorkspace, VelocityStepInput,
 };
 use crate::solver::integrators::{dopri5_integrate, euler_step, rk4_step, Dopri5Control, OdeBuffers, Solver};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -57,6 +59,8 @@ struct Rhs {
     curv: CurvatureBuffers,
     valves: Vec<f64>,
     pressure: f64,
+    /// The buffers of a compliant model's right-hand side (None: kinematic).
+    compliant: Option<CompliantWorkspace>,
 }
 
 impl Rhs {
@@ -64,6 +68,7 @@ impl Rhs {
     fn jets(&mut self, model: &Model, drive: &Drive, t: f64, y: &[f64], dy: &mut [f64]) {
         match drive {
             Drive::Curvature(g) => self.curvature_eval(g, model, t),
+            _ if self.compliant.is_some() => self.compliant_curvatures(model, y),
             _ => actuator_rates(
                 model,
                 &y[idx::BODY..],
@@ -79,8 +84,20 @@ impl Rhs {
     fn curvature_jets(&mut self, model: &Model, drive: &Drive, t: f64, y: &[f64]) {
         match drive {
             Drive::Curvature(g) => self.curvature_eval(g, model, t),
+            _ if self.compliant.is_some() => self.compliant_curvatures(model, y),
             _ => actuator_curvatures(model, &y[idx::BODY..], &mut self.curv.kappa, &mut self.curv.kappa_dot),
         }
+    }
+
+    /// A compliant model's curvatures and their rates: states (the curvature
+    /// accelerations stay those of the last evaluation).
+    fn compliant_curvatures(&mut self, model: &Model, y: &[f64]) {
+        let n_seg = model.n_segments();
+        let (act, kdot) = y[idx::BODY..].split_at(ACT_STATE_PER_SEGMENT * n_seg);
+        for j in 0..n_seg {
+            self.curv.kappa[j] = act[ACT_STATE_PER_SEGMENT * j + 2];
+        }
+        self.curv.kappa_dot.copy_from_slice(kdot);
     }
 
     /// The prescribed curvature jets at `t`.
@@ -90,8 +107,35 @@ impl Rhs {
         gait.eval(model.n_links(), t, &mut c.kappa, &mut c.kappa_dot, &mut c.kappa_ddot);
     }
 
+    /// The right-hand side of a compliant model (docs/model.md section 8.3): the
+    /// chamber pressures, then the body and the curvatures by [`compliant_rhs`].
+    fn compliant_eval(&mut self, model: &Model, y: &[f64], dy: &mut [f64]) {
+        let n_seg = model.n_segments();
+        let Some(ws) = self.compliant.as_mut() else {
+            return;
+        };
+        let (dbody, drest) = dy.split_at_mut(idx::BODY);
+        let (dact, dkdot) = drest.split_at_mut(ACT_STATE_PER_SEGMENT * n_seg);
+        let (act, kdot) = y[idx::BODY..].split_at(ACT_STATE_PER_SEGMENT * n_seg);
+        compliant_pressure_rates(model, act, &self.valves, self.pressure, dact, &mut ws.moment);
+        let c = &mut self.curv;
+        for j in 0..n_seg {
+            c.kappa[j] = act[ACT_STATE_PER_SEGMENT * j + 2];
+            dact[ACT_STATE_PER_SEGMENT * j + 2] = kdot[j];
+        }
+        c.kappa_dot.copy_from_slice(kdot);
+        match &self.ground {
+            None => compliant_rhs(model, &NoGround, &mut self.shape, ws, &c.kappa, kdot, y, dbody, dkdot),
+            Some(g) => compliant_rhs(model, g, &mut self.shape, ws, &c.kappa, kdot, y, dbody, dkdot),
+        }
+        c.kappa_ddot.copy_from_slice(dkdot);
+    }
+
     #[inline]
     fn eval(&mut self, model: &Model, drive: &Drive, t: f64, y: &[f64], dy: &mut [f64]) {
+        if self.compliant.is_some() {
+            return self.compliant_eval(model, y, dy);
+        }
         self.jets(model, drive, t, y, dy);
         match &self.ground {
             None => body_rhs(model, &NoGround, &mut self.shape, &self.curv.jets(), y, dy),
@@ -141,6 +185,10 @@ impl Simulator {
                 solver.name()
             )));
         }
+        let compliant = model.is_compliant();
+        if compliant {
+            check_compliant(&drive, solver)?;
+        }
         let n = model.n_links();
         let n_seg = n - 1;
         let dim = idx::BODY
@@ -148,7 +196,8 @@ impl Simulator {
                 ACT_STATE_PER_SEGMENT * n_seg
             } else {
                 0
-            };
+            }
+            + if compliant { n_seg } else { 0 };
         let mut y = vec![0.0; dim];
         if drive.has_actuators() {
             for j in 0..n_seg {
@@ -172,6 +221,7 @@ impl Simulator {
                 curv: CurvatureBuffers::new(n_seg),
                 valves: vec![0.0; 2 * n_seg],
                 pressure,
+                compliant: compliant.then(|| CompliantWorkspace::new(n)),
             },
             ode: OdeBuffers::new(dim),
             implicit: ImplicitSolverState {
@@ -214,9 +264,45 @@ impl Simulator {
             ));
         }
         self.drive.validate(&model)?;
+        if model.is_compliant() != self.model.is_compliant() {
+            return Err(SnakeError::invalid(
+                "actuator",
+                model.spec().actuator.kind.name(),
+                format!(
+                    "the simulator's actuator = \"{}\"",
+                    self.model.spec().actuator.kind.name()
+                ),
+            ));
+        }
         self.model = model;
         self.implicit.decay.invalidate();
         self.reset();
+        Ok(())
+    }
+
+    /// External moments on the links (N m, counter-clockwise positive, one per
+    /// link from the head), held until changed: a load the compliant segments
+    /// feel (docs/model.md section 8.3). A kinematic model's curvatures do not
+    /// feel loads, and it refuses them.
+    pub fn set_link_moments(&mut self, moments: &[f64]) -> Result<()> {
+        let n = self.model.n_links();
+        let Some(ws) = self.rhs.compliant.as_mut() else {
+            return Err(SnakeError::Unsupported(
+                "link moments load the segments of a model with actuator = \"compliant\" only".into(),
+            ));
+        };
+        if moments.len() != n {
+            return Err(SnakeError::invalid(
+                "link_moments",
+                format!("{} values", moments.len()),
+                format!("n_links = {n} values"),
+            ));
+        }
+        for (i, &v) in moments.iter().enumerate() {
+            crate::error::check_finite(&format!("link_moments[{i}]"), v)?;
+        }
+        ws.link_moment.copy_from_slice(moments);
+        self.ode.invalidate();
         Ok(())
     }
 
@@ -342,6 +428,12 @@ impl Simulator {
     /// the actuators' periodic orbit cheaply ([`crate::sim::periodic`]).
     pub fn advance_actuators(&mut self, t_end: f64, h_max: f64) -> Result<()> {
         check_positive("dt", h_max)?;
+        if self.model.is_compliant() {
+            return Err(SnakeError::Unsupported(
+                "actuator = \"compliant\": the segments feel the body, so the actuators cannot be advanced without it"
+                    .into(),
+            ));
+        }
         let tiny = event_tol(t_end, h_max);
         while self.t < t_end - tiny {
             let stretch_end = self.next_event(t_end, tiny);
@@ -365,7 +457,8 @@ impl Simulator {
     }
 
     /// The actuator states, `[p_left (psi), p_right (psi), kappa (1/m)]` per segment
-    /// (empty for a prescribed-curvature drive).
+    /// (empty for a prescribed-curvature drive), followed for a compliant model
+    /// by the curvature rates `kappa_dot` (1/(m s)) of every segment.
     pub fn actuator_state(&self) -> &[f64] {
         &self.y[idx::BODY..]
     }
@@ -377,7 +470,11 @@ impl Simulator {
             return Err(SnakeError::invalid(
                 "actuator state",
                 format!("{} values", act.len()),
-                format!("{n} values: [p_left, p_right, kappa] per segment"),
+                if self.model.is_compliant() {
+                    format!("{n} values: [p_left, p_right, kappa] per segment, then kappa_dot per segment")
+                } else {
+                    format!("{n} values: [p_left, p_right, kappa] per segment")
+                },
             ));
         }
         for (i, &v) in act.iter().enumerate() {
@@ -579,6 +676,27 @@ impl Observation<'_> {
     pub fn angular_momentum(&self) -> f64 {
         angular_momentum(self.model, self.shape)
     }
+}
+
+/// What a compliant model needs of its drive and solver: valves (a prescribed
+/// serpentine sets the curvatures, which a compliant segment leaves to its
+/// moments) and an explicit solver (which the `coulomb` law already refuses).
+fn check_compliant(drive: &Drive, solver: Solver) -> Result<()> {
+    if !drive.has_actuators() {
+        return Err(SnakeError::Unsupported(
+            "actuator = \"compliant\" bends its segments by the chamber pressures: drive it by valves \
+             (a square-wave valve gait, held valves or a valve schedule), not by prescribed curvatures"
+                .into(),
+        ));
+    }
+    if !solver.is_explicit() {
+        return Err(SnakeError::Unsupported(
+            "actuator = \"compliant\" runs with the explicit solvers \"euler\", \"rk4\" and \"dopri5\" \
+             (friction = \"tanh\"); the implicit solver takes actuator = \"kinematic\""
+                .into(),
+        ));
+    }
+    Ok(())
 }
 
 /// Largest ratio of consecutive step sizes for which the implicit solver keeps its

@@ -54,9 +54,33 @@ pub fn body_rhs<G: FrictionField>(
     let n = model.n_links();
     shape.compute(sp.l1, sp.l2, y[idx::PSI], y[idx::PSI_DOT], jets, true);
     let (vx, vy) = (y[idx::VX], y[idx::VY]);
-    let inv_eps = 1.0 / sp.friction_eps;
+    let [fx, fy, torque, shape_term, i_rho] = friction_sums(model, ground, shape, y, |_, _| ());
+    let nm = n as f64 * sp.mass;
+    let inertia = n as f64 * sp.inertia + sp.mass * i_rho;
+    dy[idx::PX] = vx;
+    dy[idx::PY] = vy;
+    dy[idx::PSI] = y[idx::PSI_DOT];
+    dy[idx::VX] = fx / nm;
+    dy[idx::VY] = fy / nm;
+    dy[idx::PSI_DOT] = (torque - sp.mass * shape_term) / inertia;
+}
+
+/// The `tanh` friction force on every link (section 2) at the velocities of
+/// `shape` (handed to `each` with the link's index) and the sums the body's
+/// equations need: `[sum f_x, sum f_y, sum rho_i x f_i, sum rho_i x rho0_ddot_i,
+/// sum |rho_i|^2]`.
+#[inline(always)]
+fn friction_sums<G: FrictionField>(
+    model: &Model,
+    ground: &G,
+    shape: &Shape,
+    y: &[f64],
+    mut each: impl FnMut(usize, Vec2),
+) -> [f64; 5] {
+    let (vx, vy) = (y[idx::VX], y[idx::VY]);
+    let inv_eps = 1.0 / model.spec().friction_eps;
     let (mut fx, mut fy, mut torque, mut shape_term, mut i_rho) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    for i in 0..n {
+    for i in 0..model.n_links() {
         let r = shape.rho[i];
         let rd = shape.rho_dot[i];
         let s = ground.scale(y[idx::PX] + r[0], y[idx::PY] + r[1]);
@@ -67,20 +91,187 @@ pub fn body_rhs<G: FrictionField>(
             shape.tangent[i],
             [vx + rd[0], vy + rd[1]],
         );
+        each(i, f);
         fx += f[0];
         fy += f[1];
         torque += cross(r, f);
         shape_term += cross(r, shape.rho0_ddot[i]);
         i_rho += r[0] * r[0] + r[1] * r[1];
     }
-    let nm = n as f64 * sp.mass;
-    let inertia = n as f64 * sp.inertia + sp.mass * i_rho;
+    [fx, fy, torque, shape_term, i_rho]
+}
+
+/// Buffers of the compliant model's right-hand side ([`compliant_rhs`]) for N links.
+#[derive(Debug, Clone)]
+pub struct CompliantWorkspace {
+    n: usize,
+    /// `d rho_i / d kappa_j` at `j * N + i`, m.
+    drho: Vec<Vec2>,
+    /// The mass matrix of `(psi, kappa)` (N x N, row-major) and its Cholesky factor.
+    mat: Vec<f64>,
+    /// The generalised forces of `(psi, kappa)`, then the accelerations.
+    rhs: Vec<f64>,
+    /// Friction force on each link, N.
+    force: Vec<Vec2>,
+    /// Each segment's pressure moment `a_j(dp_j)`, N m (an input, filled by
+    /// [`crate::model::actuator::compliant_pressure_rates`]).
+    pub moment: Vec<f64>,
+    /// External moments on the links (N m, counter-clockwise positive; zero
+    /// unless set).
+    pub link_moment: Vec<f64>,
+}
+
+impl CompliantWorkspace {
+    /// Buffers for `n` links.
+    pub fn new(n: usize) -> Self {
+        CompliantWorkspace {
+            n,
+            drho: vec![[0.0; 2]; n * (n - 1)],
+            mat: vec![0.0; n * n],
+            rhs: vec![0.0; n],
+            force: vec![[0.0; 2]; n],
+            moment: vec![0.0; n - 1],
+            link_moment: vec![0.0; n],
+        }
+    }
+}
+
+/// Time derivative of the body state and the curvature accelerations of a
+/// compliant model (docs/model.md section 8.3) for the `tanh` law.
+///
+/// Lagrange's equations of the links (mass `m`, inertia `J`) joined by massless
+/// elastic segments, in the coordinates `q = (p, psi, kappa)`:
+/// `N m p_ddot = sum_i f_i` and, for `(psi, kappa)`,
+/// `M [psi_ddot; kappa_ddot] = Q - m sum_i J_i^T a0_i`, where `M` is the mass matrix
+/// (`I`, `m sum rho_i x d rho_i / d kappa_j`,
+/// `m sum d rho_i / d kappa_j . d rho_i / d kappa_k + J sum d theta_i / d kappa_j d theta_i / d kappa_k`),
+/// `a0_i` the link accelerations at `q_ddot = 0` (the velocity products), and `Q`
+/// the generalised forces: the friction moments about the CoM and
+/// `Q_j = sum_i f_i . d rho_i / d kappa_j`, the segments' `l2 (a_j - EI_j (kappa_j - b_j) - c_j kappa_dot_j)`,
+/// and the external link moments through `d theta_i / d q`. `kappa`,
+/// `kappa_dot` are the states; writes `dy[0..6]` and `kappa_ddot`. O(N^2) for the
+/// Jacobian and the forces, O(N^3) for the mass matrix and its factorisation.
+/// `shape` is filled as a side effect (with the actual rates; its
+/// `rho0_ddot` are the velocity products).
+#[allow(clippy::too_many_arguments)]
+pub fn compliant_rhs<G: FrictionField>(
+    model: &Model,
+    ground: &G,
+    shape: &mut Shape,
+    ws: &mut CompliantWorkspace,
+    kappa: &[f64],
+    kappa_dot: &[f64],
+    y: &[f64],
+    dy: &mut [f64],
+    kappa_ddot: &mut [f64],
+) {
+    let sp = model.spec();
+    let n = model.n_links();
+    let n_seg = n - 1;
+    debug_assert_eq!(ws.n, n);
+    kappa_ddot.iter_mut().for_each(|k| *k = 0.0);
+    let jets = CurvatureJets {
+        kappa,
+        kappa_dot,
+        kappa_ddot,
+    };
+    shape.compute(sp.l1, sp.l2, y[idx::PSI], y[idx::PSI_DOT], &jets, true);
+    shape.kappa_jacobian(sp.l1, sp.l2, kappa, &mut ws.drho);
+    let (vx, vy) = (y[idx::VX], y[idx::VY]);
+    let (m, jl, l2) = (sp.mass, sp.inertia, sp.l2);
+    let force = &mut ws.force;
+    let [fx, fy, torque, shape_term, i_rho] = friction_sums(model, ground, shape, y, |i, f| force[i] = f);
+    let torque = torque + ws.link_moment.iter().sum::<f64>();
+    let nn = n as f64;
+    let (mat, rhs) = (&mut ws.mat, &mut ws.rhs);
+    mat[0] = nn * jl + m * i_rho;
+    rhs[0] = torque - m * shape_term;
+    for j in 0..n_seg {
+        let col = &ws.drho[j * n..(j + 1) * n];
+        let (mut coupling, mut q) = (0.0, 0.0);
+        for (((d, f), a0), r) in col.iter().zip(&ws.force).zip(&shape.rho0_ddot).zip(&shape.rho) {
+            coupling += cross(*r, *d);
+            q += (f[0] - m * a0[0]) * d[0] + (f[1] - m * a0[1]) * d[1];
+        }
+        // external moments through d theta_i / d kappa_j = l2 ([j >= i] - (j + 1) / N)
+        let a_j = (j + 1) as f64 / nn;
+        let mut q_ext = 0.0;
+        for (i, &mi) in ws.link_moment.iter().enumerate() {
+            q_ext += mi * l2 * (if j >= i { 1.0 } else { 0.0 } - a_j);
+        }
+        let seg = ws.moment[j]
+            - model.seg_stiffness[j] * (kappa[j] - model.seg_offset[j])
+            - model.seg_damping[j] * kappa_dot[j];
+        rhs[1 + j] = q + q_ext + l2 * seg;
+        mat[1 + j] = m * coupling;
+        mat[(1 + j) * n] = m * coupling;
+        for k in 0..=j {
+            let colk = &ws.drho[k * n..(k + 1) * n];
+            let mm: f64 = col.iter().zip(colk).map(|(a, b)| a[0] * b[0] + a[1] * b[1]).sum();
+            // J sum_i dtheta_i/dkappa_j dtheta_i/dkappa_k = J l2^2 (min(j, k) + 1 - (j + 1)(k + 1) / N)
+            let rot = jl * l2 * l2 * ((k + 1) as f64 - (j + 1) as f64 * (k + 1) as f64 / nn);
+            let v = m * mm + rot;
+            mat[(1 + j) * n + 1 + k] = v;
+            mat[(1 + k) * n + 1 + j] = v;
+        }
+    }
+    cholesky_solve(mat, rhs, n);
+    let nm = nn * m;
     dy[idx::PX] = vx;
     dy[idx::PY] = vy;
     dy[idx::PSI] = y[idx::PSI_DOT];
     dy[idx::VX] = fx / nm;
     dy[idx::VY] = fy / nm;
-    dy[idx::PSI_DOT] = (torque - sp.mass * shape_term) / inertia;
+    dy[idx::PSI_DOT] = rhs[0];
+    kappa_ddot.copy_from_slice(&rhs[1..n]);
+}
+
+/// Solves `A x = b` in place for a symmetric positive definite `n x n` `A`
+/// (row-major; overwritten by its Cholesky factor), `b` becoming `x`. A pivot that
+/// is not positive makes `x` NaN (the caller's finiteness check reports it).
+fn cholesky_solve(a: &mut [f64], b: &mut [f64], n: usize) {
+    for j in 0..n {
+        let mut d = a[j * n + j];
+        for k in 0..j {
+            d -= a[j * n + k] * a[j * n + k];
+        }
+        if d.partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
+            b.iter_mut().for_each(|x| *x = f64::NAN);
+            return;
+        }
+        let d = d.sqrt();
+        a[j * n + j] = d;
+        for i in j + 1..n {
+            let mut s = a[i * n + j];
+            for k in 0..j {
+                s -= a[i * n + k] * a[j * n + k];
+            }
+            a[i * n + j] = s / d;
+        }
+    }
+    for i in 0..n {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= a[i * n + k] * b[k];
+        }
+        b[i] = s / a[i * n + i];
+    }
+    for i in (0..n).rev() {
+        let mut s = b[i];
+        for k in i + 1..n {
+            s -= a[k * n + i] * b[k];
+        }
+        b[i] = s / a[i * n + i];
+    }
+}
+
+/// The elastic energy of a compliant model's segments,
+/// `sum_j l2 EI_j (kappa_j - b_j)^2 / 2`, J.
+pub fn elastic_energy(model: &Model, kappa: &[f64]) -> f64 {
+    let l2 = model.spec().l2;
+    (0..model.n_segments())
+        .map(|j| 0.5 * l2 * model.seg_stiffness[j] * (kappa[j] - model.seg_offset[j]).powi(2))
+        .sum()
 }
 
 /// 2-D cross product `a x b` (the z component), m^2/s^2 etc.

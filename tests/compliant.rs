@@ -1,0 +1,325 @@
+//! The compliant actuator (docs/model.md section 8): segments whose curvature is a
+//! degree of freedom driven by the pressure moment, the elastomer's stiffness and
+//! damping and the loads of the body. Its limit, statics, energy balance,
+//! momentum, continuity, and the inputs it refuses.
+
+use softsnake::model::actuator::compliant_moments;
+use softsnake::solver::dynamics::elastic_energy;
+use softsnake::{
+    ActuatorKind, Drive, FrictionLaw, Model, Simulator, SnakeError, SnakeModel, Solver, SquareWaveValves, Trajectory,
+};
+
+mod common;
+use common::{run, TIGHT};
+
+fn compliant(f: impl FnOnce(&mut SnakeModel)) -> Model {
+    let mut s = SnakeModel::paper_robot();
+    s.actuator.kind = ActuatorKind::Compliant;
+    f(&mut s);
+    Model::new(s).unwrap()
+}
+
+fn gait() -> Drive {
+    Drive::SquareWave(SquareWaveValves::new(0.5, 3.75))
+}
+
+/// Largest difference of the curvatures (1/m) and of the CoM (m) between two
+/// trajectories with the same records.
+fn distance(a: &Trajectory, b: &Trajectory) -> (f64, f64) {
+    let dk = a
+        .kappa
+        .iter()
+        .zip(&b.kappa)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
+    let dp = a
+        .com
+        .iter()
+        .zip(&b.com)
+        .map(|(x, y)| (x[0] - y[0]).hypot(x[1] - y[1]))
+        .fold(0.0, f64::max);
+    (dk, dp)
+}
+
+#[test]
+fn the_stiff_limit_is_the_kinematic_model_at_first_order() {
+    // EI -> s EI with the damping (EI tau2) and the pressure moment (EI kappa_ss)
+    // scaled with it: the loads (friction, link inertia) bend a segment by
+    // O(1 / s), and curvatures and CoM path converge to the kinematic model's
+    let kinematic = Model::new(SnakeModel::paper_robot()).unwrap();
+    let reference = run(&kinematic, gait(), 3.0, 1e-2, TIGHT, 0.05);
+    let scales = [16.0, 64.0, 256.0];
+    let mut errors = Vec::new();
+    for s in scales {
+        let m = compliant(|m| m.actuator.bending_stiffness *= s);
+        let tr = run(&m, gait(), 3.0, 1e-2, TIGHT, 0.05);
+        let (dk, dp) = distance(&tr, &reference);
+        println!("EI x {s}: max |kappa - kappa_kin| = {dk:.3e} 1/m, max |p - p_kin| = {dp:.3e} m");
+        errors.push((dk, dp));
+    }
+    // observed orders between consecutive scales (measured: curvature 0.99 and
+    // 1.00, CoM 0.88 and 0.98: the CoM path reaches its asymptotic order later)
+    let orders: Vec<(f64, f64)> = errors
+        .windows(2)
+        .map(|w| ((w[0].0 / w[1].0).log(4.0), (w[0].1 / w[1].1).log(4.0)))
+        .collect();
+    println!("observed orders (curvature, CoM): {orders:.3?}");
+    for &(order_k, _) in &orders {
+        assert!((order_k - 1.0).abs() < 0.05, "curvature order {order_k}");
+    }
+    let (order_k, order_p) = orders[orders.len() - 1];
+    assert!((order_k - 1.0).abs() < 0.02, "curvature order {order_k}");
+    assert!((order_p - 1.0).abs() < 0.05, "CoM order {order_p}");
+    assert!(orders[0].1 < order_p, "the CoM order approaches 1: {orders:?}");
+    // the paper's floor loads the segments of the nominal snake: its amplitude
+    // is not the kinematic one
+    let nominal = run(&compliant(|_| ()), gait(), 3.0, 1e-2, TIGHT, 0.05);
+    let (dk, _) = distance(&nominal, &reference);
+    assert!(dk > 1.0, "{dk}");
+}
+
+/// A frictionless snake on held valves under constant link moments, run until
+/// it is at rest; returns its curvatures.
+fn settled_curvatures(m: &Model, valves: &[f64], pressure: f64, moments: &[f64]) -> Vec<f64> {
+    let mut sim = Simulator::new(m.clone(), Drive::HeldValves { pressure }, TIGHT).unwrap();
+    sim.set_valves(valves).unwrap();
+    sim.set_link_moments(moments).unwrap();
+    sim.advance(12.0, 1e-2).unwrap();
+    let o = sim.observe_state();
+    assert!(o.kappa_dot.iter().all(|k| k.abs() < 1e-9), "{:?}", o.kappa_dot);
+    o.kappa.to_vec()
+}
+
+#[test]
+fn a_segment_under_an_end_moment_bends_by_the_analytic_amount() {
+    // a couple M across one segment (M on the link at its head end, -M at its
+    // tail end: the end moment and its clamp's reaction) bends it to
+    // b + (a(dp) + M) / EI; the other segments stay at their rest curvature
+    let (gain, offset, scale) = ([0.9, 1.1, 1.0, 0.95], [0.5, -0.3, 0.2, 0.0], [1.0, 0.7, 1.3, 1.0]);
+    let m = compliant(|m| {
+        m.mu_t = 0.0;
+        m.mu_n = 0.0;
+        m.segments.gain = gain.to_vec();
+        m.segments.offset = offset.to_vec();
+        m.segments.stiffness_scale = scale.to_vec();
+    });
+    let a = &m.spec().actuator;
+    let p = 3.0;
+    let moment = 4e-3; // N m
+    for seg in 0..4 {
+        let mut valves = vec![0.0; 8];
+        valves[2 * seg + 1] = 1.0; // the right chamber: kappa > 0
+        let mut moments = vec![0.0; 5];
+        moments[seg] = moment;
+        moments[seg + 1] = -moment;
+        let kappa = settled_curvatures(&m, &valves, p, &moments);
+        let ei = a.bending_stiffness * scale[seg];
+        let a_dp = ei * gain[seg] * a.kappa_max * (p / a.p_sat).tanh();
+        for (j, &k) in kappa.iter().enumerate() {
+            let expected = if j == seg {
+                offset[j] + (a_dp + moment) / ei
+            } else {
+                offset[j]
+            };
+            println!("segment {seg} loaded: kappa_{j} = {k:.12} (analytic {expected:.12})");
+            assert!(
+                (k - expected).abs() < 1e-9 * (1.0 + expected.abs()),
+                "{seg} {j}: {k} vs {expected}"
+            );
+        }
+    }
+}
+
+#[test]
+fn without_friction_the_pressure_work_is_the_energy_gained_plus_the_damping_loss() {
+    // d(T + V)/dt = sum_j l2 a_j kappa_dot_j - sum_j l2 c_j kappa_dot_j^2: the
+    // powers sampled at every step, integrated by the trapezoidal rule
+    let m = compliant(|m| {
+        m.mu_t = 0.0;
+        m.mu_n = 0.0;
+        m.segments.offset = vec![1.0, -0.5, 0.0, 0.5];
+        m.segments.stiffness_scale = vec![1.0, 0.8, 1.2, 1.0];
+    });
+    let l2 = m.spec().l2;
+    let balance = |h: f64| {
+        let mut sim = Simulator::new(
+            m.clone(),
+            Drive::SquareWave(SquareWaveValves::new(1.0, 3.75)),
+            Solver::Rk4,
+        )
+        .unwrap();
+        let mut moment = vec![0.0; 4];
+        let mut sample = |sim: &mut Simulator| {
+            let act = sim.actuator_state().to_vec();
+            compliant_moments(sim.model(), &act, &mut moment);
+            let o = sim.observe();
+            let (kappa, kd) = (o.kappa.to_vec(), o.kappa_dot.to_vec());
+            let energy = o.kinetic_energy() + elastic_energy(sim.model(), &kappa);
+            let c = sim.model().segment_damping();
+            let p_act: f64 = (0..4).map(|j| l2 * moment[j] * kd[j]).sum();
+            let p_damp: f64 = (0..4).map(|j| l2 * c[j] * kd[j] * kd[j]).sum();
+            (energy, p_act, p_damp)
+        };
+        let (e0, mut pa, mut pd) = sample(&mut sim);
+        let (mut work, mut loss) = (0.0, 0.0);
+        let steps = (2.0 / h).round() as usize;
+        for k in 1..=steps {
+            sim.advance(k as f64 * h, h).unwrap();
+            let (_, pa1, pd1) = sample(&mut sim);
+            work += 0.5 * h * (pa + pa1);
+            loss += 0.5 * h * (pd + pd1);
+            (pa, pd) = (pa1, pd1);
+        }
+        let (e1, _, _) = sample(&mut sim);
+        let residual = (e1 - e0) + loss - work;
+        println!("h = {h:e}: work {work:.6e} J, energy gained {:.6e} J, damping loss {loss:.6e} J, residual {residual:.3e} J", e1 - e0);
+        assert!(work > 1e-4 && loss > 1e-4, "{work} {loss}");
+        residual / work
+    };
+    let (r1, r2) = (balance(2e-4), balance(1e-4));
+    println!(
+        "relative residuals {r1:.3e}, {r2:.3e}: order {:.2}",
+        (r1 / r2).abs().log2()
+    );
+    // the quadrature's second order, the energy exact to it
+    assert!(r2.abs() < 1e-6, "{r2}");
+    assert!(((r1 / r2).abs().log2() - 2.0).abs() < 0.3, "{r1} {r2}");
+}
+
+#[test]
+fn without_friction_momentum_is_conserved_for_every_explicit_solver() {
+    let m = compliant(|m| {
+        m.mu_t = 0.0;
+        m.mu_n = 0.0;
+        m.segments.offset = vec![2.0, -1.0, 0.0, 1.0];
+    });
+    let drive = Drive::SquareWave(SquareWaveValves::new(1.0, 3.75));
+    for (solver, dt, tol) in [
+        (Solver::Euler, 1e-4, 1e-3),
+        // the shape's fastest inertial mode (segments bent in a zigzag) decays
+        // within about 0.3 ms: rk4 is stable below 5e-4 s
+        (Solver::Rk4, 1e-4, 1e-9),
+        (
+            Solver::Dopri5 {
+                rtol: 1e-10,
+                atol: 1e-13,
+            },
+            1e-2,
+            1e-9,
+        ),
+    ] {
+        let tr = run(&m, drive.clone(), 3.0, dt, solver, 0.05);
+        let max_com = tr.com.iter().map(|c| c[0].abs().max(c[1].abs())).fold(0.0, f64::max);
+        // the angular momentum of the snake turning at 1 rad/s as a rigid body
+        let l_scale = m.spec().mass * m.spec().body_length().powi(2);
+        let max_l = tr.angular_momentum.iter().map(|l| l.abs()).fold(0.0, f64::max);
+        println!("{}: max |com| {max_com:e} m, max |L| {max_l:e} kg m^2/s", solver.name());
+        assert!(max_com < 1e-14, "{}: the CoM moved {max_com}", solver.name());
+        assert!(max_l < tol * l_scale, "{}: L = {max_l}", solver.name());
+        // the shape still changes and turns the body (a geometric phase)
+        let swing = tr.heading.iter().fold(0.0f64, |a, h| a.max(h.abs()));
+        assert!(swing > 0.01, "{}: {swing}", solver.name());
+    }
+}
+
+#[test]
+fn results_are_continuous_as_a_curvature_crosses_zero() {
+    let at = |b: f64| {
+        let m = compliant(|m| m.segments.offset = vec![b, 0.0, 0.0, 0.0]);
+        run(&m, gait(), 2.0, 1e-2, TIGHT, 0.5)
+    };
+    let (a, b, c) = (at(0.0), at(1e-9), at(-1e-9));
+    for (x, y) in [(&a, &b), (&a, &c)] {
+        let (dk, dp) = distance(x, y);
+        assert!(dk < 1e-7 && dp < 1e-9, "{dk} {dp}");
+        for (h0, h1) in x.heading.iter().zip(&y.heading) {
+            assert!((h0 - h1).abs() < 1e-8);
+        }
+    }
+}
+
+#[test]
+fn explicit_solvers_agree_on_the_compliant_model() {
+    let m = compliant(|m| m.segments.offset = vec![0.5, 0.0, -0.5, 0.0]);
+    let reference = run(&m, gait(), 2.0, 1e-2, TIGHT, 1.0);
+    for (solver, dt, bound) in [(Solver::Rk4, 5e-5, 1e-9), (Solver::Euler, 2e-5, 1e-4)] {
+        let tr = run(&m, gait(), 2.0, dt, solver, 1.0);
+        let (dk, dp) = distance(&tr, &reference);
+        println!("{}: {dk:.3e} 1/m, {dp:.3e} m", solver.name());
+        assert!(dp < bound * m.spec().body_length(), "{}: {dp}", solver.name());
+    }
+}
+
+fn unsupported(r: Result<Simulator, SnakeError>) -> String {
+    match r {
+        Err(SnakeError::Unsupported(msg)) => msg,
+        other => panic!("expected Unsupported, got {other:?}"),
+    }
+}
+
+#[test]
+fn inputs_a_compliant_model_cannot_take_are_refused_by_name() {
+    let valves = || Drive::HeldValves { pressure: 3.0 };
+    // exact Coulomb with an explicit solver
+    let coulomb = compliant(|m| m.friction = FrictionLaw::Coulomb);
+    for solver in [Solver::Euler, Solver::Rk4] {
+        let msg = unsupported(Simulator::new(coulomb.clone(), valves(), solver));
+        assert!(msg.contains("coulomb") && msg.contains(solver.name()), "{msg}");
+    }
+    // the implicit solver, and prescribed curvatures
+    let m = compliant(|_| ());
+    let msg = unsupported(Simulator::new(m.clone(), valves(), Solver::Implicit));
+    assert!(msg.contains("compliant") && msg.contains("implicit"), "{msg}");
+    let msg = unsupported(Simulator::new(
+        m.clone(),
+        Drive::Curvature(softsnake::Serpentine::paper()),
+        Solver::Rk4,
+    ));
+    assert!(msg.contains("compliant") && msg.contains("valves"), "{msg}");
+    // a compliant simulator takes only compliant models, and the reverse
+    let mut sim = Simulator::new(m.clone(), valves(), Solver::Rk4).unwrap();
+    let kinematic = Model::new(SnakeModel::paper_robot()).unwrap();
+    match sim.reset_with_model(kinematic.clone()) {
+        Err(SnakeError::InvalidParameter { field, .. }) => assert_eq!(field, "actuator"),
+        other => panic!("{other:?}"),
+    }
+    // link moments: one per link, finite; a kinematic model has none
+    match sim.set_link_moments(&[0.0; 4]) {
+        Err(SnakeError::InvalidParameter { field, .. }) => assert_eq!(field, "link_moments"),
+        other => panic!("{other:?}"),
+    }
+    match sim.set_link_moments(&[0.0, 0.0, f64::NAN, 0.0, 0.0]) {
+        Err(SnakeError::InvalidParameter { field, .. }) => assert_eq!(field, "link_moments[2]"),
+        other => panic!("{other:?}"),
+    }
+    let mut rigid = Simulator::new(kinematic, valves(), Solver::Rk4).unwrap();
+    assert!(matches!(
+        rigid.set_link_moments(&[0.0; 5]),
+        Err(SnakeError::Unsupported(_))
+    ));
+    // the actuators alone cannot be advanced: they feel the body
+    assert!(matches!(
+        sim.advance_actuators(1.0, 1e-2),
+        Err(SnakeError::Unsupported(_))
+    ));
+}
+
+#[test]
+fn the_state_holds_the_curvature_rates_after_the_actuators() {
+    let m = compliant(|m| m.segments.offset = vec![0.5, 0.0, 0.0, -0.5]);
+    let mut sim = Simulator::new(m, Drive::HeldValves { pressure: 3.75 }, Solver::Rk4).unwrap();
+    assert_eq!(sim.actuator_state().len(), 4 * 3 + 4);
+    sim.set_valves(&[0.0, 1.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0]).unwrap();
+    sim.advance(0.2, 1e-4).unwrap();
+    let act = sim.actuator_state().to_vec();
+    let o = sim.observe_state();
+    for j in 0..4 {
+        assert_eq!(o.kappa[j], act[3 * j + 2]);
+        assert_eq!(o.kappa_dot[j], act[12 + j]);
+    }
+    assert!(
+        o.kappa[0] > 1.0 && o.kappa[2] < -1.0 && o.kappa_dot[0] > 0.0,
+        "{:?}",
+        o.kappa
+    );
+}
