@@ -57,20 +57,18 @@ fn the_stiff_limit_is_the_kinematic_model_at_first_order() {
         println!("EI x {s}: max |kappa - kappa_kin| = {dk:.3e} 1/m, max |p - p_kin| = {dp:.3e} m");
         errors.push((dk, dp));
     }
-    // observed orders between consecutive scales (measured: curvature 0.99 and
-    // 1.00, CoM 0.88 and 0.98: the CoM path reaches its asymptotic order later)
+    // observed orders between consecutive scales (docs/model.md section 8.5:
+    // curvature 1.00 and 1.00, CoM 0.88 and 0.97: the CoM path reaches its
+    // asymptotic order later)
     let orders: Vec<(f64, f64)> = errors
         .windows(2)
         .map(|w| ((w[0].0 / w[1].0).log(4.0), (w[0].1 / w[1].1).log(4.0)))
         .collect();
     println!("observed orders (curvature, CoM): {orders:.3?}");
-    for &(order_k, _) in &orders {
-        assert!((order_k - 1.0).abs() < 0.05, "curvature order {order_k}");
+    for (&(order_k, order_p), stated) in orders.iter().zip([0.88, 0.97]) {
+        assert!((order_k - 1.0).abs() < 0.005, "curvature order {order_k}");
+        assert!((order_p - stated).abs() < 0.005, "CoM order {order_p}");
     }
-    let (order_k, order_p) = orders[orders.len() - 1];
-    assert!((order_k - 1.0).abs() < 0.02, "curvature order {order_k}");
-    assert!((order_p - 1.0).abs() < 0.05, "CoM order {order_p}");
-    assert!(orders[0].1 < order_p, "the CoM order approaches 1: {orders:?}");
     // the paper's floor loads the segments of the nominal snake: its amplitude
     // is not the kinematic one
     let nominal = run(&compliant(|_| ()), gait(), 3.0, 1e-2, TIGHT, 0.05);
@@ -182,7 +180,7 @@ fn without_friction_the_pressure_work_is_the_energy_gained_plus_the_damping_loss
         (r1 / r2).abs().log2()
     );
     // the quadrature's second order, the energy exact to it
-    assert!(r2.abs() < 1e-6, "{r2}");
+    assert!(r2.abs() < 2e-8, "{r2}");
     assert!(((r1 / r2).abs().log2() - 2.0).abs() < 0.3, "{r1} {r2}");
 }
 
@@ -220,6 +218,27 @@ fn without_friction_momentum_is_conserved_for_every_explicit_solver() {
         let swing = tr.heading.iter().fold(0.0f64, |a, h| a.max(h.abs()));
         assert!(swing > 0.01, "{}: {swing}", solver.name());
     }
+    // the stability limit of rk4 that the zigzag mode sets (docs/model.md section
+    // 8.4): at 1e-3 s the angular momentum runs away within 3 s, at 5e-4 s not
+    let unstable = |dt: f64| {
+        let l_scale = m.spec().mass * m.spec().body_length().powi(2);
+        match softsnake::rollout(
+            &m,
+            drive.clone(),
+            &softsnake::RolloutOptions {
+                duration: 3.0,
+                dt,
+                solver: Solver::Rk4,
+                record_dt: 0.05,
+            },
+        ) {
+            Err(SnakeError::NonFinite { .. }) => true,
+            Ok(tr) => tr.angular_momentum.iter().any(|l| l.abs() > 1e-3 * l_scale),
+            Err(e) => panic!("{e}"),
+        }
+    };
+    let (coarse, fine) = (unstable(1e-3), unstable(5e-4));
+    assert!(coarse && !fine, "{coarse} {fine}");
 }
 
 #[test]
@@ -322,4 +341,97 @@ fn the_state_holds_the_curvature_rates_after_the_actuators() {
         "{:?}",
         o.kappa
     );
+}
+
+/// Half the peak-to-peak swing of each segment's curvature after `t0`, 1/m.
+fn amplitudes(tr: &Trajectory, t0: f64) -> Vec<f64> {
+    let n_seg = tr.n_links - 1;
+    let i0 = tr.t.iter().position(|&t| t >= t0).unwrap();
+    (0..n_seg)
+        .map(|j| {
+            let k = tr.kappa[i0 * n_seg..].iter().skip(j).step_by(n_seg);
+            let (lo, hi) = k.fold((f64::MAX, f64::MIN), |(lo, hi), &x| (lo.min(x), hi.max(x)));
+            0.5 * (hi - lo)
+        })
+        .collect()
+}
+
+#[test]
+fn the_unloaded_step_response_is_the_kinematic_one_up_to_the_link_inertia() {
+    // a free snake (no friction): one chamber opened at 3.75 psi. The links'
+    // inertia is all that loads the segment; as it vanishes (m, J -> 0 with their
+    // ratio kept) the step response becomes Eq. 22's two exponentials exactly,
+    // at first order
+    let valves = [0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0];
+    let step = |m: &Model| {
+        let mut sim = Simulator::new(m.clone(), Drive::HeldValves { pressure: 3.75 }, TIGHT).unwrap();
+        sim.set_valves(&valves).unwrap();
+        (1..=150)
+            .map(|k| {
+                sim.advance(k as f64 * 0.01, 1e-2).unwrap();
+                sim.observe_state().kappa.to_vec()
+            })
+            .collect::<Vec<_>>()
+    };
+    let free = |s: &mut SnakeModel| {
+        s.mu_t = 0.0;
+        s.mu_n = 0.0;
+    };
+    let kinematic = step(
+        &Model::new({
+            let mut s = SnakeModel::paper_robot();
+            free(&mut s);
+            s
+        })
+        .unwrap(),
+    );
+    let mut devs = Vec::new();
+    for scale in [1.0, 0.25, 0.0625] {
+        let m = compliant(|s| {
+            free(s);
+            s.mass *= scale;
+            s.inertia *= scale;
+        });
+        let dev = step(&m)
+            .iter()
+            .zip(&kinematic)
+            .flat_map(|(a, b)| a.iter().zip(b).map(|(x, y)| (x - y).abs()))
+            .fold(0.0, f64::max);
+        println!("link inertia x {scale}: max |kappa - kappa_kin| = {dev:.4e} 1/m");
+        devs.push(dev);
+    }
+    // docs/model.md section 8.3: 0.18 1/m at the prototype's inertia, 0.9 % of
+    // the 21 1/m step
+    assert!((devs[0] - 0.18).abs() < 0.005, "{devs:?}");
+    for w in devs.windows(2) {
+        let order = (w[0] / w[1]).log(4.0);
+        assert!((order - 1.0).abs() < 0.1, "{devs:?}: order {order}");
+    }
+}
+
+#[test]
+fn the_papers_floor_shrinks_the_curvature_amplitude_of_the_papers_gait() {
+    // the square-wave valve gait at the paper's 1/3 Hz and 3.75 psi on the
+    // paper's floor: the loaded segments swing less than the free ones
+    let gait = || Drive::SquareWave(SquareWaveValves::new(1.0 / 3.0, 3.75));
+    let kinematic = run(
+        &Model::new(SnakeModel::paper_robot()).unwrap(),
+        gait(),
+        12.0,
+        5e-5,
+        Solver::Rk4,
+        0.01,
+    );
+    let loaded = run(&compliant(|_| ()), gait(), 12.0, 5e-5, Solver::Rk4, 0.01);
+    let (a_kin, a_soft) = (amplitudes(&kinematic, 6.0), amplitudes(&loaded, 6.0));
+    let ratio: Vec<f64> = a_soft.iter().zip(&a_kin).map(|(s, k)| s / k).collect();
+    println!("amplitudes, kinematic {a_kin:.2?} 1/m, compliant {a_soft:.2?} 1/m, ratio {ratio:.3?}");
+    // docs/model.md section 8.4: the kinematic amplitude 20.58 1/m; the loaded
+    // amplitudes 0.91, 0.91, 0.91 and 1.04 of it from head to tail
+    for a in &a_kin {
+        assert!((a - 20.58).abs() < 0.005, "{a_kin:?}");
+    }
+    for (r, stated) in ratio.iter().zip([0.91, 0.91, 0.91, 1.04]) {
+        assert!((r - stated).abs() < 0.005, "{ratio:?}");
+    }
 }
