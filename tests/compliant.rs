@@ -146,15 +146,18 @@ fn without_friction_the_pressure_work_is_the_energy_gained_plus_the_damping_loss
             Solver::Rk4,
         )
         .unwrap();
+        let ext = [2e-3, 0.0, 0.0, 0.0, -1e-3];
+        sim.set_link_moments(&ext).unwrap();
         let mut moment = vec![0.0; 4];
         let mut sample = |sim: &mut Simulator| {
             let act = sim.actuator_state().to_vec();
-            compliant_moments(sim.model(), &act, &mut moment);
+            compliant_moments(&m, &act, &mut moment);
             let o = sim.observe();
             let (kappa, kd) = (o.kappa.to_vec(), o.kappa_dot.to_vec());
-            let energy = o.kinetic_energy() + elastic_energy(sim.model(), &kappa);
-            let c = sim.model().segment_damping();
-            let p_act: f64 = (0..4).map(|j| l2 * moment[j] * kd[j]).sum();
+            let energy = o.kinetic_energy() + elastic_energy(&m, &kappa);
+            let c = m.segment_damping();
+            let p_ext: f64 = (0..5).map(|i| ext[i] * o.shape.theta_dot[i]).sum();
+            let p_act: f64 = (0..4).map(|j| l2 * moment[j] * kd[j]).sum::<f64>() + p_ext;
             let p_damp: f64 = (0..4).map(|j| l2 * c[j] * kd[j] * kd[j]).sum();
             (energy, p_act, p_damp)
         };
