@@ -438,3 +438,18 @@ fn the_papers_floor_shrinks_the_curvature_amplitude_of_the_papers_gait() {
         assert!((r - stated).abs() < 0.005, "{ratio:?}");
     }
 }
+
+#[test]
+fn an_environment_refuses_a_compliant_model_by_name() {
+    // the environments step with the implicit solver, which takes the kinematic
+    // actuator only: a scene whose model is compliant is refused when built
+    let mut model = SnakeModel::paper_robot();
+    model.actuator.kind = ActuatorKind::Compliant;
+    let toml = format!("[model]\n{}", model.to_toml().replace("\n[", "\n[model."));
+    let scene = softsnake::env::scene::Scene::from_toml(&toml).unwrap();
+    match softsnake::env::batch::Batch::new(scene, 2, 0, Some(1)) {
+        Err(SnakeError::Unsupported(msg)) => assert!(msg.contains("compliant") && msg.contains("implicit"), "{msg}"),
+        Err(e) => panic!("{e}"),
+        Ok(_) => panic!("a compliant scene was built"),
+    }
+}
