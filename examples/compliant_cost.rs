@@ -1,5 +1,5 @@
 //! The cost of one right-hand-side evaluation of the compliant model against the
-//! kinematic one, for snakes of N links (docs/model.md section 8.3):
+//! kinematic one, for snakes of N links (docs/model.md section 8.4):
 //! `cargo run --release --example compliant_cost`. Each case runs rk4 on the
 //! paper's floor under the square-wave valve gait and reports the wall time per
 //! evaluation (the median of five runs).

@@ -107,7 +107,7 @@ impl Rhs {
         gait.eval(model.n_links(), t, &mut c.kappa, &mut c.kappa_dot, &mut c.kappa_ddot);
     }
 
-    /// The right-hand side of a compliant model (docs/model.md section 8.3): the
+    /// The right-hand side of a compliant model (docs/model.md section 8.1): the
     /// chamber pressures, then the body and the curvatures by [`compliant_rhs`].
     fn compliant_eval(&mut self, model: &Model, y: &[f64], dy: &mut [f64]) {
         let n_seg = model.n_segments();
@@ -282,7 +282,7 @@ impl Simulator {
 
     /// External moments on the links (N m, counter-clockwise positive, one per
     /// link from the head), held until changed: a load the compliant segments
-    /// feel (docs/model.md section 8.3). A kinematic model's curvatures do not
+    /// feel (docs/model.md section 8.1). A kinematic model's curvatures do not
     /// feel loads, and it refuses them.
     pub fn set_link_moments(&mut self, moments: &[f64]) -> Result<()> {
         let n = self.model.n_links();

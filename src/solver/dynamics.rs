@@ -137,7 +137,7 @@ impl CompliantWorkspace {
 }
 
 /// Time derivative of the body state and the curvature accelerations of a
-/// compliant model (docs/model.md section 8.3) for the `tanh` law.
+/// compliant model (docs/model.md section 8.1) for the `tanh` law.
 ///
 /// Lagrange's equations of the links (mass `m`, inertia `J`) joined by massless
 /// elastic segments, in the coordinates `q = (p, psi, kappa)`:
