@@ -145,6 +145,7 @@ class SoftSnakeVecEnv(base.BatchViews, VecEnv):
         for opts in self._options:
             if opts:
                 raise ValueError(f"SoftSnakeVecEnv defines no reset options, got {opts}")
+        base.warn_if_torch_competes(self._batch.threads)
         seeds = list(self._seeds)
         if all(s is None for s in seeds):
             obs = self._batch.reset(seed=None if self._started else self._base_seed)

@@ -331,3 +331,27 @@ def test_subproc_vec_env_children_find_the_ids(tmp_path):
     )
     assert res.returncode == 0, res.stderr[-3000:]
     assert res.stdout.splitlines() == ["(2, 25) SoftSnake-v0"]
+
+
+def test_the_vecenv_warns_once_when_torch_threads_compete_with_its_own(monkeypatch):
+    import torch
+
+    from softsnake.envs import base
+
+    before = torch.get_num_threads()
+    try:
+        for torch_threads, expect in ((1, False), (4, True), (4, False)):
+            torch.set_num_threads(torch_threads)
+            if torch_threads == 4 and expect:
+                monkeypatch.setattr(base, "_TORCH_WARNED", False)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                env = SoftSnakeVecEnv(num_envs=2, seed=0, num_threads=1)
+                env.reset()
+                env.close()
+            hits = [w for w in caught if "torch.set_num_threads(1)" in str(w.message)]
+            # 4 torch threads and 1 core thread are more than any CPU count under 5;
+            # the second time, the warning has been given already
+            assert len(hits) == (1 if expect and (os.cpu_count() or 1) < 5 else 0), (torch_threads, hits)
+    finally:
+        torch.set_num_threads(before)

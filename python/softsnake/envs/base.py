@@ -26,6 +26,7 @@ from __future__ import annotations
 import functools
 import numbers
 import os
+import sys
 import threading
 import warnings
 import weakref
@@ -67,6 +68,7 @@ __all__ = [
     "scene_overrides",
     "step_info",
     "valves_as_multidiscrete",
+    "warn_if_torch_competes",
 ]
 
 #: Names of the reward terms, in the order of the ``terms`` array.
@@ -511,6 +513,35 @@ def render_frame(renderer: SnakeRenderer, batch: BatchEnv, tracker: RenderTracke
 
 #: The objects with a lock of :func:`new_lock` (a forked child gets fresh ones).
 _LOCKED: weakref.WeakSet[Any] = weakref.WeakSet()
+
+
+_TORCH_WARNED = False
+
+
+def warn_if_torch_competes(core_threads: int) -> None:
+    """Warns once per process when torch (imported by the learner) runs more
+    intra-op threads than the CPUs the core's ``core_threads`` leave it: a small
+    policy then trains several times slower than on one torch thread, its threads
+    waiting for each other and for the environment's (``torch.set_num_threads(1)``
+    is the cure)."""
+    global _TORCH_WARNED
+    torch = sys.modules.get("torch")
+    if _TORCH_WARNED or torch is None or not hasattr(torch, "get_num_threads"):
+        return
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cpus = os.cpu_count() or 1
+    t = int(torch.get_num_threads())
+    if t > 1 and t + core_threads > cpus:
+        _TORCH_WARNED = True
+        warnings.warn(
+            f"torch runs {t} threads beside the environment's {core_threads} on {cpus} CPUs: a small "
+            "policy trains much faster with torch.set_num_threads(1) (its threads wait for each other "
+            "and for the environment's)",
+            RuntimeWarning,
+            stacklevel=3,
+        )
 
 
 def new_lock(owner: Any) -> threading.RLock:
