@@ -95,7 +95,17 @@ impl Shared {
 struct Helper {
     shared: Arc<Shared>,
     handle: Option<JoinHandle<()>>,
+    /// Rounds left without a job for this helper, and how many the next job
+    /// taken back will skip: a helper that keeps being too late (no core for it)
+    /// is asked ever more rarely, so that waking it costs nothing.
+    skip: u32,
+    backoff: u32,
+    /// Whether this round's job was posted to it.
+    posted_now: bool,
 }
+
+/// The most rounds a helper that was too late goes without a job.
+const MAX_SKIP: u32 = 1024;
 
 /// How a helper waits for its next job: how long it may spin before it sleeps.
 ///
@@ -284,6 +294,9 @@ impl SpinTeam {
             self.helpers.push(Helper {
                 shared,
                 handle: Some(handle),
+                skip: 0,
+                backoff: 0,
+                posted_now: false,
             });
         }
     }
@@ -313,7 +326,12 @@ impl SpinTeam {
         let fp: *const (dyn Fn(usize) + Sync + 'static) = unsafe {
             std::mem::transmute::<*const (dyn Fn(usize) + Sync + '_), *const (dyn Fn(usize) + Sync + 'static)>(f)
         };
-        for (i, h) in self.helpers.iter().enumerate() {
+        for (i, h) in self.helpers.iter_mut().enumerate() {
+            h.posted_now = !take_back || h.skip == 0;
+            if !h.posted_now {
+                h.skip -= 1;
+                continue;
+            }
             let sh = &h.shared;
             *sh.job.lock().unwrap_or_else(|e| e.into_inner()) = Some(Job { f: fp, k: i + 1 });
             sh.posted.fetch_add(1, Ordering::SeqCst);
@@ -321,14 +339,21 @@ impl SpinTeam {
         }
         let own = catch_unwind(AssertUnwindSafe(|| f(0)));
         let mut helper_panicked = false;
-        for h in &self.helpers {
+        for h in &mut self.helpers {
+            if !h.posted_now {
+                continue;
+            }
             let sh = &h.shared;
             // a helper that has not taken its job yet (asleep, or without a core)
             // never will: the job is taken back, and `f(0)` has done its items
-            // already (each call drains the others' chunks), so nothing waits for it
+            // already (each call drains the others' chunks), so nothing waits for
+            // it; it goes without jobs for a while, longer each time
             if take_back && sh.job.lock().unwrap_or_else(|e| e.into_inner()).take().is_some() {
+                h.backoff = (h.backoff * 2).clamp(1, MAX_SKIP);
+                h.skip = h.backoff;
                 continue;
             }
+            h.backoff = 0;
             let round = sh.posted.load(Ordering::SeqCst);
             let mut turn = 0u32;
             while sh.done.load(Ordering::SeqCst) != round {

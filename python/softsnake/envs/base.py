@@ -540,7 +540,7 @@ def warn_if_torch_competes(core_threads: int) -> None:
             "policy trains much faster with torch.set_num_threads(1) (its threads wait for each other "
             "and for the environment's)",
             RuntimeWarning,
-            stacklevel=3,
+            stacklevel=4,  # the caller of reset(), past the lock wrapper
         )
 
 
