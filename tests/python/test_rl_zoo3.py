@@ -7,6 +7,7 @@ rl_zoo3.enjoy`` on the saved model. rl-zoo3 is a test dependency (``pip install
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
 import subprocess
@@ -56,7 +57,10 @@ def _run(module: str, *args: str, cwd: Path) -> str:
 
 
 def test_rl_zoo3_train_then_enjoy(tmp_path):
-    import rl_zoo3  # noqa: F401, PLC0415  (a test dependency: missing, this test fails)
+    # a test dependency: missing, this test fails. Not imported here: importing
+    # rl_zoo3 replaces Gymnasium's TimeLimit for the whole process (its
+    # gym_patches add "TimeLimit.truncated" to infos), which later tests would see
+    assert importlib.util.find_spec("rl_zoo3") is not None, "rl_zoo3 is not installed"
 
     logs = tmp_path / "logs"
     # the file's hyperparameters, made small: 4 envs x 256 steps x 2 rollouts, 5 s episodes
