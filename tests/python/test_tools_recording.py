@@ -71,7 +71,10 @@ def test_tracker_multi_export_is_read(tmp_path):
             r"the header has 11 columns; expected 1 \+ 4 N",
         ),
         (lambda ls: ls[1:], r"header"),
-        (lambda ls: [ls[0], ls[1].replace(ls[1].split(",")[3], "abc", 1)] + ls[2:], r":2: 'abc' is not a number"),
+        (
+            lambda ls: [ls[0], ls[1].replace(ls[1].split(",")[3], "abc", 1)] + ls[2:],
+            r":2: column 4 \(x1b\): 'abc' is not a number",
+        ),
     ],
 )
 def test_bad_files_name_the_line(tmp_path, edit, match):
@@ -130,3 +133,89 @@ def test_valve_schedule_checks_its_input_against_the_model():
         ss.rollout(m, ss.ValveSchedule([1.0, 0.5], [[0] * 8, [0] * 8]), 2.0)
     with pytest.raises(ValueError, match="pressure"):
         ss.rollout(m, ss.ValveSchedule([0.0], [[1] * 8], pressure=50.0), 2.0)
+
+
+def _with_row(lines, row, column, value):
+    """``lines`` (header first) with data row ``row``'s field ``column`` set to ``value``."""
+    out = list(lines)
+    fields = out[1 + row].split(",")
+    fields[column] = value
+    out[1 + row] = ",".join(fields)
+    return out
+
+
+@pytest.mark.parametrize(
+    ("row", "column", "value", "match"),
+    [
+        # the last frame's time: it used to end in an OverflowError from the frame count
+        (5, 0, "inf", r"bad.csv:7: the time t = inf is not finite"),
+        # the middle frame's: it used to say that the next frame "does not follow inf s"
+        (2, 0, "-inf", r"bad.csv:4: the time t = -inf is not finite"),
+        # a marker at infinity: it used to be a core error naming no file ("markers[2]")
+        (2, 5, "inf", r"bad.csv:4: column 6 \(x2a\) = inf m is out of range \(allowed: a finite position, \|x2a\| <="),
+        # finite but absurd: it used to make the pose fit's matrices singular
+        (3, 8, "1e308", r"bad.csv:5: column 9 \(y2b\) = 1e\+308 m is out of range"),
+        (3, 8, "-1001", r"bad.csv:5: column 9 \(y2b\) = -1001 m is out of range"),
+    ],
+)
+def test_values_a_recording_cannot_hold_are_refused_naming_the_line_and_column(tmp_path, row, column, value, match):
+    (tmp_path / "bad.csv").write_text("\n".join(_with_row(_lines(_rec()), row, column, value)))
+    with pytest.raises(RecordingError, match=match):
+        read_recording(tmp_path / "bad.csv", missing="drop")
+
+
+def test_the_coordinate_bound_is_in_metres_once_the_units_are_applied(tmp_path):
+    from softsnake.tools.recording import MAX_COORDINATE
+
+    assert MAX_COORDINATE == 1e3
+    # 900 m in mm is 0.9 m: accepted; 2000 m (in metres) is not
+    lines = _with_row(_lines(_rec()), 1, 3, "900000")
+    (tmp_path / "mm.csv").write_text("\n".join(["# units: mm"] + lines))
+    assert read_recording(tmp_path / "mm.csv").markers[1, 1, 0] == pytest.approx(900.0)
+    (tmp_path / "m.csv").write_text("\n".join(_with_row(_lines(_rec()), 1, 3, "2000")))
+    with pytest.raises(RecordingError, match=r"m.csv:3: column 4 \(x1b\) = 2000 m"):
+        read_recording(tmp_path / "m.csv")
+    px = ["# units: px", "# scale: 0.5"] + _with_row(_lines(_rec()), 1, 3, "3000")
+    (tmp_path / "px.csv").write_text("\n".join(px))
+    with pytest.raises(RecordingError, match=r"px.csv:5: column 4 \(x1b\) = 1500 m .*read from px"):
+        read_recording(tmp_path / "px.csv")
+
+
+def test_a_recording_built_from_arrays_holds_finite_times_and_positions():
+    rec = _rec()
+    markers = rec.markers.copy()
+    markers[3, 2, 1] = np.inf
+    with pytest.raises(RecordingError, match=r"frame 3: column 7 \(y2a\) = inf m is out of range"):
+        Recording(rec.t, markers)
+    markers[3, 2, 1] = np.nan
+    with pytest.raises(RecordingError, match=r"frame 3: column 7 \(y2a\) is missing"):
+        Recording(rec.t, markers)
+    t = rec.t.copy()
+    t[2] = np.nan  # used to pass the increasing-time check (NaN compares false)
+    with pytest.raises(RecordingError, match=r"frame 2: the time t = nan is not finite"):
+        Recording(t, rec.markers)
+
+
+def test_a_file_that_is_not_utf8_is_refused_naming_its_line(tmp_path):
+    data = ("\n".join(_lines(_rec())) + "\n").encode()
+    bad = data.replace(b"\n", b"\n\xff", 3).replace(b"\n\xff", b"\n", 2)  # a 0xff at the start of line 4
+    (tmp_path / "bin.csv").write_bytes(bad)
+    with pytest.raises(RecordingError, match=r"bin.csv:4: not UTF-8 text \(byte 0xff at offset \d+\)"):
+        read_recording(tmp_path / "bin.csv")
+    (tmp_path / "bin_schedule.csv").write_bytes(b"t,pressure,v0,v1\n\x80\n")
+    with pytest.raises(RecordingError, match=r"bin_schedule.csv:2: not UTF-8 text \(byte 0x80"):
+        read_schedule(tmp_path / "bin_schedule.csv")
+
+
+@pytest.mark.parametrize(
+    ("comments", "match"),
+    [
+        (["# units: px", "# scale: abc"], r"c.csv:2: # scale: 'abc' is not a number"),
+        (["# units: px", "# scale: -0.5"], r"invalid value for .*c.csv:2: # scale: '-0.5' \(allowed: > 0 metres"),
+        (["# note", "# units: furlong"], r"invalid value for .*c.csv:2: # units: 'furlong' \(allowed: m, cm, mm, px\)"),
+    ],
+)
+def test_the_unit_comments_errors_name_their_line(tmp_path, comments, match):
+    (tmp_path / "c.csv").write_text("\n".join(comments + _lines(_rec())))
+    with pytest.raises(RecordingError, match=match):
+        read_recording(tmp_path / "c.csv")

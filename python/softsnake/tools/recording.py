@@ -14,6 +14,7 @@ Native CSV layout (``write_recording`` writes it)::
     t,x1a,y1a,x1b,y1b,x2a,y2a,x2b,y2b,...,xNa,yNa,xNb,yNb
     0.0,0.1123,0.0031,0.0963,0.0030,...
 
+- The file is UTF-8 text (ASCII is); anything else is an error naming the line.
 - ``#`` lines are comments; ``# key: value`` comments set ``units`` and ``scale``
   (keyword arguments override them). The header row starts with ``t``.
 - One row per frame: the time (s, on the valve schedule's clock) then x, y of
@@ -21,7 +22,10 @@ Native CSV layout (``write_recording`` writes it)::
   an error naming the line.
 - Times must increase strictly: frames out of order or repeated are an error
   naming the line (the reader never reorders). Dropped frames are simply absent
-  (each frame keeps its own time, so nothing shifts).
+  (each frame keeps its own time, so nothing shifts). Times are finite.
+- A marker coordinate is finite and at most ``MAX_COORDINATE`` (1 km) from the
+  origin, in metres once the units are applied; anything else is an error naming
+  the line and the column.
 - A missing sample is an empty field or ``nan``. ``missing="error"`` (default)
   raises naming the frame and marker; ``"drop"`` drops such frames (a documented
   gap, as for a dropped frame); ``"interpolate"`` fills gaps of at most
@@ -62,6 +66,10 @@ from .._core import ValveSchedule
 
 UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "px": None}
 MISSING = ("error", "drop", "interpolate")
+#: The largest distance of a marker from the origin, m. A camera sees metres of
+#: floor; far beyond, a position is not a measurement (and the pose fit, which
+#: differences positions by 1e-7 m, loses its precision).
+MAX_COORDINATE = 1e3
 
 
 class RecordingError(ValueError):
@@ -96,6 +104,10 @@ class Recording:
             raise RecordingError(f"t must have shape ({self.markers.shape[0]},), got {self.t.shape}")
         if len(self.t) < 2:
             raise RecordingError("a recording needs at least 2 frames")
+        bad_value = _bad_value(self.t, self.markers, missing_ok=False)
+        if bad_value is not None:
+            f, c, v = bad_value
+            raise RecordingError(_value_message(f"frame {f}", c, v, self.n_links))
         bad = np.flatnonzero(np.diff(self.t) <= 0)
         if bad.size:
             raise RecordingError(
@@ -117,6 +129,50 @@ class Recording:
     def frame_dt(self) -> float:
         """The camera's frame interval, s (the median gap between frames)."""
         return float(np.median(np.diff(self.t)))
+
+
+def _bad_value(t: np.ndarray, xy: np.ndarray, missing_ok: bool) -> tuple[int, int, float] | None:
+    """The first value a recording may not hold, as (frame, column, value): column
+    0 a time that is not finite, column 1 + k the k-th coordinate of the frame
+    (x1a, y1a, x1b, ...) not finite or beyond ``MAX_COORDINATE``; a NaN (a missing
+    sample) counts only if not ``missing_ok``. None: all good."""
+    flat = xy.reshape(len(t), -1)
+    wrong = ~(np.abs(flat) <= MAX_COORDINATE)  # NaN too
+    if missing_ok:
+        wrong &= ~np.isnan(flat)
+    wrong = np.concatenate([~np.isfinite(t)[:, None], wrong], axis=1)
+    if not wrong.any():
+        return None
+    f, c = (int(i) for i in np.argwhere(wrong)[0])
+    return f, c, float(t[f] if c == 0 else flat[f, c - 1])
+
+
+def _value_message(where: str, column: int, value: float, n_links: int, units: str = "m") -> str:
+    """The error of :func:`_bad_value`'s finding, at ``where`` (a file's line or a frame)."""
+    name = _header_names(n_links)[column]
+    if column == 0:
+        return f"{where}: the time t = {value} is not finite (allowed: a finite time, s)"
+    read_as = "" if units == "m" else f"; read from {units}"
+    what = "is missing" if math.isnan(value) else f"= {value:g} m is out of range"
+    return (
+        f"{where}: column {column + 1} ({name}) {what} (allowed: a finite position, |{name}| <= "
+        f"{MAX_COORDINATE:g} m{read_as}; check the units)"
+    )
+
+
+def read_text(path: str | Path) -> str:
+    """The UTF-8 text of the file ``path``; anything else raises ``RecordingError``
+    naming the file, the line and the offending byte."""
+    path = Path(path)
+    data = path.read_bytes()
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data.count(b"\n", 0, e.start) + 1
+        raise RecordingError(
+            f"{path}:{line}: not UTF-8 text (byte 0x{data[e.start]:02x} at offset {e.start}): "
+            "a text file is expected (save it as UTF-8)"
+        ) from None
 
 
 def _header_names(n_links: int) -> list[str]:
@@ -174,9 +230,9 @@ def read_recording(
     if missing not in MISSING:
         raise ValueError(f"invalid value for `missing`: {missing!r} (allowed: {', '.join(MISSING)})")
     path = Path(path)
-    text = path.read_text()
-    lines = text.splitlines()
+    lines = read_text(path).splitlines()
     meta: dict[str, str] = {}
+    meta_line: dict[str, int] = {}  # the line of each ``# key: value``
     rows: list[tuple[int, list[str]]] = []
     header: list[str] | None = None
     tracker = bool(lines) and lines[0].strip().lower().startswith("#multi")
@@ -189,6 +245,7 @@ def read_recording(
             if ":" in body:
                 k, v = body.split(":", 1)
                 meta[k.strip().lower()] = v.strip()
+                meta_line[k.strip().lower()] = no
             continue
         fields = _split(raw.rstrip("\n"))
         if header is None:
@@ -222,17 +279,21 @@ def read_recording(
             f"{path}: the header has {n_cols} columns = 1 + 4 x {n} links; expected n_links = "
             f"{n_links}, i.e. {1 + 4 * n_links} columns"
         )
+    names = _header_names(n)
     data = np.empty((len(rows), n_cols))
     for r, (no, fields) in enumerate(rows):
         while len(fields) > n_cols and fields[-1].strip() == "":
             fields = fields[:-1]
         if len(fields) != n_cols:
             raise RecordingError(f"{path}:{no}: {len(fields)} columns, expected {n_cols} (1 + 4 x {n} links)")
-        data[r] = [_parse_float(f, f"{path}:{no}") for f in fields]
+        data[r] = [_parse_float(f, f"{path}:{no}: column {c + 1} ({names[c]})") for c, f in enumerate(fields)]
     t = data[:, 0]
     if np.isnan(t).any():
         no = rows[int(np.flatnonzero(np.isnan(t))[0])][0]
         raise RecordingError(f"{path}:{no}: the time is missing")
+    if not np.isfinite(t).all():
+        f = int(np.flatnonzero(~np.isfinite(t))[0])
+        raise RecordingError(_value_message(f"{path}:{rows[f][0]}", 0, float(t[f]), n))
     order = np.flatnonzero(np.diff(t) <= 0)
     if order.size:
         no = rows[order[0] + 1][0]
@@ -241,12 +302,19 @@ def read_recording(
             "repeated; the reader never reorders)"
         )
     xy = data[:, 1:].reshape(len(t), 2 * n, 2)
-    # units
+    # units: the arguments, else the file's comments (whose errors name their line)
+    from_file = units is None and "units" in meta
     units = (units or meta.get("units") or "m").strip().lower()
     if units not in UNITS:
-        raise ValueError(f"invalid value for `units`: {units!r} (allowed: {', '.join(UNITS)})")
+        at = f"{path}:{meta_line['units']}: # units" if from_file else "`units`"
+        raise RecordingError(f"invalid value for {at}: {units!r} (allowed: {', '.join(UNITS)})")
     if units == "px":
-        s = scale if scale is not None else (float(meta["scale"]) if "scale" in meta else None)
+        s = scale
+        if s is None and "scale" in meta:
+            at = f"{path}:{meta_line['scale']}: # scale"
+            s = _parse_float(meta["scale"], at)
+            if not (math.isfinite(s) and s > 0):
+                raise RecordingError(f"invalid value for {at}: {meta['scale']!r} (allowed: > 0 metres per pixel)")
         if s is None or not (math.isfinite(s) and s > 0):
             raise ValueError(f"units 'px' need a positive `scale` in metres per pixel, got {s}")
         xy = xy * s
@@ -258,6 +326,10 @@ def read_recording(
         xy = xy * UNITS[units]
         if flip_y:
             xy[..., 1] *= -1.0
+    bad_value = _bad_value(t, xy, missing_ok=True)
+    if bad_value is not None:
+        f, c, v = bad_value
+        raise RecordingError(_value_message(f"{path}:{rows[f][0]}", c, v, n, units))
     rec_meta = dict(meta, units=units, format="tracker" if tracker else "softsnake")
     return _apply_missing(str(path), t, xy, missing, max_gap, rows, rec_meta)
 
@@ -313,7 +385,7 @@ def read_schedule(path: str | Path, n_links: int | None = None) -> ValveSchedule
     path = Path(path)
     header = None
     times, pressure, valves = [], [], []
-    for no, raw in enumerate(path.read_text().splitlines(), start=1):
+    for no, raw in enumerate(read_text(path).splitlines(), start=1):
         line = raw.strip()
         if not line or line.startswith("#"):
             continue
