@@ -111,3 +111,76 @@ def test_rollout_models_equals_one_at_a_time_and_reports_failures():
     with pytest.raises(ValueError, match="errors"):
         ss.rollout_models([base], ss.SquareWaveValves(), 1.0, errors="ignore")
     assert ss.rollout_models([], ss.SquareWaveValves(), 1.0) == []
+
+
+@pytest.fixture(scope="module")
+def short_recording():
+    """3 s of the non-uniform snake at 15 fps with 1 mm marker noise."""
+    from softsnake.tools.synthetic import example_truth
+
+    truth = example_truth()
+    sched = identification_schedule(5, duration=3.0, blocks=((1.0, 0.6, 4.0),))
+    return truth, synthesize(truth, sched, duration=3.0, seed=3)
+
+
+def _relabelled(rec, factor=1.0, time_factor=1.0, units="m"):
+    """``rec`` with its positions multiplied by ``factor`` (its times by
+    ``time_factor``), as a reader would return a file in other units read as ``units``."""
+    return me.Recording(rec.t * time_factor, rec.markers * factor, source="rec.csv", meta={"units": units})
+
+
+def test_the_markers_of_a_recording_span_the_models_body(short_recording):
+    # the straight body's polyline through the markers is the body length (markers at +-l1);
+    # the bent one's is shorter by the chords' sag, and the noise (1 mm) adds a little
+    truth, rec = short_recording
+    assert me.marker_span(truth, truth.l1) == pytest.approx(truth.body_length, rel=1e-12)
+    spans = me.check_scale(rec, truth, truth.l1)
+    np.testing.assert_allclose(spans / truth.body_length, 1.0, atol=0.03)
+    # markers halfway to the centres: the links' parts shrink, the gaps between them grow
+    d = 0.5 * truth.l1
+    assert me.marker_span(truth, d) == pytest.approx(2 * 5 * d + 4 * (truth.l2 + truth.l1), rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("factor", "units", "looks_like"),
+    [(1e3, "m", "mm"), (1e2, "m", "cm"), (1e-3, "mm", "m"), (10.0, "cm", "mm"), (20.0, "m", None), (0.1, "px", None)],
+)
+def test_a_recording_in_other_units_than_its_label_is_refused_with_its_span(short_recording, factor, units, looks_like):
+    # mm data read as m used to be measured as a 240 m snake (rc 0); the positions here are
+    # those the reader returns (in metres), the label says what the file said
+    truth, rec = short_recording
+    bad = _relabelled(rec, factor, units=units)
+    span = f"{float(np.median(me.check_scale(rec, truth, truth.l1))) * factor:.4g}"
+    hint = f"the data looks like {looks_like}, not {units}" if looks_like else f"the data is not in {units}"
+    if units == "px":
+        hint = r"check the scale \(metres per pixel, --scale\)"
+    match = rf"rec.csv: the markers span {span} m head to tail .*allowed: 0.5 to 2 .*{hint}"
+    with pytest.raises(ValueError, match=match):
+        me.measure_recording(bad, truth)
+
+
+def test_markers_all_at_the_origin_are_refused(short_recording):
+    # they used to give a CoM error of 1.8e33 % of the distance travelled
+    truth, rec = short_recording
+    with pytest.raises(ValueError, match="the markers span 0 m head to tail .*sit at one point"):
+        me.measure_recording(_relabelled(rec, 0.0), truth)
+
+
+def test_a_mistracked_frame_is_refused_naming_it(short_recording):
+    truth, rec = short_recording
+    markers = rec.markers.copy()
+    markers[7, 4] += [0.3, 0.0]  # one marker 30 cm off: the span grows by 0.6 m = 2.5 bodies
+    bad = me.Recording(rec.t, markers, source="rec.csv")
+    with pytest.raises(ValueError, match=rf"rec.csv: frame 7 \(t = {rec.t[7]:.6g} s\) and 0 more: the markers span"):
+        me.measure_recording(bad, truth)
+
+
+def test_a_recording_faster_than_the_snake_crawls_is_warned_of(short_recording, recwarn):
+    truth, rec = short_recording
+    me.measure_recording(rec, truth)
+    assert not [w for w in recwarn if "CoM speed" in str(w.message)]
+    fast = _relabelled(rec, time_factor=1e-3)  # times in ms read as s: 1000 times faster
+    speed = float(me.measure_recording(rec, truth).speed.mean()) * 1e3
+    match = rf"rec.csv: the mean CoM speed is {speed:.4g} m/s = .* body lengths per second"
+    with pytest.warns(UserWarning, match=match):
+        me.measure_recording(fast, truth)

@@ -8,21 +8,36 @@
 - the shape RMS between two bodies in the CoM frame with zero mean heading
   (Figs. 13-14; ``shape_rms``).
 
+A recording is first checked against the model's size (``check_scale``): its
+markers must span 0.5 to 2 times the model's body in every frame (else it is in
+other units, not of this snake, or mistracked: refused with the measured length
+and the units it looks like), and a mean CoM speed above one body length per
+second (several times the fastest gait of this snake) is warned of.
+
 Run as ``python -m softsnake.tools.measure RECORDING.csv --model MODEL.toml``
 (``--help`` for the options) to print the measurements and plot them.
 """
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 
 from ..._core import SnakeModel, Trajectory, body_outline, segment_curvatures
-from ..recording import Recording
+from ..recording import UNITS, Recording
 
 #: Half window of the paper's moving line fit for the CoM velocity, frames.
 HALF_WINDOW = 5
+#: The length the markers of a frame may span, head to tail, as a multiple of the
+#: model's (``marker_span``): outside, the recording is in other units, of another
+#: snake, or the frame is mistracked.
+SPAN_RANGE = (0.5, 2.0)
+#: The fastest mean CoM speed a recording may show without a warning, body lengths
+#: per second: about four times the fastest gait of the paper's robot (56 mm/s,
+#: 0.23 body lengths/s, at 5 psi in the Fig. 17 sweep of docs/benchmarks.md).
+MAX_SPEED = 1.0
 
 
 @dataclass
@@ -161,6 +176,68 @@ def marker_offset_of(model: SnakeModel, marker_offset: float | None) -> float:
     return d
 
 
+def marker_span(model: SnakeModel, marker_offset: float) -> float:
+    """The length of the polyline through the 2 N markers of the straight body,
+    head to tail, m: ``2 N d`` along the links and ``|l2 + 2 (l1 - d)|`` across
+    each segment (``d`` the marker offset; the body length for ``d = l1``)."""
+    n, d = model.n_links, marker_offset
+    return 2 * n * d + (n - 1) * abs(model.l2 + 2 * (model.l1 - d))
+
+
+def _looks_like(rec: Recording, ratio: float) -> str:
+    """What the units of a recording whose span is ``ratio`` times the model's look
+    like: the hint of ``check_scale``'s error."""
+    units = rec.meta.get("units", "m")
+    if ratio == 0.0:
+        return "the markers sit at one point, which no snake does: check how the file was written"
+    if units == "px":
+        return "check the scale (metres per pixel, --scale)"
+    lo, hi = SPAN_RANGE
+    for name, f in UNITS.items():
+        if f is not None and name != units and lo <= ratio * f / UNITS[units] <= hi:
+            return f"the data looks like {name}, not {units}: read it with units='{name}' (--units {name})"
+    return f"the data is not in {units} of this model's snake: check the units and the model"
+
+
+def check_scale(rec: Recording, model: SnakeModel, marker_offset: float) -> np.ndarray:
+    """Refuses (``ValueError``) a recording that is not of the model's size: the
+    median over its frames of the markers' span (the polyline through them, head to
+    tail), then each frame's, must be within ``SPAN_RANGE`` times the straight
+    body's (``marker_span``). Returns the spans (T,), m."""
+    spans = np.linalg.norm(np.diff(rec.markers, axis=1), axis=2).sum(axis=1)
+    ratio = spans / marker_span(model, marker_offset)
+    lo, hi = SPAN_RANGE
+    source = rec.source or "the recording"
+    allowed = f"allowed: {lo:g} to {hi:g} times the model's {marker_span(model, marker_offset):.4g} m"
+    median = float(np.median(ratio))
+    if not lo <= median <= hi:
+        raise ValueError(
+            f"{source}: the markers span {float(np.median(spans)):.4g} m head to tail (the median over the frames), "
+            f"{median:.3g} times the model's body ({allowed}): {_looks_like(rec, median)}"
+        )
+    bad = np.flatnonzero((ratio < lo) | (ratio > hi))
+    if bad.size:
+        f = int(bad[0])
+        raise ValueError(
+            f"{source}: frame {f} (t = {rec.t[f]:.6g} s) and {bad.size - 1} more: the markers span {spans[f]:.4g} m "
+            f"head to tail ({allowed}): mistracked markers? mark them missing (empty fields) and read with "
+            "missing='drop' or 'interpolate'"
+        )
+    return spans
+
+
+def _check_speed(rec: Recording, model: SnakeModel, m: Measurements) -> None:
+    """Warns when the mean CoM speed exceeds ``MAX_SPEED`` body lengths per second."""
+    speed = float(m.speed.mean())
+    if speed > MAX_SPEED * model.body_length:
+        warnings.warn(
+            f"{rec.source or 'the recording'}: the mean CoM speed is {speed:.4g} m/s = "
+            f"{speed / model.body_length:.3g} body lengths per second, faster than this snake crawls (at most "
+            f"{MAX_SPEED:g} expected): are the times in seconds and the positions in {rec.meta.get('units', 'm')}?",
+            stacklevel=3,
+        )
+
+
 def measure_recording(
     rec: Recording, model: SnakeModel, marker_offset: float | None = None, half_window: int = HALF_WINDOW
 ) -> Measurements:
@@ -168,11 +245,16 @@ def measure_recording(
     segment from the marker pairs at its two ends, as in the paper); link angles,
     centres, CoM and heading from all markers together (``fit_poses``).
     ``model`` gives l1, l2; ``marker_offset`` the markers' distance from their
-    link centre (default l1)."""
+    link centre (default l1). The recording is first checked against the model's
+    size (``check_scale``, an error) and speed (a warning)."""
     if rec.n_links != model.n_links:
         raise ValueError(f"the recording has {rec.n_links} links, the model {model.n_links}")
-    theta, centres = fit_poses(model, rec.markers, marker_offset_of(model, marker_offset))
-    return _from_frames(rec.t, theta, centres, curvatures(rec.markers, model.l2), half_window)
+    d = marker_offset_of(model, marker_offset)
+    check_scale(rec, model, d)
+    theta, centres = fit_poses(model, rec.markers, d)
+    m = _from_frames(rec.t, theta, centres, curvatures(rec.markers, model.l2), half_window)
+    _check_speed(rec, model, m)
+    return m
 
 
 def measure_trajectory(traj: Trajectory, t: np.ndarray | None = None, half_window: int = HALF_WINDOW) -> Measurements:
