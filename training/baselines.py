@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from softsnake import SquareWaveValves
-from softsnake.cli_args import guarded, parser
+from softsnake.cli_args import guarded, output_file, parser, write_output
 from softsnake.envs.base import make_batch
 
 from .episodes import eval_env_kwargs, run_episodes
@@ -332,7 +332,7 @@ DEFAULT_OUT = Path("runs") / "baselines" / "baselines.json"
 def build_parser() -> argparse.ArgumentParser:
     """The command line's parser."""
     p = parser("training.baselines", __doc__)
-    p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="the JSON file to write")
+    p.add_argument("--out", type=output_file, default=str(DEFAULT_OUT), help="the JSON file to write")
     p.add_argument("--pressure", type=float, default=3.75, help="supply pressure of the gaits, psi")
     p.add_argument("--quick", action="store_true", help="a tiny grid (for tests)")
     return p
@@ -343,8 +343,7 @@ def main(argv: list[str] | None = None) -> int:
     p = build_parser()
     args = p.parse_args(argv)
     res = compute_baselines(args.pressure, quick=args.quick)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(res, indent=2) + "\n")
+    write_output(args.out, json.dumps(res, indent=2) + "\n")
     print(f"wrote {args.out}")
     return 0
 

@@ -32,7 +32,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from softsnake.cli_args import guarded, parser
+from softsnake.cli_args import guarded, output_folder, parser
 from softsnake.envs.base import make_batch
 
 from .baselines import BASELINE_NAMES, load_baselines, make_baseline
@@ -221,7 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--task", default="straight", choices=list(ENV_IDS), help="the task of the held-out snakes")
     p.add_argument("--episodes", type=int, default=50, help="number of held-out snakes")
     p.add_argument("--seed", type=int, default=DEFAULT_EVAL_SEED, help="snake i uses the stream seed + i (>= 10000)")
-    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--out", type=output_folder, required=True, help="output folder")
     p.add_argument(
         "--episode-seconds", type=float, default=None, help="episode length, s (default: 120; 60 for speed)"
     )

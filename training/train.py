@@ -35,7 +35,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from softsnake.cli_args import existing_file, guarded, parser
+from softsnake.cli_args import existing_file, guarded, output_folder, parser
 from softsnake.extras import require
 
 from . import config as config_module
@@ -307,7 +307,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=existing_file,
         help=f"zoo-style YAML, for example {TRAINING_DIR / 'configs' / 'straight.yaml'}",
     )
-    p.add_argument("--out", required=True, type=Path, help="run directory")
+    p.add_argument("--out", required=True, type=output_folder, help="run directory")
     p.add_argument("--timesteps", type=int, default=None, help="total environment steps (default: the config's)")
     p.add_argument(
         "--seed",

@@ -46,7 +46,7 @@ from typing import Any
 
 import numpy as np
 
-from softsnake.cli_args import existing_file, guarded, keywords_from, parser
+from softsnake.cli_args import existing_file, guarded, keywords_from, output_folder, parser
 from softsnake.extras import pyplot
 
 from .config import TASK_OF_ID, TRAINING_DIR, TrainConfig, load_config, yaml
@@ -404,7 +404,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=TRAINING_DIR / "configs" / "straight_short.yaml",
         help="the base config (zoo-style YAML) of every trial",
     )
-    p.add_argument("--out", type=Path, required=True, help="output folder")
+    p.add_argument("--out", type=output_folder, required=True, help="output folder")
     p.add_argument("--seeds", type=int, default=2, help="seeds per configuration")
     p.add_argument(
         "--lr", nargs="+", type=_lr, default=None, help="learning rates, numbers or lin_<x> (default: the config's)"

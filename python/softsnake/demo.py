@@ -25,7 +25,7 @@ import numpy as np
 
 import softsnake as ss
 from softsnake import fig17
-from softsnake.cli_args import guarded, parser
+from softsnake.cli_args import guarded, output_folder, parser
 from softsnake.extras import COLORMAP, pyplot
 
 
@@ -81,7 +81,7 @@ def fig6_figure(model, traj) -> Any:
 def build_parser() -> argparse.ArgumentParser:
     """The command line's parser."""
     p = parser("softsnake.demo", __doc__)
-    p.add_argument("--out", type=Path, default=Path("runs/demo"), help="output folder")
+    p.add_argument("--out", type=output_folder, default="runs/demo", help="output folder")
     p.add_argument("--full-sweep", action="store_true", help="the paper's 56 x 31 grid for Fig. 17 (default: 15 x 7)")
     return p
 

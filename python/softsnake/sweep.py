@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from ._core import SimulationError, SnakeModel, SquareWaveValves, rollout, rollout_many
-from .cli_args import guarded, parser
+from .cli_args import THREADS, guarded, output_folder, parser
 from .extras import COLORMAP, pyplot
 from .progress import progress
 
@@ -396,9 +396,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of a local Ray instance (default: all)")
     p.add_argument("--cpus-per-task", type=int, default=1, help="CPUs (and rollout threads) of each Ray task")
     p.add_argument(
-        "--threads", type=int, default=None, help="rollout threads (default: all cores; with --ray: --cpus-per-task)"
+        "--threads",
+        type=THREADS,
+        default=None,
+        help="rollout threads (default: all cores; with --ray: --cpus-per-task)",
     )
-    p.add_argument("--out", type=Path, default=Path("runs/sweep"), help="output folder")
+    p.add_argument("--out", type=output_folder, default="runs/sweep", help="output folder")
     p.add_argument("--no-plot", action="store_true", help="no sweep.png")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p

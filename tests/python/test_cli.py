@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import re
 import subprocess
 import sys
@@ -164,3 +165,157 @@ def test_the_version_has_one_home():
     cargo = re.search(r'^version = "([^"]+)"', (REPO / "Cargo.toml").read_text(), re.M).group(1)
     assert softsnake.__version__ == cargo == version("softsnake")
     assert 'dynamic = ["version"]' in (REPO / "pyproject.toml").read_text()
+
+
+def _run(module: str, *args, cwd=REPO) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", module, *map(str, args)], cwd=cwd, capture_output=True, text=True, timeout=300
+    )
+
+
+def _one_line(run: subprocess.CompletedProcess, module: str) -> str:
+    """The one-line error of a run that exited with code 2."""
+    assert run.returncode == 2, (run.returncode, run.stderr)
+    assert "Traceback" not in run.stderr and len(run.stderr.splitlines()) == 1, run.stderr
+    assert run.stderr.startswith(f"python -m {module}: error: ")
+    return run.stderr
+
+
+def test_synthetic_refuses_what_it_cannot_record(tmp_path, capsys):
+    from softsnake.tools import synthetic
+
+    # --fps 0 used to end in a ZeroDivisionError: the exit code, from a process of its own
+    run = _run("softsnake.tools.synthetic", "--out", tmp_path / "a", "--fps", "0")
+    err = _one_line(run, "softsnake.tools.synthetic")
+    assert "argument --fps: invalid value '0' (allowed: a finite number > 0)" in err
+    cases = [
+        (["--duration", "0"], "argument --duration: invalid value '0' (allowed: a finite number > 0)"),
+        # used to write a recording of NaNs (rc 0)
+        (["--noise", "nan"], "argument --noise: invalid value 'nan' (allowed: a finite number >= 0)"),
+        (["--dropped", "-1"], "argument --dropped: invalid value '-1' (allowed: an integer >= 0)"),
+    ]
+    for args, message in cases:
+        with pytest.raises(SystemExit) as e:
+            synthetic.main(["--out", str(tmp_path / "b"), *args])
+        assert e.value.code == 2 and message in _one_line_error(capsys)
+    (tmp_path / "a_file").write_text("kept")
+    with pytest.raises(SystemExit):  # used to be "[Errno 17] File exists"
+        synthetic.main(["--out", str(tmp_path / "a_file"), "--duration", "1"])
+    assert f"argument --out: cannot write into {tmp_path / 'a_file'}: it is a file, not a folder" in _one_line_error(
+        capsys
+    )
+    assert (tmp_path / "a_file").read_text() == "kept"
+    # at most the frames between the first and the last (1 s at 15 fps: 16 frames, 14 between)
+    assert synthetic.main(["--out", str(tmp_path / "c"), "--duration", "1", "--dropped", "1000000"]) == 2
+    assert (
+        "invalid value for `dropped`: 1000000 (allowed: at most the 14 frames between the first and the last of 1.0 s "
+        "at 15 fps)" in _one_line_error(capsys)
+    )
+    assert not (tmp_path / "b").exists() and not (tmp_path / "c").exists()
+    assert synthetic.main(["--out", str(tmp_path / "d" / "e"), "--duration", "1", "--dropped", "14"]) == 0
+    lines = (tmp_path / "d" / "e" / "recording.csv").read_text().splitlines()
+    assert len(lines) == 4 + 2  # 3 comments and the header, then the first and the last frame
+
+
+def test_synthesize_checks_its_arguments_by_name():
+    from softsnake import SnakeModel
+    from softsnake.tools.synthetic import identification_schedule, synthesize
+
+    m = SnakeModel.paper_robot()
+    sched = identification_schedule(5, duration=1.0)
+    for kw, message in [
+        ({"fps": 0.0}, r"`fps`: 0.0 \(allowed: a finite number > 0\)"),
+        ({"fps": 0.5}, r"`fps`: 0.5 \(allowed: two frames or more in the 1.0 s, i.e. >= 1\)"),
+        ({"noise": math.nan}, r"`noise`: nan \(allowed: a finite number >= 0\)"),
+        ({"dropped": True}, r"`dropped`: True \(allowed: an integer >= 0\)"),
+        ({"dropped": 15}, r"`dropped`: 15 \(allowed: at most the 14 frames"),
+        ({"seed": -1}, r"`seed`: -1 \(allowed: an integer >= 0\)"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            synthesize(m, sched, **{"duration": 1.0, **kw})
+
+
+def test_measure_refuses_an_infinite_time_in_one_line(tmp_path):
+    # the last frame's time at infinity used to end in an OverflowError
+    from softsnake.tools import synthetic, write_recording
+
+    rec = synthetic.synthesize(
+        synthetic.example_truth(), synthetic.identification_schedule(5, duration=1.0), duration=1.0, dropped=0
+    )
+    rec.t = rec.t.copy()
+    write_recording(tmp_path / "r.csv", rec)
+    lines = (tmp_path / "r.csv").read_text().splitlines()
+    lines[-1] = "inf" + lines[-1][lines[-1].index(",") :]
+    (tmp_path / "r.csv").write_text("\n".join(lines) + "\n")
+    err = _one_line(_run("softsnake.tools.measure", tmp_path / "r.csv"), "softsnake.tools.measure")
+    assert f"r.csv:{len(lines)}: the time t = inf is not finite (allowed: a finite time, s)" in err
+
+
+def test_warnings_of_a_command_line_are_one_line(tmp_path, capsys):
+    from softsnake.tools import cli, synthetic, write_recording
+
+    sched = synthetic.identification_schedule(5, duration=2.0, blocks=((0.2, 0.8, 5.0),))
+    rec = synthetic.synthesize(synthetic.example_truth(), sched, duration=2.0, dropped=0)
+    rec.t = rec.t / 1000  # times in ms read as s
+    write_recording(tmp_path / "fast.csv", rec)
+    assert cli.measure_main([str(tmp_path / "fast.csv")]) == 0
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1, err
+    assert err.startswith("python -m softsnake.tools.measure: warning: ") and "body lengths per second" in err
+
+
+# the output option of each command line that writes, and what it names
+OUTPUTS = {
+    "training.evaluate": ("--out", "folder"),
+    "training.train": ("--out", "folder"),
+    "training.baselines": ("--out", "file"),
+    "training.tune": ("--out", "folder"),
+    "softsnake.sweep": ("--out", "folder"),
+    "softsnake.demo": ("--out", "folder"),
+    "softsnake.tools.fit": ("--out", "file"),
+    "softsnake.tools.measure": ("--json", "file"),
+    "softsnake.tools.synthetic": ("--out", "folder"),
+}
+
+
+@pytest.mark.parametrize("module", sorted(OUTPUTS))
+def test_every_output_is_checked_when_the_command_line_is_parsed(module, tmp_path, capsys):
+    """Before any work: a file where a folder goes, a folder where a file goes, a
+    path under a file. (Missing folders are made; the defaults are checked too.)"""
+    assert set(OUTPUTS) == set(PARSERS)
+    p: argparse.ArgumentParser = _resolve(PARSERS[module])()
+    option, kind = OUTPUTS[module]
+    action = next(a for a in p._actions if option in a.option_strings)
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    wrong = [blocker / "x"] + ([blocker] if kind == "folder" else [tmp_path])
+    for path in wrong:
+        with pytest.raises(argparse.ArgumentTypeError, match="cannot write"):
+            action.type(str(path))
+    assert action.type(str(tmp_path / "new" / "x")) == tmp_path / "new" / "x"
+    if isinstance(action.default, str):  # a default goes through the type as well
+        assert action.type(action.default) == Path(action.default)
+    else:
+        assert action.default is None
+
+
+def test_a_range_is_one_declaration_for_an_option_and_an_argument():
+    from softsnake.cli_args import THREADS, Range
+
+    r = Range(int, minimum=2, maximum=10, note="why")
+    assert r.allowed == "an integer in [2, 10]; why"
+    assert r("2") == 2 and r.check("n", 10) == 10
+    for text in ("1", "11", "2.5", "nan", "", "x"):
+        with pytest.raises(argparse.ArgumentTypeError, match=rf"invalid value '{text}' \(allowed: an integer in"):
+            r(text)
+    for value in (1, 11, 2.0, True, None, "3"):
+        with pytest.raises(ValueError, match=r"invalid value for `n`: .* \(allowed: an integer in \[2, 10\]; why\)"):
+            r.check("n", value)
+    f = Range(above=0.0)
+    assert f.allowed == "a finite number > 0" and f("1e-300") == 1e-300
+    for text in ("0", "-1", "inf", "-inf", "nan", "1e999"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            f(text)
+    assert THREADS.check("num_threads", 1) == 1
+    with pytest.raises(ValueError, match="an integer >= 1"):
+        THREADS.check("num_threads", 0)

@@ -1,7 +1,10 @@
 """System identification on a synthetic recording: the fit recovers the snake that made it."""
 
+import os
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import cma  # noqa: F401  (a test dependency: missing, the suite fails)
 import gymnasium as gym
@@ -120,3 +123,98 @@ def test_command_lines_fit_and_measure(tmp_path):
     assert "curvature RMS" in run.stdout and (tmp_path / "m.json").exists()
     bad = _tool("measure", sched_csv)
     assert bad.returncode == 2 and "columns" in bad.stderr
+
+
+@pytest.fixture(scope="module")
+def small_files(tmp_path_factory):
+    """A 3 s recording and its schedule as files, for the command line."""
+    d = tmp_path_factory.mktemp("small")
+    sched = identification_schedule(5, duration=3.0, blocks=((1.0, 0.6, 4.0),))
+    write_recording(d / "rec.csv", synthesize(example_truth(), sched, duration=3.0, seed=4))
+    write_schedule(d / "sched.csv", sched)
+    return d / "rec.csv", d / "sched.csv"
+
+
+# the fit's shortest run: one group, one CMA-ES generation of 2, no Gauss-Newton
+TINY = ["--params", "segment_offset", "--generations", "1", "--popsize", "2", "--polish", "0", "--refine", "0"]
+
+
+@pytest.mark.parametrize(
+    ("option", "value", "allowed"),
+    [
+        ("--popsize", "0", "an integer >= 2"),  # used to be a TypeError from CMA-ES
+        ("--popsize", "1", "an integer >= 2"),
+        ("--threads", "-1", "an integer >= 1"),  # used to say "must be an int >= 0, got -1"
+        ("--threads", "0", "an integer >= 1"),
+        ("--generations", "-1", "an integer >= 1"),  # used to run a generation anyway (rc 0)
+        ("--generations", "0", "an integer >= 1"),
+        ("--seed", "0", r"an integer in \[1, 4294967295\]; 0 would seed from the clock"),
+        ("--polish", "-1", "an integer >= 0"),
+        ("--dt", "nan", "a finite number > 0"),
+        ("--refine-dt", "-0.001", "a finite number >= 0"),
+    ],
+)
+def test_fit_options_out_of_range_are_one_line_errors(small_files, tmp_path, capsys, option, value, allowed):
+    from softsnake.tools import cli
+
+    rec, sched = small_files
+    with pytest.raises(SystemExit) as e:
+        cli.fit_main([str(rec), "--valves", str(sched), "--out", str(tmp_path / "o.toml"), *TINY, option, value])
+    err = capsys.readouterr().err.strip()
+    assert e.value.code == 2 and len(err.splitlines()) == 1
+    assert re.search(rf"error: argument {option}: invalid value '{re.escape(value)}' \(allowed: {allowed}\)", err), err
+    assert not (tmp_path / "o.toml").exists()
+
+
+def test_fit_popsize_zero_exits_2_in_one_line(small_files, tmp_path):
+    rec, sched = small_files
+    run = _tool("fit", rec, "--valves", sched, "--out", tmp_path / "o.toml", *TINY, "--popsize", "0")
+    assert run.returncode == 2 and run.stdout == ""
+    assert run.stderr.startswith("python -m softsnake.tools.fit: error: argument --popsize:")
+    assert len(run.stderr.splitlines()) == 1, run.stderr
+
+
+def test_fit_checks_its_outputs_before_it_fits(small_files, tmp_path, capsys):
+    from softsnake.tools import cli
+
+    rec, sched = small_files
+    (tmp_path / "a_file").write_text("")
+    # a folder that cannot be made (a file is in the way): refused when parsing, before the
+    # recording is even read (here it does not exist); it used to fail after the whole fit
+    for option in ("--out", "--report"):
+        args = ["missing.csv", "--valves", str(sched), "--out", str(tmp_path / "o.toml"), *TINY]
+        args += [option, str(tmp_path / "a_file" / "x.json")]
+        with pytest.raises(SystemExit) as e:
+            cli.fit_main(args)
+        err = capsys.readouterr().err
+        assert e.value.code == 2 and f"argument {option}: cannot write {tmp_path / 'a_file' / 'x.json'}: " in err
+        assert f"{tmp_path / 'a_file'} is a file, not a folder" in err
+    with pytest.raises(SystemExit):
+        cli.fit_main(["missing.csv", "--valves", str(sched), "--out", str(tmp_path), *TINY])
+    assert f"cannot write {tmp_path}: it is a folder, not a file" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli.fit_main(["missing.csv", "--valves", str(sched), "--out", "o.toml", "--plots", str(tmp_path / "a_file")])
+    assert "argument --plots: cannot write into" in capsys.readouterr().err
+    # a missing --truth is read before the fit, not after it
+    out = tmp_path / "o.toml"
+    assert cli.fit_main([str(rec), "--valves", str(sched), "--out", str(out), "--truth", "no.toml"]) == 2
+    assert "no.toml" in capsys.readouterr().err and not (tmp_path / "o.toml").exists()
+    # missing folders are made, as every command line makes its output folders
+    out = tmp_path / "new" / "deeper" / "cal.toml"
+    assert cli.fit_main([str(rec), "--valves", str(sched), "--out", str(out), *TINY, "--no-progress"]) == 0
+    assert ss.SnakeModel.from_toml(out.read_text()).n_links == 5
+
+
+def test_fit_refuses_an_unwritable_folder_before_it_fits(small_files, tmp_path, capsys, monkeypatch):
+    from softsnake import cli_args
+    from softsnake.tools import cli
+
+    _, sched = small_files
+    locked = tmp_path / "locked"
+    locked.mkdir(mode=0o555)
+    if os.geteuid() == 0:  # root writes into any folder: the permission it asks for is refused instead
+        real = os.access
+        monkeypatch.setattr(cli_args.os, "access", lambda p, mode: real(p, mode) and Path(p) != locked)
+    with pytest.raises(SystemExit):
+        cli.fit_main(["missing.csv", "--valves", str(sched), "--out", str(locked / "sub" / "o.toml")])
+    assert f"the folder {locked} is not writable" in capsys.readouterr().err

@@ -4,16 +4,29 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 
 from .._core import SnakeModel, rollout
-from ..cli_args import guarded, keywords_from, parser
+from ..cli_args import THREADS, Range, guarded, keywords_from, output_file, output_folder, parser, write_output
 from .measure import compare, measure_recording, measure_trajectory, summary
-from .recording import MISSING, UNITS, read_recording, read_schedule
+from .recording import MISSING, UNITS, read_recording, read_schedule, read_text
+
+#: The ranges of the fit's options (their defaults are in ``build_fit_parser``).
+FIT_RANGES = {
+    "popsize": Range(int, minimum=2),
+    "generations": Range(int, minimum=1),
+    "polish": Range(int, minimum=0),
+    "refine": Range(int, minimum=0),
+    "dt": Range(above=0.0),
+    "refine_dt": Range(minimum=0.0),
+    # CMA-ES seeds numpy (32 bits) with it, and takes 0 for "from the clock"
+    "seed": Range(int, minimum=1, maximum=2**32 - 1, note="0 would seed from the clock"),
+}
+#: The simulation step of ``--compare``, s.
+STEP = Range(above=0.0)
 
 
 def _load_model(path: str | None) -> SnakeModel:
-    return SnakeModel.from_toml(Path(path).read_text()) if path else SnakeModel.paper_robot()
+    return SnakeModel.from_toml(read_text(path)) if path else SnakeModel.paper_robot()
 
 
 def _recording_args(ap: argparse.ArgumentParser) -> None:
@@ -56,9 +69,9 @@ def build_measure_parser() -> argparse.ArgumentParser:
     _recording_args(ap)
     ap.add_argument("--valves", help="valve schedule CSV of the recording (for --compare)")
     ap.add_argument("--compare", help="model TOML to simulate on the schedule and compare (default: --model)")
-    ap.add_argument("--dt", type=float, default=0.005, help="simulation step, s (default 0.005)")
-    ap.add_argument("--plots", help="directory for the plots")
-    ap.add_argument("--json", help="write the measurements as JSON here")
+    ap.add_argument("--dt", type=STEP, default=0.005, help="simulation step, s (default 0.005)")
+    ap.add_argument("--plots", type=output_folder, help="directory for the plots")
+    ap.add_argument("--json", type=output_file, help="write the measurements as JSON here")
     return ap
 
 
@@ -101,7 +114,7 @@ def measure_main(argv: list[str] | None = None) -> int:
         for p in plot_all(model, m, sim_m, args.plots):
             print(f"wrote {p}")
     if args.json:
-        Path(args.json).write_text(json.dumps(out, indent=2))
+        write_output(args.json, json.dumps(out, indent=2))
     return 0
 
 
@@ -117,29 +130,41 @@ def build_fit_parser() -> argparse.ArgumentParser:
     )
     _recording_args(ap)
     ap.add_argument("--valves", required=True, help="valve schedule CSV (t,pressure,v0,...)")
-    ap.add_argument("--out", required=True, help="calibrated model TOML to write")
+    ap.add_argument("--out", type=output_file, required=True, help="calibrated model TOML to write")
     ap.add_argument(
         "--params",
         default=",".join(DEFAULT_GROUPS),
         help=f"comma-separated groups to fit (default: all of {','.join(PARAM_GROUPS)})",
     )
-    ap.add_argument("--popsize", type=int, default=16, help="CMA-ES candidates per batch (default 16)")
-    ap.add_argument("--generations", type=int, default=15, help="CMA-ES generations at most (default 15)")
+    r = FIT_RANGES
+    ap.add_argument("--popsize", type=r["popsize"], default=16, help="CMA-ES candidates per batch (default 16)")
+    ap.add_argument("--generations", type=r["generations"], default=15, help="CMA-ES generations at most (default 15)")
     ap.add_argument(
-        "--polish", type=int, default=10, help="Levenberg-Marquardt evaluations per stage at --dt (default 10; 0: none)"
+        "--polish",
+        type=r["polish"],
+        default=10,
+        help="Levenberg-Marquardt evaluations per stage at --dt (default 10; 0: none)",
     )
-    ap.add_argument("--dt", type=float, default=0.01, help="simulation step of the candidates, s (default 0.01)")
+    ap.add_argument("--dt", type=r["dt"], default=0.01, help="simulation step of the candidates, s (default 0.01)")
     ap.add_argument(
-        "--refine-dt", type=float, default=0.002, help="finer step of the last iterations, s (default 0.002)"
+        "--refine-dt",
+        type=r["refine_dt"],
+        default=0.002,
+        help="finer step of the last iterations, s (default 0.002; 0: stay at --dt)",
     )
     ap.add_argument(
-        "--refine", type=int, default=3, help="Levenberg-Marquardt evaluations at --refine-dt (default 3; 0: none)"
+        "--refine",
+        type=r["refine"],
+        default=3,
+        help="Levenberg-Marquardt evaluations at --refine-dt (default 3; 0: none)",
     )
-    ap.add_argument("--seed", type=int, default=1, help="seed of CMA-ES")
-    ap.add_argument("--threads", type=int, help="threads for the batches (default: all cores)")
+    ap.add_argument("--seed", type=r["seed"], default=1, help="seed of CMA-ES")
+    ap.add_argument("--threads", type=THREADS, help="threads for the batches (default: all cores)")
     ap.add_argument("--truth", help="the true model TOML of a synthetic recording: print the errors")
-    ap.add_argument("--plots", help="directory for the plots of the recording beside the fitted model")
-    ap.add_argument("--report", help="write the fit (values, sd, residuals, timings) as JSON here")
+    ap.add_argument(
+        "--plots", type=output_folder, help="directory for the plots of the recording beside the fitted model"
+    )
+    ap.add_argument("--report", type=output_file, help="write the fit (values, sd, residuals, timings) as JSON here")
     ap.add_argument("-v", "--verbose", action="store_true", help="print each CMA-ES generation and Gauss-Newton stage")
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     return ap
@@ -153,6 +178,7 @@ def fit_main(argv: list[str] | None = None) -> int:
     model = _load_model(args.model)
     rec = _read(args, model)
     sched = read_schedule(args.valves, model.n_links)
+    truth = _load_model(args.truth) if args.truth else None
     res = fit_model(
         rec,
         sched,
@@ -165,8 +191,7 @@ def fit_main(argv: list[str] | None = None) -> int:
         ),
         show_progress=not args.no_progress,
     )
-    Path(args.out).write_text(res.toml())
-    truth = _load_model(args.truth) if args.truth else None
+    write_output(args.out, res.toml())
     print(res.table(truth))
     _print_residuals(res.residuals)
     print(
@@ -175,7 +200,8 @@ def fit_main(argv: list[str] | None = None) -> int:
     )
     print(f"wrote {args.out}")
     if args.report:
-        Path(args.report).write_text(
+        write_output(
+            args.report,
             json.dumps(
                 {
                     "values": res.values,

@@ -21,12 +21,21 @@ from pathlib import Path
 import numpy as np
 
 from .._core import SnakeModel, ValveSchedule, rollout
-from ..cli_args import guarded, parser
+from ..cli_args import Range, guarded, output_folder, parser, write_output
 from .measure import marker_offset_of, markers_of
-from .recording import Recording, write_recording, write_schedule
+from .recording import Recording, read_text, write_recording, write_schedule
 
 #: (start s, frequency Hz, pressure psi) blocks of the default schedule after the vented start.
 DEFAULT_BLOCKS = ((2.0, 0.5, 3.75), (12.0, 0.8, 5.0), (21.0, 0.35, 3.0))
+#: The ranges of ``synthesize``'s arguments (and of the command line's options);
+#: ``dropped`` is also at most the frames between the first and the last.
+RANGES = {
+    "duration": Range(above=0.0),
+    "fps": Range(above=0.0),
+    "noise": Range(minimum=0.0),
+    "dropped": Range(int, minimum=0),
+    "seed": Range(int, minimum=0),
+}
 
 
 def square_wave_rows(n_links: int, frequency: float, t0: float, t1: float) -> tuple[list[float], list[list[float]]]:
@@ -86,9 +95,22 @@ def synthesize(
     """Markers of a simulated snake as a camera would record them: ``fps`` frames
     per second from t = 0 to ``duration``, independent Gaussian noise of ``noise``
     m on every coordinate, and ``dropped`` frames (never the first or last)
-    missing. The simulation runs at step ``dt`` (implicit solver)."""
+    missing. The simulation runs at step ``dt`` (implicit solver). Arguments out of
+    ``RANGES`` raise ``ValueError`` naming them."""
+    for name, value in (("duration", duration), ("fps", fps), ("noise", noise), ("dropped", dropped), ("seed", seed)):
+        RANGES[name].check(name, value)
     d = marker_offset_of(model, marker_offset)
     traj = rollout(model, schedule, duration, dt=dt, record_dt=1.0 / fps)
+    if len(traj.t) < 2:
+        raise ValueError(
+            f"invalid value for `fps`: {fps!r} (allowed: two frames or more in the {duration} s, "
+            f"i.e. >= {1 / duration:g})"
+        )
+    if dropped > len(traj.t) - 2:
+        raise ValueError(
+            f"invalid value for `dropped`: {dropped} (allowed: at most the {len(traj.t) - 2} frames between "
+            f"the first and the last of {duration} s at {fps:g} fps)"
+        )
     markers = markers_of(model, traj.theta, traj.links, d)
     rng = np.random.default_rng(seed)
     markers = markers + rng.normal(0.0, noise, markers.shape)
@@ -118,13 +140,13 @@ def example_truth() -> SnakeModel:
 def build_parser() -> argparse.ArgumentParser:
     """The command line's parser."""
     ap = parser("softsnake.tools.synthetic", __doc__.split("\n\n")[0])
-    ap.add_argument("--out", required=True, help="output directory")
+    ap.add_argument("--out", type=output_folder, required=True, help="output directory (files there are replaced)")
     ap.add_argument("--model", help="true model TOML (default: a non-uniform paper_robot)")
-    ap.add_argument("--duration", type=float, default=30.0, help="recording length, s")
-    ap.add_argument("--fps", type=float, default=15.0, help="camera frames per second")
-    ap.add_argument("--noise", type=float, default=1e-3, help="marker noise, m")
-    ap.add_argument("--dropped", type=int, default=5, help="frames to drop")
-    ap.add_argument("--seed", type=int, default=0, help="seed of the noise and the dropped frames")
+    ap.add_argument("--duration", type=RANGES["duration"], default=30.0, help="recording length, s")
+    ap.add_argument("--fps", type=RANGES["fps"], default=15.0, help="camera frames per second")
+    ap.add_argument("--noise", type=RANGES["noise"], default=1e-3, help="marker noise, m")
+    ap.add_argument("--dropped", type=RANGES["dropped"], default=5, help="frames to drop")
+    ap.add_argument("--seed", type=RANGES["seed"], default=0, help="seed of the noise and the dropped frames")
     return ap
 
 
@@ -132,14 +154,13 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    truth = SnakeModel.from_toml(Path(args.model).read_text()) if args.model else example_truth()
+    out: Path = args.out
+    truth = SnakeModel.from_toml(read_text(args.model)) if args.model else example_truth()
     sched = identification_schedule(truth.n_links, args.duration)
     rec = synthesize(truth, sched, args.duration, args.fps, args.noise, args.dropped, args.seed)
+    write_output(out / "truth.toml", truth.to_toml())  # creates the folder
     write_recording(out / "recording.csv", rec, comment=f"synthetic: noise {args.noise} m, seed {args.seed}")
     write_schedule(out / "schedule.csv", sched)
-    (out / "truth.toml").write_text(truth.to_toml())
     print(f"wrote {out / 'recording.csv'} ({len(rec.t)} frames), {out / 'schedule.csv'}, {out / 'truth.toml'}")
     return 0
 
