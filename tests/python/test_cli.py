@@ -288,9 +288,13 @@ def test_every_output_is_checked_when_the_command_line_is_parsed(module, tmp_pat
     action = next(a for a in p._actions if option in a.option_strings)
     blocker = tmp_path / "a_file"
     blocker.write_text("")
-    wrong = [blocker / "x"] + ([blocker] if kind == "folder" else [tmp_path])
-    for path in wrong:
-        with pytest.raises(argparse.ArgumentTypeError, match="cannot write"):
+    wrong = {blocker / "x": f"{blocker} is a file, not a folder"}
+    if kind == "folder":
+        wrong[blocker] = "it is a file, not a folder"
+    else:
+        wrong[tmp_path] = "it is a folder, not a file"
+    for path, why in wrong.items():
+        with pytest.raises(argparse.ArgumentTypeError, match=f"cannot write .*{path}: {why}"):
             action.type(str(path))
     assert action.type(str(tmp_path / "new" / "x")) == tmp_path / "new" / "x"
     if isinstance(action.default, str):  # a default goes through the type as well
