@@ -10,19 +10,19 @@ from ..cli_args import THREADS, Range, guarded, keywords_from, output_file, outp
 from .measure import compare, measure_recording, measure_trajectory, summary
 from .recording import MISSING, UNITS, read_recording, read_schedule, read_text
 
+#: A simulation step (``--dt``), s.
+STEP = Range(above=0.0)
 #: The ranges of the fit's options (their defaults are in ``build_fit_parser``).
 FIT_RANGES = {
     "popsize": Range(int, minimum=2),
     "generations": Range(int, minimum=1),
     "polish": Range(int, minimum=0),
     "refine": Range(int, minimum=0),
-    "dt": Range(above=0.0),
+    "dt": STEP,
     "refine_dt": Range(minimum=0.0),
     # CMA-ES seeds numpy (32 bits) with it, and takes 0 for "from the clock"
     "seed": Range(int, minimum=1, maximum=2**32 - 1, note="0 would seed from the clock"),
 }
-#: The simulation step of ``--compare``, s.
-STEP = Range(above=0.0)
 
 
 def _load_model(path: str | None) -> SnakeModel:

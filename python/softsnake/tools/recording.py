@@ -23,9 +23,9 @@ Native CSV layout (``write_recording`` writes it)::
 - Times must increase strictly: frames out of order or repeated are an error
   naming the line (the reader never reorders). Dropped frames are simply absent
   (each frame keeps its own time, so nothing shifts). Times are finite.
-- A marker coordinate is finite and at most ``MAX_COORDINATE`` (1 km) from the
-  origin, in metres once the units are applied; anything else is an error naming
-  the line and the column.
+- Every marker coordinate is finite and within +-``MAX_COORDINATE`` (1 km), in
+  metres once the units are applied; anything else is an error naming the line
+  and the column.
 - A missing sample is an empty field or ``nan``. ``missing="error"`` (default)
   raises naming the frame and marker; ``"drop"`` drops such frames (a documented
   gap, as for a dropped frame); ``"interpolate"`` fills gaps of at most
@@ -66,7 +66,7 @@ from .._core import ValveSchedule
 
 UNITS = {"m": 1.0, "cm": 1e-2, "mm": 1e-3, "px": None}
 MISSING = ("error", "drop", "interpolate")
-#: The largest distance of a marker from the origin, m. A camera sees metres of
+#: The largest magnitude of a marker coordinate, m. A camera sees metres of
 #: floor; far beyond, a position is not a measurement (and the pose fit, which
 #: differences positions by 1e-7 m, loses its precision).
 MAX_COORDINATE = 1e3
