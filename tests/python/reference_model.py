@@ -70,6 +70,10 @@ _SINC_SERIES_LIMIT = 1e-2
 #: the optimiser's precision, which the exact-Coulomb comparison is stated in.
 SLSQP_FTOL = 1e-13
 
+#: A contact direction whose speed is below this (m/s) after an exact-Coulomb step
+#: sticks; sliding speeds are of order 1e-3 to 1e-1 m/s.
+STICK_SPEED = 1e-9
+
 
 # ---------------------------------------------------------------------------
 # Elementary helpers
@@ -710,8 +714,10 @@ def implicit_rollout(
     ``1/2 (w - w*)^T diag(N m, N m, I) (w - w*) + h' sum_i (F_t |t_i . v_i| + F_n |n_i . v_i|)``.
 
     Returns a dict with ``t``, ``com``, ``heading``, ``com_vel``, ``psi_dot``, ``theta``,
-    ``links``, ``kappa`` at every step (index 0 the start), and ``slsqp_failures``
-    (steps whose optimiser did not report success).
+    ``links``, ``kappa`` at every step (index 0 the start), ``slsqp_failures`` (steps
+    whose optimiser did not report success) and ``stuck`` (per step, the number of
+    contact directions that stick: ``|t_i . v_i|`` or ``|n_i . v_i|`` below
+    :data:`STICK_SPEED`).
     """
     if scheme not in ("euler", "bdf2"):
         raise ValueError(f"scheme must be 'euler' or 'bdf2', got {scheme!r}")
@@ -732,6 +738,7 @@ def implicit_rollout(
     since_start = 0
     rec = {k: [] for k in ("t", "com", "heading", "com_vel", "psi_dot", "theta", "links", "kappa")}
     failures = 0
+    stuck = []
 
     def record(t):
         kappa = ode.drive(t)
@@ -765,11 +772,12 @@ def implicit_rollout(
             rows.append(np.column_stack([d[:, 0], d[:, 1], _cross(rho, d)]))
             offs.append(np.sum(d * b, axis=1))
             bounds.append(h_eff * F)
+        G, c = np.vstack(rows), np.concatenate(offs)
         w, info = solve_velocity(
-            np.array([n * m, n * m, inertia]), w_star, np.vstack(rows),
-            np.concatenate(offs), np.concatenate(bounds), ftol=ftol,
+            np.array([n * m, n * m, inertia]), w_star, G, c, np.concatenate(bounds), ftol=ftol
         )
         failures += not info["success"]
+        stuck.append(int(np.sum(np.abs(G @ w + c) < STICK_SPEED)))
         if bdf2:
             p = p + h * 0.5 * (v + w[:2])
             psi = psi + h * 0.5 * (psi_dot + w[2])
@@ -783,6 +791,7 @@ def implicit_rollout(
         record(t1)
     out = {k: np.array(val) for k, val in rec.items()}
     out["slsqp_failures"] = failures
+    out["stuck"] = np.array(stuck)
     return out
 
 

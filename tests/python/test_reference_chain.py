@@ -173,6 +173,7 @@ IMPLICIT_ATOL = {
 
 def test_default_implicit_solver_is_second_order_against_reference(square_reference):
     gait = ss.SquareWaveValves(**SQUARE)
+    # No solver or dt given: the rollout's defaults, implicit at 1e-3 s.
     default = _errors(_valve_rollout(VALVE_MODEL, gait, SQUARE_DURATION), square_reference)
     double = _errors(_valve_rollout(VALVE_MODEL, gait, SQUARE_DURATION, dt=2e-3),
                      square_reference)
@@ -183,12 +184,16 @@ def test_default_implicit_solver_is_second_order_against_reference(square_refere
     for key in KEYS:
         assert ORDER_RATIO[0] < ratios[key] < ORDER_RATIO[1], (key, ratios[key])
         assert default[key] < IMPLICIT_ATOL[key], (key, default[key])
-    # The curvature time constant off by 1e-3: the errors no longer fall with the step.
+    # The curvature time constant off by 1e-3: the errors exceed the bound and no longer
+    # fall with the step.
     wrong = dict(VALVE_MODEL, tau2=VALVE_MODEL["tau2"] * (1 + 1e-3))
     errs = _errors(_valve_rollout(wrong, gait, SQUARE_DURATION), square_reference)
+    errs2 = _errors(_valve_rollout(wrong, gait, SQUARE_DURATION, dt=2e-3), square_reference)
     _report("implicit, default dt, tau2 + 1e-3", errs)
     assert errs["kappa"] > 2 * IMPLICIT_ATOL["kappa"]
     assert errs["com"] > 2 * IMPLICIT_ATOL["com"]
+    assert errs2["kappa"] / errs["kappa"] < ORDER_RATIO[0]
+    assert errs2["com"] / errs["com"] < ORDER_RATIO[0]
 
 
 # ---------------------------------------------------------------------------
@@ -236,9 +241,12 @@ def test_exact_coulomb_steps_match_reference_at_equal_steps():
     _report("coulomb, equal steps h = 0.01", errs)
     for key, err in errs.items():
         assert err < COULOMB_ATOL[key], (key, err)
-    # Not vacuous: the snake slides and turns, and stick phases occur (a link at rest in
-    # its normal direction within a step is where the exact law differs from tanh).
+    # Not vacuous: the snake slides and turns, and contacts stick (where the exact law
+    # differs most from tanh) in a good part of the steps.
     assert np.ptp(ref["com"][:, 0]) > 1e-2 and np.ptp(ref["heading"]) > 5e-2
+    print(f"steps with a sticking contact: {np.mean(ref['stuck'] > 0):.0%}, "
+          f"sticking directions per step: {np.mean(ref['stuck']):.1f} of 8")
+    assert np.mean(ref["stuck"] > 0) > 0.2
     # mu_n off by 1e-6 (relative) is seen.
     wrong = dict(COULOMB_MODEL, mu_n=COULOMB_MODEL["mu_n"] * (1 + 1e-6))
     errs = _coulomb_errors(_coulomb_core(wrong, h, h), ref)
@@ -250,8 +258,8 @@ def test_exact_coulomb_steps_match_reference_at_equal_steps():
 #: The exact law's solution is not smooth where a contact switches between stick and slip
 #: or its slip direction reverses, so BDF2's second order does not fully carry over: the
 #: error falls unevenly, at a measured order 1.67 (CoM) and 1.48 (heading) over
-#: dt = 0.04 -> 0.005. Asserted: at least first order, and falling at every halving.
-COULOMB_MIN_ORDER = 1.0
+#: dt = 0.04 -> 0.005. Asserted: above 1.3, and falling at every halving.
+COULOMB_MIN_ORDER = 1.3
 #: Error at dt = 0.01 against the fine-step reference: the measured one (com 2.0e-4 m,
 #: heading 1.35e-3 rad) times 2.
 COULOMB_ATOL_AT_1E_2 = {"com": 4e-4, "heading": 2.7e-3}
