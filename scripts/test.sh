@@ -11,12 +11,19 @@ cd "$(dirname "$0")/.."
 
 # the ray extra too: tests/python/test_ray.py fails (it does not skip) without Ray
 setup "test,ray"
-phase "formatting (cargo fmt)" cargo fmt --check
-phase "lints (clippy)" cargo clippy --all-targets -- -D warnings
-phase "lints (clippy, the Python binding)" cargo clippy --features python --lib -- -D warnings
-phase "lints (ruff)" ruff check python tests training benchmarks
+lints() {
+    cargo fmt --check
+    cargo clippy --all-targets -- -D warnings
+    cargo clippy --features python --lib -- -D warnings
+    ruff check python tests training benchmarks
+}
+phase "formatting and lints (cargo fmt, clippy with and without the binding, ruff)" lints
 phase "Rust tests (the physics core, no Python)" cargo test
 # the spinning helpers' handshake under the loom model checker (its own build)
 phase "model check of the thread handshake (loom)" \
     env RUSTFLAGS="--cfg loom" CARGO_TARGET_DIR=target/loom cargo test --release --lib loom
-phase "Python tests" python -m pytest
+pytest_counted() {
+    python -m pytest | tee target/pytest.log
+    record "$(grep -oE '[0-9]+ passed' target/pytest.log | tail -1 | cut -d' ' -f1)" tests "passed (pytest)"
+}
+phase "Python tests" pytest_counted
