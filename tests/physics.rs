@@ -147,7 +147,9 @@ fn isotropic_friction_gives_almost_no_locomotion() {
     };
     let (da, di) = (d(&aniso), d(&iso));
     println!("anisotropic {da} m, isotropic {di} m");
-    assert!(di < 0.05 * da, "isotropic {di} vs anisotropic {da}");
+    // README "Tests": "almost no motion with isotropic friction (4 % of the anisotropic
+    // distance)", to its one digit
+    assert!((di / da - 0.04).abs() < 0.005, "isotropic {di} vs anisotropic {da}");
 }
 
 #[test]
@@ -179,11 +181,21 @@ fn all_solvers_converge_to_the_same_trajectory() {
         let (a, b) = (tr.com[1], reference.com[1]);
         ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
     };
-    // (solver, steps, expected order, error bound at the smallest step)
-    for (solver, steps, expected, bound) in [
-        (Solver::Euler, [4e-4, 2e-4, 1e-4], 1.0, 1e-5),
-        (Solver::Rk4, [1e-4, 5e-5, 2.5e-5], 4.0, 1e-10),
-        (Solver::Implicit, [1e-3, 5e-4, 2.5e-4], 2.0, 1e-5),
+    // (solver, steps, expected order, the README's errors at the steps it states and its
+    // observed order). README "Accuracy, measured by the tests": euler 0.1 ms 5.1e-6 m,
+    // order 1.03; rk4 25 us 6.5e-12 m, order 3.97; implicit 1 ms / 0.5 ms / 0.25 ms
+    // 5.0e-5 / 1.6e-5 / 4.7e-6 m, order 1.80: each error to 5 % (its two digits), each
+    // order to 0.01
+    for (solver, steps, expected, stated, stated_order) in [
+        (Solver::Euler, [4e-4, 2e-4, 1e-4], 1.0, vec![(2, 5.1e-6)], 1.03),
+        (Solver::Rk4, [1e-4, 5e-5, 2.5e-5], 4.0, vec![(2, 6.5e-12)], 3.97),
+        (
+            Solver::Implicit,
+            [1e-3, 5e-4, 2.5e-4],
+            2.0,
+            vec![(0, 5.0e-5), (1, 1.6e-5), (2, 4.7e-6)],
+            1.80,
+        ),
     ] {
         let e: Vec<f64> = steps
             .iter()
@@ -192,8 +204,21 @@ fn all_solvers_converge_to_the_same_trajectory() {
         let order = (e[1] / e[2]).log2();
         println!("{}: CoM errors {e:?} -> observed order {order:.2}", solver.name());
         assert!(e[2] < e[1] && e[1] < e[0], "{}: {e:?}", solver.name());
-        assert!(e[2] < bound, "{}: {e:?}", solver.name());
         assert!((order - expected).abs() < 0.5, "{}: order {order}", solver.name());
+        for (k, err) in stated {
+            assert!(
+                (e[k] / err - 1.0).abs() < 0.05,
+                "{}: error {:e} at {} s, the README states {err:e}",
+                solver.name(),
+                e[k],
+                steps[k]
+            );
+        }
+        assert!(
+            (order - stated_order).abs() < 0.01,
+            "{}: order {order:.3}, the README states {stated_order}",
+            solver.name()
+        );
     }
     let e: Vec<f64> = [1e-6, 1e-8]
         .iter()
@@ -224,18 +249,30 @@ fn implicit_solver_is_stable_at_large_steps_where_explicit_ones_chatter() {
     let end = |tr: &Trajectory| tr.com[tr.com.len() - 1];
     let dist = |a: [f64; 2], b: [f64; 2]| ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt();
     let travelled = dist(end(&reference), [0.0, 0.0]);
-    for dt in [2e-2, 5e-2] {
+    // README "Accuracy": "paper_simulation, 10 s, large steps | implicit 20 ms / 50 ms |
+    // 0.14 / 0.11 mm of 316 mm" (each to 0.01 mm, the distance to 1 mm), and "chatter
+    // ... with up to 45 times the true kinetic energy" (the largest explicit run's, to 1)
+    assert!(
+        (travelled - 0.316).abs() < 1e-3,
+        "{travelled} m, the README states 316 mm"
+    );
+    let mut ke_ratio = 0.0f64;
+    for (dt, stated) in [(2e-2, 0.14e-3), (5e-2, 0.11e-3)] {
         let tr = run(&m, drive.clone(), 10.0, dt, Solver::Implicit, 0.1);
         let e = dist(end(&tr), end(&reference));
         let ke = tr.kinetic_energy.iter().fold(0.0f64, |a, &b| a.max(b));
         println!("implicit dt={dt}: CoM error {e:e} m of {travelled} m, max KE {ke:e} (reference {ke_ref:e})");
-        assert!(e < 1e-3, "{e}");
+        assert!(
+            (e - stated).abs() < 0.01e-3,
+            "{e} m at {dt} s, the README states {stated} m"
+        );
         assert!(ke < 1.01 * ke_ref);
         for solver in [Solver::Euler, Solver::Rk4] {
             let tr = run(&m, drive.clone(), 10.0, dt, solver, 0.1);
             let e = dist(end(&tr), end(&reference));
             let ke = tr.kinetic_energy.iter().fold(0.0f64, |a, &b| a.max(b));
             println!("{} dt={dt}: CoM error {e} m, max KE {ke:e}", solver.name());
+            ke_ratio = ke_ratio.max(ke / ke_ref);
             assert!(
                 e > 0.3 * travelled,
                 "{} is not expected to be accurate at {dt}",
@@ -243,6 +280,10 @@ fn implicit_solver_is_stable_at_large_steps_where_explicit_ones_chatter() {
             );
         }
     }
+    assert!(
+        (ke_ratio - 45.0).abs() < 1.0,
+        "explicit solvers reach {ke_ratio:.2} times the true kinetic energy, the README states 45"
+    );
 }
 
 #[test]
@@ -422,7 +463,11 @@ fn coulomb_gait_is_certified_and_the_tanh_law_converges_to_it() {
     assert_eq!(tr.contact_uncertified, 0, "every Coulomb step certified exact");
     let end = tr.com[1];
     let mut last = f64::INFINITY;
-    for eps in [1e-3, 1e-4, 1e-5] {
+    let travelled = (end[0] * end[0] + end[1] * end[1]).sqrt();
+    // README "Solvers": "after 10 s of the paper's gait the tanh law is 7.4 %, 0.7 % and
+    // 0.05 % of the distance away from exact Coulomb at eps = 1e-3, 1e-4, 1e-5 m/s", each
+    // to its last digit
+    for (eps, stated, within) in [(1e-3, 7.4, 0.1), (1e-4, 0.7, 0.05), (1e-5, 0.05, 0.005)] {
         let m = model(|s| s.friction_eps = eps);
         let t = run(
             &m,
@@ -435,9 +480,14 @@ fn coulomb_gait_is_certified_and_the_tanh_law_converges_to_it() {
         let e = ((t.com[1][0] - end[0]).powi(2) + (t.com[1][1] - end[1]).powi(2)).sqrt();
         println!("tanh eps = {eps}: CoM {:?} vs coulomb {end:?}: {e:e} m", t.com[1]);
         assert!(e < last, "the regularisation error shrinks with eps");
+        let percent = 100.0 * e / travelled;
+        assert!(
+            (percent - stated).abs() < within,
+            "eps {eps}: {percent:.3} % of the distance, the README states {stated} %"
+        );
         last = e;
     }
-    assert!(last < 1e-3 * (end[0] * end[0] + end[1] * end[1]).sqrt(), "{last}");
+    assert!(last < 1e-3 * travelled, "{last}");
 }
 
 /// The CoM error after 30 s (m) of the rollout defaults (implicit, dt = 1 ms) in the
@@ -445,7 +495,7 @@ fn coulomb_gait_is_certified_and_the_tanh_law_converges_to_it() {
 /// the valve gait at the paper's gait frequency, each against a converged reference of
 /// the same friction law: dopri5 at rtol 1e-10 for tanh, the implicit solver at 10 us
 /// for exact Coulomb (the benchmark's references). The scenarios run in parallel.
-fn default_step_errors(law: FrictionLaw) -> Vec<(&'static str, f64)> {
+fn default_step_errors(law: FrictionLaw) -> Vec<(&'static str, f64, f64)> {
     let with_law = |mut s: SnakeModel| {
         s.friction = law;
         Model::new(s).unwrap()
@@ -487,7 +537,7 @@ fn default_step_errors(law: FrictionLaw) -> Vec<(&'static str, f64)> {
                         e * 1e3,
                         dist * 1e3
                     );
-                    (*name, e)
+                    (*name, e, dist)
                 })
             })
             .collect();
@@ -496,10 +546,10 @@ fn default_step_errors(law: FrictionLaw) -> Vec<(&'static str, f64)> {
 }
 
 /// The largest error and its scenario.
-fn largest(errors: &[(&'static str, f64)]) -> (&'static str, f64) {
+fn largest(errors: &[(&'static str, f64, f64)]) -> (&'static str, f64) {
     errors
         .iter()
-        .copied()
+        .map(|&(name, e, _)| (name, e))
         .fold(("", 0.0), |w, x| if x.1 > w.1 { x } else { w })
 }
 
@@ -510,10 +560,30 @@ fn default_solver_and_step_are_within_a_millimetre_after_30_s() {
     // exact Coulomb, both the complete model" (README "Choosing the step",
     // docs/benchmarks.md): each largest error asserted to its stated two digits
     // (within 0.01 mm)
+    // and the accuracy table's rows of the defaults with tanh: "Eq. 21 gait | 0.034 mm of
+    // 951 mm", "valves 1/3 Hz, 3.75 psi | 0.0085 mm of 759 mm", "valves 1.5 Hz, 5 psi |
+    // 0.0003 mm", each error to its last digit and each distance to 1 mm
+    let tanh_rows = [
+        ("straight", 0.034e-3, 0.001e-3, Some(0.951)),
+        ("valves 1/3 Hz", 0.0085e-3, 0.0001e-3, Some(0.759)),
+        ("valves 1.5 Hz", 0.0003e-3, 0.0001e-3, None),
+    ];
     for (law, stated) in [(FrictionLaw::Tanh, 0.38e-3), (FrictionLaw::Coulomb, 0.89e-3)] {
         let errors = default_step_errors(law);
-        for (name, e) in &errors {
+        for (name, e, _) in &errors {
             assert!(*e < 1e-3, "{law:?} {name}: {e}");
+        }
+        if law == FrictionLaw::Tanh {
+            for (row, err, within, distance) in tanh_rows {
+                let &(_, e, d) = errors.iter().find(|x| x.0 == row).unwrap();
+                assert!((e - err).abs() < within, "{row}: {e} m, the README states {err} m");
+                if let Some(distance) = distance {
+                    assert!(
+                        (d - distance).abs() < 1e-3,
+                        "{row}: {d} m, the README states {distance} m"
+                    );
+                }
+            }
         }
         let (name, worst) = largest(&errors);
         assert_eq!(
