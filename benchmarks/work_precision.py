@@ -391,6 +391,36 @@ def markdown(out: dict, meta: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
+#: the rows of docs/benchmarks.md's summary table: (law, solver, step in s or dopri5's rtol)
+SUMMARY_ROWS = [("tanh 1e-3", "euler", 1e-4), ("tanh 1e-3", "euler", 2e-4), ("tanh 1e-3", "rk4", 2e-4),
+                ("tanh 1e-3", "dopri5", 1e-6)]
+SUMMARY_ROWS += [("tanh 1e-3", "implicit", dt) for dt in (1e-4, 1e-3, 5e-3, 1e-2, 2e-2, 5e-2)]
+SUMMARY_ROWS += [("coulomb", "implicit", dt) for dt in (1e-4, 1e-3, 1e-2, 5e-2)]
+
+
+def summary_table(out: dict) -> str:
+    """docs/benchmarks.md's table: per row of SUMMARY_ROWS and scenario, the wall time per
+    simulated second (ms) and the CoM error after the run (mm) (``python
+    scripts/check_claims.py --write`` puts it there)."""
+    def fig(x: float) -> str:
+        return f"{x:.1e}".replace("e-0", "e-") if x < 1e-3 else f"{x:.2g}"
+
+    scen = list(dict.fromkeys(row["run"]["scenario"] for row in out["sweeps"]))
+    cells = {(r["run"]["law"], r["run"]["solver"], coarseness(r["run"]), r["run"]["scenario"]): r
+             for r in out["sweeps"]}
+    lines = ["| law | solver | step | " + " | ".join(scen) + " |", "| --- | --- | ---: |" + " ---: |" * len(scen)]
+    for law, solver, knob_value in SUMMARY_ROWS:
+        run = {"solver": solver, "dt": knob_value, "rtol": knob_value}
+        step = knob(run).replace("e-0", "e-")
+        if (law, solver, knob_value) == ("tanh 1e-3", "implicit", 1e-3):
+            step = f"**{step} (default)**"
+        row = [cells[(law, solver, knob_value, s)] for s in scen]
+        lines.append(f"| {law} | {solver} | {step} | " + " | ".join(
+            f"{r['wall_per_sim_s'] * 1e3:.1f}, {fig(r['errors']['com'] * 1e3)}" if r["wall_per_sim_s"] >= 1e-3
+            else f"{r['wall_per_sim_s'] * 1e3:.2f}, {fig(r['errors']['com'] * 1e3)}" for r in row) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def plot(out: dict, path: Path, metric: str, unit_scale: float, unit: str) -> None:
     import matplotlib
 

@@ -15,7 +15,7 @@ lints() {
     cargo fmt --check
     cargo clippy --all-targets -- -D warnings
     cargo clippy --features python --lib -- -D warnings
-    ruff check python tests training benchmarks
+    ruff check python tests training benchmarks scripts
 }
 phase "formatting and lints (cargo fmt, clippy with and without the binding, ruff)" lints
 phase "Rust tests (the physics core, no Python)" cargo test
