@@ -7,11 +7,14 @@ matter) and where its numbers come from, one of
 - ``test``: tests that assert them; each named test must exist, and its file must
   quote every number of the excerpt (the comment that names the claim);
 - ``source``: a committed output of a benchmark or script; each number of the
-  excerpt must be one of the source's numbers as the doc rounds it;
+  excerpt must be one of the source's numbers as the doc rounds it (times ``scale``
+  if the claim has one, e.g. 1e-3 for a doc in ms and a source in s; "480k" and
+  "11.8 million" are read as the numbers they abbreviate);
 - ``timings``: a summary that scripts/common.sh writes (docs/timings/); each figure
   with its unit must equal the named entry of the summary at the doc's precision;
 - ``setting``: a value the project defines (a default, a preset, an option); each
   number must appear in the named file;
+- ``derived``: arithmetic on other figures or parameters (``note`` shows it);
 - ``citation``: the paper's figures, equation and figure numbers;
 - ``historical``: a measurement kept as a record of a run that left no committed
   output (``note`` says which).
