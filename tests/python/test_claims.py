@@ -18,6 +18,8 @@ _spec.loader.exec_module(claims)
 
 
 def test_every_published_figure_has_its_source():
+    checked = claims.tomllib.loads(claims.REGISTRY.read_text())["checked"]
+    assert {"README.md", "docs/benchmarks.md", "docs/training.md", "docs/ray.md"} <= set(checked)
     t0 = time.perf_counter()
     errors = claims.check()
     assert not errors, "\n".join(errors)
