@@ -61,6 +61,12 @@ def test_a_changed_source_fails_the_figure_that_quotes_it():
     # the run rewrites its summary: the README's figure no longer matches
     errors = claims.check(overrides=edited("docs/timings/main.txt", "12.4 min   total", "13.0 min   total"))
     assert any("README.md:" in e and "12.4" in e and "docs/timings/main.txt" in e for e in errors), errors
+    # a benchmark's committed output changed under the README's copy of its figure
+    errors = claims.check(overrides=edited("benchmarks/fig17_sweep.md", "| 0.86 |", "| 0.91 |"))
+    assert any(e.startswith("README.md:") and "0.86" in e and "fig17_sweep.md" in e for e in errors), errors
+    # a generated table's JSON changed: the committed table is no longer what it renders
+    errors = claims.check(overrides=edited("benchmarks/evaluation.json", "0.7093502845556876", "0.7193502845556876"))
+    assert any("README.md:" in e and "evaluation.py" in e for e in errors), errors
     # a test no longer quotes the figure it is registered to hold
     errors = claims.check(overrides=edited("tests/testvectors.rs", "4e-13", "5e-13"))
     assert any("4e-13" in e and "tests/testvectors.rs" in e for e in errors), errors
