@@ -20,8 +20,9 @@ import functools
 import os
 import re
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 __all__ = ["USER_ERRORS", "command_name", "existing_file", "guarded", "keywords_from", "parser", "plain"]
 

@@ -9,15 +9,11 @@ from __future__ import annotations
 
 import inspect
 import re
+import tomllib
 from pathlib import Path
 
 import gymnasium as gym
 import pytest
-
-try:
-    import tomllib
-except ModuleNotFoundError:  # Python < 3.11
-    tomllib = pytest.importorskip("tomli")
 
 from softsnake._core import BatchEnv, env_card, scene_preset, scene_presets
 from softsnake.envs import ENV_IDS, SoftSnakeVectorEnv, card
