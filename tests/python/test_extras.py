@@ -1,6 +1,7 @@
 """A missing optional extra is an error that names the extra to install (each
-module simulated missing with ``sys.modules[name] = None``), and the progress
-bars with and without tqdm."""
+module simulated missing with ``sys.modules[name] = None``), a missing test
+dependency fails the test session (``conftest.py``), and the progress bars with and
+without tqdm."""
 
 from __future__ import annotations
 
@@ -22,6 +23,29 @@ if str(REPO) not in sys.path:  # `pytest` alone does not put the repository root
 def _missing(monkeypatch, *modules: str) -> None:
     for name in modules:
         monkeypatch.setitem(sys.modules, name, None)
+
+
+def test_a_missing_test_dependency_fails_the_session_naming_it_and_the_install_command(monkeypatch):
+    import conftest  # tests/python/conftest.py, the session's check
+
+    reqs = conftest.extra_requirements()
+    assert {"pytest", "scipy", "stable-baselines3", "tianshou", "pygame"} <= {r.name for r in reqs}
+    assert conftest.missing(reqs) == []  # this session started, so nothing is missing
+    real = conftest.version
+
+    def without_tianshou(name: str) -> str:
+        if name == "tianshou":
+            raise conftest.PackageNotFoundError(name)
+        return "1.0" if name == "scipy" else real(name)
+
+    monkeypatch.setattr(conftest, "version", without_tianshou)
+    with pytest.raises(pytest.UsageError) as e:
+        conftest.pytest_configure(None)
+    msg = str(e.value)
+    assert "tianshou is not installed (required: tianshou>=" in msg
+    assert "scipy 1.0 is installed, the test extra requires scipy>=" in msg
+    assert 'python -m pip install -e ".[test]"' in msg
+    assert "pytest is" not in msg
 
 
 def test_require_names_the_extra_and_checks_it(monkeypatch):
@@ -105,7 +129,7 @@ def test_progress_without_tqdm_counts_on_stderr(monkeypatch, capsys):
 
 
 def test_progress_uses_tqdm_when_installed(capsys):
-    tqdm = pytest.importorskip("tqdm")
+    import tqdm
     bar = progress(range(2), desc="x")
     assert isinstance(bar, tqdm.tqdm)
     assert list(bar) == [0, 1]

@@ -32,7 +32,7 @@ if str(REPO) not in sys.path:  # `pytest` alone does not put the repository root
 
 
 def test_human_mode_shows_every_step_in_a_window(monkeypatch):
-    pygame = pytest.importorskip("pygame")
+    import pygame
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     env = gym.make("SoftSnake-v0", render_mode="human", randomize=False, width=160, height=120)
     ref = gym.make("SoftSnake-v0", render_mode="rgb_array", randomize=False, width=160, height=120)
@@ -53,7 +53,8 @@ def test_human_mode_shows_every_step_in_a_window(monkeypatch):
 
 
 def test_without_a_display_the_window_uses_the_dummy_driver(monkeypatch):
-    pygame = pytest.importorskip("pygame")
+    import pygame
+
     from softsnake.envs.rendering import HumanWindow
 
     for name in ("DISPLAY", "WAYLAND_DISPLAY", "SDL_VIDEODRIVER"):

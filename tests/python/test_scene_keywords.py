@@ -8,15 +8,11 @@ import pytest
 
 from softsnake.envs import SoftSnakeEnv, SoftSnakeVectorEnv
 from softsnake.envs.base import SCENE_KEYWORDS, scene_overrides
+from softsnake.sb3 import SoftSnakeVecEnv
 
 
 def _fronts() -> list[type]:
-    fronts: list[type] = [SoftSnakeEnv, SoftSnakeVectorEnv]
-    try:
-        from softsnake.sb3 import SoftSnakeVecEnv  # noqa: PLC0415
-    except ImportError:  # no stable-baselines3
-        return fronts
-    return [*fronts, SoftSnakeVecEnv]
+    return [SoftSnakeEnv, SoftSnakeVectorEnv, SoftSnakeVecEnv]
 
 
 @pytest.mark.parametrize("cls", _fronts(), ids=lambda c: c.__name__)
