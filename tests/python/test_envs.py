@@ -18,6 +18,7 @@ from gymnasium.vector import AutoresetMode
 from PIL import Image
 
 import softsnake  # noqa: F401  (registers the ids)
+from softsnake import SnakeModel
 from softsnake.envs import (
     ENV_IDS,
     SoftSnakeEnv,
@@ -42,8 +43,17 @@ def unexpected(caught: list[warnings.WarningMessage]) -> list[str]:
 
 # ---- API conformance -----------------------------------------------------------------------------
 
+# every id Gymnasium's registry holds whose entry point is softsnake's (not the
+# project's own list: an id registered by other means is checked too)
+REGISTERED = sorted(i for i, spec in gym.registry.items() if str(spec.entry_point).startswith("softsnake."))
 
-@pytest.mark.parametrize("env_id", sorted(ENV_IDS))
+
+def test_the_registry_holds_exactly_the_documented_ids():
+    assert REGISTERED == sorted(ENV_IDS)
+    assert {"SoftSnakeGoal-v0", "SoftSnakeSpeed-v0"} <= set(REGISTERED)
+
+
+@pytest.mark.parametrize("env_id", REGISTERED)
 def test_gymnasium_check_env_passes(env_id):
     env = gym.make(env_id, episode_seconds=2.0)
     with warnings.catch_warnings(record=True) as caught:
@@ -503,6 +513,67 @@ def test_render_returns_an_image_that_follows_the_snake():
     venv.step(np.ones((3, 8), np.uint8))
     frames = venv.render()
     assert isinstance(frames, tuple) and len(frames) == 3 and frames[0].shape == (48, 64, 3)
+
+
+def centre_line(state: dict, l1: float) -> np.ndarray:
+    """The body's centre line from the state alone, m: each link's head and tail end
+    (its centre +- l1/2 along its angle; the head is link 0, forward is +theta), the
+    soft segments as chords between them."""
+    c, th = np.asarray(state["links"]), np.asarray(state["theta"])
+    u = np.stack([np.cos(th), np.sin(th)], axis=1)
+    return np.stack([c + 0.5 * l1 * u, c - 0.5 * l1 * u], axis=1).reshape(-1, 2)
+
+
+def check_body_drawn_at_the_links(frame: np.ndarray, state: dict, l1: float, body_length: float) -> None:
+    """Raises AssertionError unless the drawn body lies on the state's centre line: the
+    camera centres the CoM, x to the right, y up, the view 5 body lengths wide."""
+    from softsnake.envs.rendering import BODY_COLOUR, HEAD_COLOUR
+
+    h, w = frame.shape[:2]
+    s = w / (5.0 * body_length)  # px per m
+    world = centre_line(state, l1)
+    com = np.asarray(state["com"])
+    px = np.stack([w / 2 + (world[:, 0] - com[0]) * s, h / 2 - (world[:, 1] - com[1]) * s], axis=1)
+    colour = (np.all(frame == BODY_COLOUR, axis=2)) | (np.all(frame == HEAD_COLOUR, axis=2))
+    # on the line: every link end and every chord's midpoint is drawn in the body's colours
+    # (a chord is off its arc by at most l2^2 kappa_max / 8 = 1.9 mm, under a third of
+    # the 12 mm thick line)
+    probes = np.concatenate([px, 0.5 * (px[1:] + px[:-1])])
+    for x, y in probes:
+        assert colour[int(round(y)), int(round(x))], f"no body at pixel ({x:.0f}, {y:.0f})"
+    # and nowhere else: every body-coloured pixel lies within the head disc's radius
+    # (0.75 of the 0.12 L line), the chords' sagitta and a pixel of the centre line
+    ys, xs = np.nonzero(colour)
+    assert xs.size > 20 * len(world)
+    pts = np.stack([xs, ys], axis=1).astype(float)
+    a, b = px[:-1], px[1:]
+    ab = b - a
+    t = np.clip(np.einsum("pkd,kd->pk", pts[:, None] - a, ab) / np.maximum(np.einsum("kd,kd->k", ab, ab), 1e-12), 0, 1)
+    dist = np.min(np.linalg.norm(pts[:, None] - (a + t[..., None] * ab), axis=2), axis=1)
+    reach = 0.75 * 0.12 * body_length * s + 0.0019 * s + 1.5
+    assert dist.max() <= reach, f"body drawn {dist.max():.1f} px from the centre line (allowed {reach:.1f})"
+
+
+def test_render_draws_the_body_where_the_links_are_and_a_mirrored_snake_fails():
+    env = SoftSnakeEnv(render_mode="rgb_array", width=480, height=400)
+    env.reset(seed=4)
+    l1, body_length = SnakeModel.from_toml(env.batch.env_model_toml(0)).l1, env.batch.body_length
+    right = np.array([0, 1] * 4, np.uint8)  # every right chamber: a C-shaped snake, bent to the left
+    policy = SquareWaveGaitPolicy(5, env.control_period)
+    checked = 0
+    for k in range(60):
+        env.step(right if k < 15 else policy())
+        if k in (14, 59):  # curled, then moved and turned by the gait
+            state = env.batch.render_state(0)
+            check_body_drawn_at_the_links(env.render(), state, l1, body_length)
+            checked += 1
+            # the snake mirrored about the x axis, drawn where the state says: the check fails
+            mirrored = dict(state, theta=-np.asarray(state["theta"]), kappa=-np.asarray(state["kappa"]),
+                            links=np.asarray(state["links"]) * [1, -1], com=np.asarray(state["com"]) * [1, -1])
+            with pytest.raises(AssertionError):
+                check_body_drawn_at_the_links(env._get_renderer().frame(mirrored), state, l1, body_length)
+    assert checked == 2
+    env.close()
 
 
 def test_record_episode_writes_a_readable_gif(tmp_path):

@@ -22,7 +22,7 @@ from PIL import Image, ImageDraw, ImageFont
 from .._core import SnakeModel, body_outline
 from ..extras import require
 
-__all__ = ["HumanWindow", "SnakeRenderer", "caption"]
+__all__ = ["BODY_COLOUR", "HEAD_COLOUR", "HumanWindow", "SnakeRenderer", "caption"]
 
 _BACKGROUND = (246, 244, 238)
 _GRID = (222, 219, 210)
@@ -30,8 +30,9 @@ _GRID_AXIS = (200, 196, 185)
 _TRAIL = (90, 140, 210)
 _TARGET = (60, 160, 90)
 _GOAL = (220, 120, 40)
-_BODY = (60, 60, 70)
-_HEAD = (200, 50, 50)
+#: the colours of the snake's body (its centre line drawn thick) and of its head
+BODY_COLOUR = (60, 60, 70)
+HEAD_COLOUR = (200, 50, 50)
 _VALVE_ON = (220, 80, 60)
 _VALVE_OFF = (200, 200, 200)
 _TEXT = (40, 40, 40)
@@ -158,10 +159,10 @@ class SnakeRenderer:
         outline = body_outline(self.model, state["theta"], state["links"], state["kappa"], 8)
         pts = [px(x, y) for x, y in outline]
         thick = max(3, int(round(0.12 * self.body_length * s)))
-        draw.line(pts, fill=_BODY, width=thick, joint="curve")
+        draw.line(pts, fill=BODY_COLOUR, width=thick, joint="curve")
         for p in (pts[0], pts[-1]):
-            draw.ellipse(self._disc(p, thick / 2), fill=_BODY)
-        draw.ellipse(self._disc(pts[0], 0.75 * thick), fill=_HEAD)
+            draw.ellipse(self._disc(p, thick / 2), fill=BODY_COLOUR)
+        draw.ellipse(self._disc(pts[0], 0.75 * thick), fill=HEAD_COLOUR)
 
         # valves (left / right chamber of each segment) and time
         valves = state.get("valves", [])
