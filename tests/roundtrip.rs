@@ -3,6 +3,7 @@
 //! the Ray workers ship models as JSON).
 
 use proptest::prelude::*;
+use proptest::test_runner::FileFailurePersistence;
 use softsnake::env::scene::Scene;
 use softsnake::{FrictionLaw, SnakeModel};
 
@@ -51,7 +52,12 @@ fn model() -> impl Strategy<Value = SnakeModel> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 300, ..ProptestConfig::default() })]
+    // a failing case's seed is saved beside this file (roundtrip.proptest-regressions)
+    #![proptest_config(ProptestConfig {
+        cases: 300,
+        failure_persistence: Some(Box::new(FileFailurePersistence::WithSource("proptest-regressions"))),
+        ..ProptestConfig::default()
+    })]
 
     #[test]
     fn models_round_trip_through_json_and_toml_bit_for_bit(m in model()) {

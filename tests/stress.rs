@@ -21,7 +21,7 @@
 use std::cell::Cell;
 
 use proptest::prelude::*;
-use proptest::test_runner::TestRunner;
+use proptest::test_runner::{FileFailurePersistence, TestRunner};
 use softsnake::{
     rollout, Drive, FrictionLaw, Model, RolloutOptions, Serpentine, Simulator, SnakeError, SnakeModel, Solver,
     SquareWaveValves, Trajectory,
@@ -74,9 +74,12 @@ where
     S: Strategy,
     S::Value: std::fmt::Debug,
 {
+    // a failing case's seed is saved to tests/stress.proptest-regressions (commit it)
+    // and replayed first by every later run
     let mut runner = TestRunner::new(ProptestConfig {
         cases,
-        failure_persistence: None,
+        source_file: Some(file!()),
+        failure_persistence: Some(Box::new(FileFailurePersistence::WithSource("proptest-regressions"))),
         ..ProptestConfig::default()
     });
     let (runs, steps, uncertified) = (Cell::new(0u64), Cell::new(0u64), Cell::new(0u64));
@@ -96,6 +99,58 @@ where
         ),
         Err(e) => panic!("stress {name}: 1 failure after {} passing cases: {e}", runs.get()),
     }
+}
+
+/// Every property test of the project saves its failing cases beside its source
+/// (`<file>.proptest-regressions`, committed and replayed first by every run): no
+/// proptest configuration turns the persistence off or leaves it to proptest's default
+/// (which writes elsewhere for a library's modules).
+#[test]
+fn every_proptest_persists_its_failures_beside_its_source() {
+    fn rust_files(dir: &std::path::Path, out: &mut Vec<std::path::PathBuf>) {
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            if path.is_dir() {
+                rust_files(&path, out);
+            } else if path.extension().is_some_and(|e| e == "rs") {
+                out.push(path);
+            }
+        }
+    }
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut files = Vec::new();
+    for dir in ["src", "tests", "benches", "examples"] {
+        rust_files(&root.join(dir), &mut files);
+    }
+    let persisted = "failure_persistence: Some(Box::new(FileFailurePersistence::WithSource(\"proptest-regressions\")))";
+    // (the needles split, so that this file's own source does not match them)
+    let (config, runner, property) = (
+        ["ProptestConfig", "{"].join(" "),
+        ["TestRunner", "new("].join("::"),
+        ["proptest!", "{"].join(" "),
+    );
+    let mut checked = 0;
+    for path in files {
+        let text = std::fs::read_to_string(&path).unwrap();
+        let configs = text.matches(&config).count();
+        let runs = text.matches(&runner).count() + text.matches(&property).count();
+        assert!(
+            configs >= runs,
+            "{}: a proptest without its own ProptestConfig",
+            path.display()
+        );
+        if configs == 0 {
+            continue;
+        }
+        assert_eq!(
+            text.matches(persisted).count(),
+            configs,
+            "{}: every ProptestConfig sets {persisted}",
+            path.display()
+        );
+        checked += configs;
+    }
+    assert!(checked >= 3, "found {checked} proptest configurations");
 }
 
 /// A Serpentine gait with every curvature within the physical limit `2 pi / l2`:
@@ -233,12 +288,65 @@ fn valve_gait_is_finite() {
     });
 }
 
+/// The tanh law's relaxation time `eps / (mu g)`, s: the time constant of a sliding
+/// link's velocity (the stiffest part of the explicit solvers' problem).
+fn relaxation_time(spec: &SnakeModel) -> f64 {
+    spec.friction_eps / (spec.mu_t.max(spec.mu_n).max(1e-3) * spec.gravity)
+}
+
+/// The largest stable step of an explicit solver, in relaxation times: the smallest
+/// over the scenarios of the soak's measured largest stable step (the table "Largest
+/// stable step over 30 s" that `benchmarks/soak.py` writes to `benchmarks/soak.md`),
+/// each divided by its scenario's relaxation time (the scenarios of
+/// `benchmarks/work_precision.py`: `complete` is `paper_robot`, the others
+/// `paper_simulation`, with their tanh law).
+fn stable_steps(solver: &str) -> f64 {
+    let soak = include_str!("../benchmarks/soak.md");
+    let mut ratios = Vec::new();
+    for line in soak.lines() {
+        let cells: Vec<&str> = line.split('|').map(str::trim).collect();
+        // | scenario | law | solver | largest stable | smallest unstable | why |
+        if cells.len() < 6 || cells[3] != solver || !cells[2].starts_with("tanh") {
+            continue;
+        }
+        let Some(ms) = cells[4].strip_suffix(" ms").and_then(|v| v.parse::<f64>().ok()) else {
+            continue;
+        };
+        let eps: f64 = cells[2]["tanh ".len()..].parse().expect("the law's eps");
+        let base = match cells[1] {
+            "complete" => SnakeModel::paper_robot(),
+            _ => SnakeModel::paper_simulation(),
+        };
+        let spec = SnakeModel {
+            friction_eps: eps,
+            ..base
+        };
+        ratios.push(1e-3 * ms / relaxation_time(&spec));
+    }
+    assert!(
+        ratios.len() >= 4,
+        "benchmarks/soak.md has no largest stable steps of {solver}"
+    );
+    ratios.into_iter().fold(f64::INFINITY, f64::min)
+}
+
+#[test]
+fn the_soaks_stable_steps_are_read() {
+    // benchmarks/soak.md: euler 0.274 ms (circling: eps 1e-3, mu_n 0.9), rk4 0.9 ms
+    // (complete: mu_n 0.68), 2.42 and 6.00 relaxation times
+    assert!((stable_steps("euler") - 2.42).abs() < 0.01, "{}", stable_steps("euler"));
+    assert!((stable_steps("rk4") - 6.00).abs() < 0.01, "{}", stable_steps("rk4"));
+}
+
 /// The explicit solvers with the tanh law at any step: they are only conditionally
 /// stable, but a run either stays finite or fails with a typed `NonFinite` error (never
-/// a panic, never NaN in a result); within their stability limit (a step below a fifth
-/// of the friction's relaxation time `eps / (mu g)`) the energy is bounded.
+/// a panic, never NaN in a result). Inside the soak's measured stability limit
+/// ([`stable_steps`] relaxation times; dopri5 picks its own steps, always inside) a
+/// `NonFinite` error is a failure; within a fifth of the relaxation time the energy is
+/// bounded.
 #[test]
 fn explicit_solvers_stay_finite_or_fail_cleanly() {
+    let limits = [("euler", stable_steps("euler")), ("rk4", stable_steps("rk4"))];
     let strategy = (
         model_strategy(),
         0.0..1.0f64,
@@ -268,17 +376,26 @@ fn explicit_solvers_stay_finite_or_fail_cleanly() {
                 solver,
                 record_dt: duration / 10.0,
             };
+            let relax = relaxation_time(&spec);
+            let inside = limits
+                .iter()
+                .find(|(name, _)| *name == solver.name())
+                .is_none_or(|&(_, steps)| dt <= steps * relax);
             match rollout(&model, Drive::Curvature(g), &opts) {
                 Ok(tr) => {
                     finite(&tr)?;
-                    let relax = spec.friction_eps / (spec.mu_t.max(spec.mu_n).max(1e-3) * spec.gravity);
                     if matches!(solver, Solver::Dopri5 { .. }) || dt < 0.2 * relax {
                         energy_bounded(&spec, amp, omega, &tr)?;
                     }
                     Ok((tr.steps, tr.contact_uncertified))
                 }
-                Err(SnakeError::NonFinite { .. }) => Ok((0, 0)),
-                Err(e) => Err(TestCaseError::fail(format!("{} dt {dt}: {e}", solver.name()))),
+                // beyond the stability limit a blow-up is the solver's, reported cleanly
+                Err(SnakeError::NonFinite { .. }) if !inside => Ok((0, 0)),
+                Err(e) => Err(TestCaseError::fail(format!(
+                    "{} dt {dt} ({:.3} relaxation times, inside the stability limit: {inside}): {e}",
+                    solver.name(),
+                    dt / relax
+                ))),
             }
         },
     );

@@ -3,6 +3,7 @@
 
 use super::*;
 use proptest::prelude::*;
+use proptest::test_runner::FileFailurePersistence;
 
 /// Counts heap allocations made by the current thread while `TRACK` is set. This installs
 /// a (pass-through) `#[global_allocator]` in the test binary of the crate that contains
@@ -1014,7 +1015,12 @@ fn absurd_scales_never_panic_or_nan() {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 300, failure_persistence: None, ..ProptestConfig::default() })]
+    // a failing case's seed is saved beside this file (contact/tests.proptest-regressions)
+    #![proptest_config(ProptestConfig {
+        cases: 300,
+        failure_persistence: Some(Box::new(FileFailurePersistence::WithSource("proptest-regressions"))),
+        ..ProptestConfig::default()
+    })]
 
     #[test]
     fn prop_matches_brute_force(seed in any::<u64>(), k in 1usize..=6) {
