@@ -59,3 +59,21 @@ def test_a_compliant_rollout_and_the_solvers_it_refuses():
         ss.rollout(soft.replace(friction="coulomb"), gait, duration=1.0, solver="rk4")
     with pytest.raises(ValueError, match="valves"):
         ss.rollout(soft, ss.Serpentine(), duration=1.0, solver="rk4")
+
+
+@pytest.mark.parametrize(("solver", "stable", "unstable"), [("euler", 3e-4, 1e-3), ("rk4", 1e-3, 3e-3)])
+def test_a_step_too_large_for_the_compliant_segments_blows_up_into_a_simulation_error(solver, stable, unstable):
+    # the nominal robot with its nominal segments (no parameter near a bound of its
+    # range): the explicit solvers integrate the segments' stiff bending, and only the
+    # step decides. Measured: euler finite at 0.3 ms, non-finite within 60 steps at
+    # 1 ms; rk4 finite at 1 ms, non-finite within 10 steps at 3 ms.
+    soft = ss.SnakeModel.paper_robot().replace(actuator="compliant")
+    gait = ss.SquareWaveValves(frequency=0.5, pressure=3.75)
+    ok = ss.rollout(soft, gait, duration=0.3, dt=stable, solver=solver, record_dt=0.01)
+    assert np.all(np.isfinite(ok.kappa)) and np.all(np.isfinite(ok.com))
+    with pytest.raises(ss.SimulationError, match=r"non-finite state at t = .* s \(step \d+\)"):
+        ss.rollout(soft, gait, duration=0.3, dt=unstable, solver=solver, record_dt=0.01)
+    # many at once: the blown-up rollout is reported as None, the others run on
+    got = ss.rollout_models([soft, ss.SnakeModel.paper_robot()], gait, 0.3, dt=unstable, solver=solver,
+                            record_dt=0.01, errors="none")
+    assert got[0] is None and got[1] is not None and np.all(np.isfinite(got[1].com))
