@@ -246,7 +246,7 @@ def test_sensor_noise_has_its_configured_size_in_every_group():
         # chi-square: sum (d / sd)^2 ~ chi2(n) (zero mean); two-sided
         q = float(np.sum((d / sd) ** 2))
         cdf = stats.chi2.cdf(q, n)
-        checks.p(f"{group}: sd {np.sqrt(q / n):.4g} against {sd}", 2 * min(cdf, 1 - cdf))
+        checks.p(f"{group}: sd {sd * np.sqrt(q / n):.4g} against {sd}", 2 * min(cdf, 1 - cdf))
         checks.p(f"{group}: mean {d.mean():.3g}", 2 * stats.norm.sf(abs(d.mean()) / (sd / np.sqrt(n))))
         checks.p(f"{group}: normal", stats.kstest(d / sd, "norm").pvalue)
     assert checks.done == checks.count
