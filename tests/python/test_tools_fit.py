@@ -1,7 +1,11 @@
-"""System identification on a synthetic recording: the fit recovers the snake that made it."""
+"""System identification on a synthetic recording: the fit recovers the snake that made it;
+against a richer snake it still reproduces the motion, names what it cannot determine and
+recovers it from the extra experiments; its uncertainties cover the true errors."""
 
+import json
 import subprocess
 import sys
+from pathlib import Path
 
 import cma  # noqa: F401  (a test dependency: missing, the suite fails)
 import gymnasium as gym
@@ -10,8 +14,27 @@ import pytest
 
 import softsnake as ss
 from softsnake.tools import calibrated_scene, fit_model, write_recording, write_schedule
+from softsnake.tools.experiments import (
+    pull_force,
+    read_pull_test,
+    read_step_test,
+    write_pull_test,
+    write_step_test,
+)
 from softsnake.tools.fit import Parametrisation
-from softsnake.tools.synthetic import example_truth, identification_schedule, synthesize
+from softsnake.tools.recording import RecordingError
+from softsnake.tools.synthetic import (
+    example_truth,
+    identification_schedule,
+    richer_truth,
+    synthesize,
+    synthesize_pull_test,
+    synthesize_step_test,
+)
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
+
+import sysid_coverage  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -120,3 +143,196 @@ def test_command_lines_fit_and_measure(tmp_path):
     assert "curvature RMS" in run.stdout and (tmp_path / "m.json").exists()
     bad = _tool("measure", sched_csv)
     assert bad.returncode == 2 and "columns" in bad.stderr
+
+
+# --- a snake richer than the fit's model ----------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def richer():
+    """``richer_truth`` (tubing drag, left/right asymmetry, per-link friction spread)
+    on the 30 s schedule, fitted with defaults: without and with a pull test."""
+    truth = richer_truth()
+    sched = identification_schedule(5, duration=30.0)
+    rec = synthesize(truth, sched, duration=30.0, fps=15.0, noise=1e-3, dropped=5, seed=0)
+    plain = fit_model(rec, sched, ss.SnakeModel.paper_robot(), seed=1)
+    pull = synthesize_pull_test(truth, seed=2)
+    pulled = fit_model(rec, sched, ss.SnakeModel.paper_robot(), seed=1, pull=pull)
+    return truth, plain, pulled
+
+
+def test_fit_reproduces_a_richer_snake_it_does_not_contain(richer):
+    _, plain, pulled = richer
+    print(plain.table(), plain.identifiability(), plain.residuals, pulled.residuals, sep="\n")
+    # docs/system_identification.md ("Against a richer snake"): "reproduces the CoM path
+    # to 0.77 % of the distance and the shapes to 0.34 % of the body length; with the
+    # pull test 1.10 % and 0.36 %", each asserted with a 10 % margin on the stated figure
+    for res, com, shape in ((plain, 0.0077, 0.0034), (pulled, 0.0110, 0.0036)):
+        assert res.residuals["com_error_max_frac"] <= 1.1 * com, res.residuals
+        assert res.residuals["shape_rms_frac"] <= 1.1 * shape, res.residuals
+    # and the curvatures to the noise of Algorithm 1 on 1 mm markers (3.06 1/m): within 2 %
+    assert plain.residuals["curvature_rms"] <= 1.02 * 3.06
+
+
+def test_the_friction_scale_is_named_weak_and_a_pull_test_pins_it(richer):
+    truth, plain, pulled = richer
+    w = truth.n_links * truth.mass * truth.gravity
+    # the richer snake's friction factors as a spring scale sees them: its pull forces over its weight
+    true_mu = {"mu_t": pull_force(truth, "along") / w, "mu_n": pull_force(truth, "across") / w}
+    err = {k: {n: res.values[n] / v - 1 for n, v in true_mu.items()} for k, res in (("plain", plain), ("pull", pulled))}
+    print(err, plain.identifiability(), pulled.identifiability(), sep="\n")
+    # without the pull test the recording leaves the scale open: the fit is off by more than
+    # 30 % (measured 71 % and 69 %) and says so, naming the friction scale (1 sd along it
+    # measured 30 %, the ratio's 3 %); the ratio mu_n / mu_t is off by 6.2 %
+    assert min(abs(e) for e in err["plain"].values()) > 0.30, err
+    together, against = plain.pairs()["friction"]
+    assert together > 0.20 and against < 0.05, plain.pairs()
+    assert "the friction scale" in plain.identifiability()
+    ratio = plain.values["mu_n"] / plain.values["mu_t"] / (true_mu["mu_n"] / true_mu["mu_t"]) - 1
+    assert abs(ratio) < 0.10, ratio
+    # with the pull test: both within 5 % (the issue's bound; measured 0.6 % and 0.3 %),
+    # and no warning about the scale
+    assert max(abs(e) for e in err["pull"].values()) < 0.05, err
+    assert "the friction scale" not in pulled.identifiability()
+
+
+@pytest.fixture(scope="module")
+def one_gait():
+    """A 12 s recording of one gait (0.5 Hz, 3.75 psi) of the richer snake: the
+    actuator fitted without and with a step test of every segment."""
+    truth = richer_truth()
+    sched = identification_schedule(5, duration=12.0, blocks=((2.0, 0.5, 3.75),))
+    rec = synthesize(truth, sched, duration=12.0, seed=0)
+    groups = ["tau", "saturation", "segment_gain", "segment_offset", "segment_phase"]
+    kw = dict(seed=1, popsize=8, max_generations=10)
+    plain = fit_model(rec, sched, ss.SnakeModel.paper_robot(), groups, **kw)
+    steps = [synthesize_step_test(truth, segment=j, seed=j) for j in range(1, 5)]
+    stepped = fit_model(rec, sched, ss.SnakeModel.paper_robot(), groups, steps=steps, **kw)
+    return truth, plain, stepped
+
+
+def test_tau1_against_tau2_is_named_weak_and_a_step_test_pins_them(one_gait):
+    truth, plain, stepped = one_gait
+    tv = Parametrisation(ss.SnakeModel.paper_robot()).truth_values(truth)
+    err = {k: {n: r.values[n] / tv[n] - 1 for n in ("tau1", "tau2")} for k, r in (("plain", plain), ("step", stepped))}
+    print(err, plain.identifiability(), stepped.identifiability(), stepped.residuals, sep="\n")
+    # one gait: the lags trade against each other (off by more than 10 %), and the fit says so
+    assert min(abs(e) for e in err["plain"].values()) > 0.10, err
+    assert plain.pairs()["tau"][1] > 0.10 and "tau1 against tau2" in plain.identifiability()
+    # with the step tests (Fig. 5): each within 10 % (the issue's bound), the warning gone
+    assert max(abs(e) for e in err["step"].values()) < 0.10, err
+    assert stepped.pairs()["tau"][1] < WEAK, stepped.pairs()
+    assert "tau1 against tau2" not in stepped.identifiability()
+    # the step tests are fitted to their noise (0.75 1/m): within 5 %
+    assert abs(stepped.residuals["step_rms"] / 0.75 - 1) < 0.05
+
+
+WEAK = 0.05
+
+
+# --- coverage of the reported uncertainties -------------------------------------------
+
+
+def test_reported_uncertainties_cover_the_true_errors():
+    # four noisy recordings of one snake and four different true snakes, 10 s each, a
+    # short fit: how often the truth lies within the reported 1 and 2 sd (68 % and 95 %
+    # for a Gaussian). docs/system_identification.md quotes the benchmark's larger run.
+    runs = [
+        sysid_coverage.run_one(pop, k, 10.0, dict(popsize=8, max_generations=6, polish=6, refine=2))
+        for pop in ("noise", "truths")
+        for k in range(4)
+    ]
+    cov = sysid_coverage.coverage(runs, "sd")
+    white = sysid_coverage.coverage(runs, "sd_white")
+    print(cov, white)
+    assert cov["n"] == 8 * 18
+    # measured: 70 % within 1 sd, 94 % within 2 sd; the bounds are 3 binomial sd of 144 values
+    assert 0.56 <= cov["within_1sd"] <= 0.80, cov
+    assert cov["within_2sd"] >= 0.89, cov
+    # the plain (J^T W J)^-1, blind to correlated residuals, covers less (measured 53 %, 80 %)
+    assert white["within_2sd"] < cov["within_2sd"] - 0.05, (cov, white)
+
+
+# --- the experiments' files -----------------------------------------------------------
+
+
+def test_step_and_pull_files_round_trip(tmp_path):
+    truth = example_truth()
+    step = synthesize_step_test(truth, segment=3, chamber="left", pressures=(2.0, 5.0), seed=4)
+    write_step_test(tmp_path / "step.csv", step)
+    back = read_step_test(tmp_path / "step.csv")
+    assert (back.segment, back.chamber, back.pressure) == (3, "left", [2.0, 5.0])
+    assert back.t_open == step.t_open and back.t_close == step.t_close
+    np.testing.assert_array_equal(back.kappa, step.kappa)
+    # the left chamber bends the segment to negative curvature (docs/model.md section 4.2)
+    held = back.kappa[(back.t > back.t_open[1] + 0.8) & (back.t < back.t_close[1])]
+    assert held.mean() < -15.0
+    pull = synthesize_pull_test(truth, seed=3)
+    write_pull_test(tmp_path / "pull.csv", pull)
+    back = read_pull_test(tmp_path / "pull.csv")
+    assert back.weight == pull.weight
+    for d in ("along", "across"):
+        np.testing.assert_array_equal(back.forces[d], pull.forces[d])
+    # the spring scale reads mu W: 0.105 x 1.25 N along, 0.62 x 1.25 N across (1.5 % scatter)
+    assert abs(back.mean("along") / (truth.mu_t * pull.weight) - 1) < 0.015
+    assert abs(back.mean("across") / (truth.mu_n * pull.weight) - 1) < 0.015
+
+
+@pytest.mark.parametrize(
+    ("text", "where"),
+    [
+        ("# segment: 2\n# chamber: right\n# pressure: 5\n# open: 0.5\nt,kappa\n0,1\n0.1,2\n0.05,3\n", ":8:"),
+        ("# segment: 2\n# chamber: up\n# pressure: 5\n# open: 0.5\nt,kappa\n0,1\n1,2\n2,3\n", ":2:"),
+        ("# segment: 2\n# chamber: right\n# pressure: 5\n# open: 0.5\nt,kappa\n0,1\n1,x\n2,3\n", ":7:"),
+        ("# segment: 2\n# chamber: right\n# pressure: 5\n# open: 1, 0.5\n# close: 2\nt,kappa\n0,1\n1,2\n3,3\n", ":4:"),
+        ("# segment: 2\n# chamber: right\n# pressure: 5\nt,kappa\n0,1\n1,2\n2,3\n", "open"),
+        ("# segment: 2\n# chamber: right\n# pressure: 5\n# open: 0.5\ntime,kappa\n0,1\n", ":5:"),
+    ],
+)
+def test_a_bad_step_test_file_is_an_error_naming_file_and_line(tmp_path, text, where):
+    path = tmp_path / "step.csv"
+    path.write_text(text)
+    with pytest.raises(RecordingError) as e:
+        read_step_test(path)
+    assert str(path) in str(e.value) and where in str(e.value), e.value
+
+
+@pytest.mark.parametrize(
+    ("text", "where"),
+    [
+        ("direction,force\nalong,0.12\nsideways,0.8\n", ":3:"),
+        ("direction,force\nalong,0.12\nalong,-1\n", ":3:"),
+        ("direction,force\nalong,0.12\nacross,0.8\nacross,0.81\n", "one 'along' measurement"),
+        ("# weight: -1\ndirection,force\nalong,0.12\nalong,0.13\n", ":1:"),
+        ("force,direction\n0.1,along\n", ":1:"),
+    ],
+)
+def test_a_bad_pull_test_file_is_an_error_naming_file_and_line(tmp_path, text, where):
+    path = tmp_path / "pull.csv"
+    path.write_text(text)
+    with pytest.raises(RecordingError) as e:
+        read_pull_test(path)
+    assert str(path) in str(e.value) and where in str(e.value), e.value
+
+
+def test_command_line_fits_with_the_experiments(tmp_path):
+    truth = example_truth()
+    sched = identification_schedule(5, duration=6.0, blocks=((1.0, 0.6, 4.0),))
+    rec = synthesize(truth, sched, duration=6.0, seed=2)
+    write_recording(tmp_path / "rec.csv", rec)
+    write_schedule(tmp_path / "sched.csv", sched)
+    write_step_test(tmp_path / "step.csv", synthesize_step_test(truth, pressures=(5.0,), seed=1))
+    write_pull_test(tmp_path / "pull.csv", synthesize_pull_test(truth, seed=1))
+    args = ["--valves", tmp_path / "sched.csv", "--out", tmp_path / "cal.toml", "--params", "friction,tau"]
+    args += ["--generations", 2, "--popsize", 4, "--polish", 2, "--refine", 1, "--report", tmp_path / "fit.json"]
+    run = _tool("fit", tmp_path / "rec.csv", *args, "--step", tmp_path / "step.csv", "--pull", tmp_path / "pull.csv")
+    assert run.returncode == 0, run.stderr
+    report = json.loads((tmp_path / "fit.json").read_text())
+    assert report["experiments"] == [str(tmp_path / "step.csv"), str(tmp_path / "pull.csv")]
+    assert report["correlation"]["names"] == ["mu_t", "mu_n", "tau1", "tau2"]
+    assert np.allclose(np.diag(report["correlation"]["matrix"]), 1.0)
+    # the pull test fixes the friction: within 2 % though the fit ran two generations
+    assert abs(report["values"]["mu_t"] / truth.mu_t - 1) < 0.02, report["values"]
+    (tmp_path / "pull.csv").write_text("direction,force\nalong,0.12\nalong,zero\n")
+    bad = _tool("fit", tmp_path / "rec.csv", *args, "--pull", tmp_path / "pull.csv")
+    assert bad.returncode == 2 and f"{tmp_path / 'pull.csv'}:3:" in bad.stderr, bad.stderr

@@ -6,6 +6,7 @@ schedule (system identification). Needs the ``tools`` extra
 
 - :mod:`softsnake.tools.recording`: the CSV layouts, ``read_recording``, ``read_schedule``;
 - :mod:`softsnake.tools.measure`: the measurements (``python -m softsnake.tools.measure``);
+- :mod:`softsnake.tools.experiments`: the step test and the pull test (``read_step_test``, ``read_pull_test``);
 - :mod:`softsnake.tools.synthetic`: synthetic recordings (``python -m softsnake.tools.synthetic``);
 - :mod:`softsnake.tools.fit`: the fit (``python -m softsnake.tools.fit``);
 - :mod:`softsnake.tools.cli`: the command lines of the fit and the measurements
@@ -33,6 +34,12 @@ _WHERE = {
     "read_schedule": "recording",
     "write_recording": "recording",
     "write_schedule": "recording",
+    "PullTest": "experiments",
+    "StepTest": "experiments",
+    "read_pull_test": "experiments",
+    "read_step_test": "experiments",
+    "write_pull_test": "experiments",
+    "write_step_test": "experiments",
     "identification_schedule": "synthetic",
     "synthesize": "synthetic",
 }
@@ -47,18 +54,24 @@ def __getattr__(name: str) -> Any:
 __all__ = [
     "FitResult",
     "Measurements",
+    "PullTest",
     "Recording",
     "RecordingError",
+    "StepTest",
     "calibrated_scene",
     "compare",
     "fit_model",
     "identification_schedule",
     "measure_recording",
     "measure_trajectory",
+    "read_pull_test",
     "read_recording",
     "read_schedule",
+    "read_step_test",
     "shape_rms",
     "synthesize",
+    "write_pull_test",
     "write_recording",
     "write_schedule",
+    "write_step_test",
 ]

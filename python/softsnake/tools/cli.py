@@ -137,6 +137,13 @@ def build_fit_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--seed", type=int, default=1, help="seed of CMA-ES")
     ap.add_argument("--threads", type=int, help="threads for the batches (default: all cores)")
+    ap.add_argument(
+        "--step",
+        action="append",
+        default=[],
+        help="a step test CSV of one held segment (docs/system_identification.md); repeat for several",
+    )
+    ap.add_argument("--pull", help="a pull test CSV: forces that start the snake sliding along and across its axis")
     ap.add_argument("--truth", help="the true model TOML of a synthetic recording: print the errors")
     ap.add_argument("--plots", help="directory for the plots of the recording beside the fitted model")
     ap.add_argument("--report", help="write the fit (values, sd, residuals, timings) as JSON here")
@@ -147,12 +154,15 @@ def build_fit_parser() -> argparse.ArgumentParser:
 
 @guarded("softsnake.tools.fit")
 def fit_main(argv: list[str] | None = None) -> int:
+    from .experiments import read_pull_test, read_step_test
     from .fit import fit_model
 
     args = build_fit_parser().parse_args(argv)
     model = _load_model(args.model)
     rec = _read(args, model)
     sched = read_schedule(args.valves, model.n_links)
+    steps = [read_step_test(p) for p in args.step]
+    pull = read_pull_test(args.pull) if args.pull else None
     res = fit_model(
         rec,
         sched,
@@ -164,10 +174,13 @@ def fit_main(argv: list[str] | None = None) -> int:
             max_generations="generations", num_threads="threads",
         ),
         show_progress=not args.no_progress,
+        steps=steps,
+        pull=pull,
     )
     Path(args.out).write_text(res.toml())
     truth = _load_model(args.truth) if args.truth else None
     print(res.table(truth))
+    print(res.identifiability())
     _print_residuals(res.residuals)
     print(
         f"{res.evaluations} simulations in {res.batches} batches ({res.generations} CMA-ES generations), "
@@ -180,6 +193,12 @@ def fit_main(argv: list[str] | None = None) -> int:
                 {
                     "values": res.values,
                     "sd": res.sd,
+                    "sd_white": res.sd_white,
+                    "correlation": {"names": res.names, "matrix": res.correlation.tolist()},
+                    "weak_directions": [
+                        {"sd": sd, "description": desc, "direction": d} for sd, desc, d in res.weak_directions()
+                    ],
+                    "experiments": res.experiments,
                     "start": res.start,
                     "residuals": res.residuals,
                     "evaluations": res.evaluations,

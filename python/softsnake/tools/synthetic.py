@@ -7,8 +7,14 @@ and a few dropped frames, as a ``Recording``. ``identification_schedule`` is a
 segments rest at their offsets), then the square-wave gait at three
 frequencies and supply pressures (the time constants and the saturation).
 
+``richer_truth`` and ``random_truth(richer=True)`` are snakes richer than the
+fit's model (tubing drag, left/right asymmetry, per-link friction spread);
+``synthesize_step_test`` and ``synthesize_pull_test`` make the extra experiments
+of ``softsnake.tools.experiments``.
+
 ``python -m softsnake.tools.synthetic --out DIR`` writes such a recording, its
-schedule and the true model into DIR (``--help`` for the options).
+schedule and the true model into DIR, with ``--experiments`` also a step test of
+every segment and a pull test (``--help`` for the options).
 """
 
 from __future__ import annotations
@@ -22,6 +28,7 @@ import numpy as np
 
 from .._core import SnakeModel, ValveSchedule, rollout
 from ..cli_args import guarded, parser
+from .experiments import DIRECTIONS, PullTest, StepTest, pull_force, write_pull_test, write_step_test
 from .measure import marker_offset_of, markers_of
 from .recording import Recording, write_recording, write_schedule
 
@@ -115,6 +122,93 @@ def example_truth() -> SnakeModel:
     )
 
 
+def richer_truth() -> SnakeModel:
+    """``example_truth`` with what the fit's model does not contain: the tubing's
+    drag on the tail link (``tail_drag``, 0.015 N: an eighth of the whole body's
+    rolling friction), a left/right asymmetry of every segment's chambers
+    (``segment_asymmetry``) and a spread of the wheels' friction from link to link
+    (``link_friction_scale``), all within the randomisation ranges of
+    docs/model.md section 9.5."""
+    return example_truth().replace(
+        tail_drag=0.015,
+        segment_asymmetry=[0.08, -0.06, 0.05, -0.1],
+        link_friction_scale=[1.1, 0.92, 1.05, 0.9, 1.04],
+    )
+
+
+def random_truth(rng: np.random.Generator, richer: bool = False) -> SnakeModel:
+    """A true snake drawn around ``paper_robot``: friction factors and time
+    constants within a factor 1.25 either way (log-uniform), ``kappa_max`` within
+    10 %, ``p_sat`` within 15 %, per-segment gains within 6 %, offsets within
+    0.8 1/m, chamber lags within 15 %; ``richer`` adds a tubing drag of 0-0.03 N,
+    asymmetries within 0.1 and a per-link friction spread within 10 %, none of
+    which the fit's model contains."""
+    base = SnakeModel.paper_robot()
+    n_seg = base.n_links - 1
+
+    def scaled(x: float, factor: float) -> float:
+        return float(x * math.exp(rng.uniform(-math.log(factor), math.log(factor))))
+
+    fields: dict[str, object] = dict(
+        mu_t=scaled(base.mu_t, 1.25),
+        mu_n=scaled(base.mu_n, 1.25),
+        tau1=scaled(0.12, 1.25),
+        tau2=scaled(0.30, 1.25),
+        kappa_max=scaled(24.0, 1.1),
+        p_sat=scaled(2.77, 1.15),
+        segment_gain=list(1.0 + rng.uniform(-0.06, 0.06, n_seg)),
+        segment_offset=list(rng.uniform(-0.8, 0.8, n_seg)),
+        segment_tau1_scale=list(1.0 + rng.uniform(-0.15, 0.15, n_seg)),
+    )
+    if richer:
+        fields.update(
+            tail_drag=float(rng.uniform(0.0, 0.03)),
+            segment_asymmetry=list(rng.uniform(-0.1, 0.1, n_seg)),
+            link_friction_scale=list(1.0 + rng.uniform(-0.1, 0.1, base.n_links)),
+        )
+    return base.replace(**fields)
+
+
+def synthesize_step_test(
+    model: SnakeModel,
+    segment: int = 2,
+    chamber: str = "right",
+    pressures: Sequence[float] = (2.0, 5.0, 2.0, 5.0),
+    hold: float = 1.0,
+    fps: float = 60.0,
+    noise: float = 0.75,
+    seed: int = 0,
+    dt: float = 1e-3,
+) -> StepTest:
+    """A step test of ``model`` as a camera close to the held segment would
+    record it: from t = 0.5 s, the valve of ``chamber`` opened for ``hold``
+    seconds and closed for as long, once at each of ``pressures`` (psi), every
+    other valve closed; the segment's curvature at ``fps`` frames per second
+    with Gaussian noise of ``noise`` 1/m (Algorithm 1 on markers tracked to
+    0.25 mm, a quarter of a whole-body recording's 1 mm and its 3 1/m)."""
+    t_open = [0.5 + 2 * hold * k for k in range(len(pressures))]
+    t_close = [t + hold for t in t_open]
+    test = StepTest(segment, chamber, list(pressures), t_open, t_close, np.zeros(1), np.zeros(1), "synthetic")
+    traj = rollout(model, test.schedule(model.n_links), t_close[-1] + hold, dt=dt, record_dt=1.0 / fps)
+    rng = np.random.default_rng(seed)
+    test.t = traj.t
+    test.kappa = traj.kappa[:, segment - 1] + rng.normal(0.0, noise, len(traj.t))
+    return test
+
+
+def synthesize_pull_test(
+    model: SnakeModel, repeats: int = 10, spread: float = 0.015, seed: int = 0, weight: float | None = None
+) -> PullTest:
+    """A pull test of ``model``: ``repeats`` spring-scale readings in each
+    direction, each off by Gaussian noise of ``spread`` of the force (the
+    paper's 10 readings scatter by 1.5 %), and the snake's weight ``weight`` (N;
+    None: written as the model's N m g)."""
+    rng = np.random.default_rng(seed)
+    w = weight if weight is not None else model.n_links * model.mass * model.gravity
+    forces = {d: pull_force(model, d, w) * (1.0 + spread * rng.normal(size=repeats)) for d in DIRECTIONS}
+    return PullTest(forces, w, "synthetic")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The command line's parser."""
     ap = parser("softsnake.tools.synthetic", __doc__.split("\n\n")[0])
@@ -125,6 +219,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--noise", type=float, default=1e-3, help="marker noise, m")
     ap.add_argument("--dropped", type=int, default=5, help="frames to drop")
     ap.add_argument("--seed", type=int, default=0, help="seed of the noise and the dropped frames")
+    ap.add_argument(
+        "--experiments",
+        action="store_true",
+        help="also write a step test of every segment (step1.csv, ...) and a pull test (pull.csv)",
+    )
     return ap
 
 
@@ -141,6 +240,11 @@ def main(argv: list[str] | None = None) -> int:
     write_schedule(out / "schedule.csv", sched)
     (out / "truth.toml").write_text(truth.to_toml())
     print(f"wrote {out / 'recording.csv'} ({len(rec.t)} frames), {out / 'schedule.csv'}, {out / 'truth.toml'}")
+    if args.experiments:
+        for j in range(1, truth.n_links):
+            write_step_test(out / f"step{j}.csv", synthesize_step_test(truth, segment=j, seed=args.seed + j))
+        write_pull_test(out / "pull.csv", synthesize_pull_test(truth, seed=args.seed))
+        print(f"wrote {out / 'step1.csv'} ... {out / f'step{truth.n_links - 1}.csv'}, {out / 'pull.csv'}")
     return 0
 
 

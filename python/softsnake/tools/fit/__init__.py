@@ -44,6 +44,7 @@ import numpy as np
 from ..._core import SnakeModel, Trajectory, ValveSchedule, rollout_models, scene_preset
 from ...extras import require
 from ...progress import progress
+from ..experiments import PullTest, StepTest, pull_force
 from ..measure import Measurements, align_path, compare, measure_recording, measure_trajectory
 from ..recording import Recording
 
@@ -51,6 +52,15 @@ from ..recording import Recording
 PARAM_GROUPS = ("friction", "tau", "saturation", "segment_gain", "segment_offset", "segment_phase")
 #: Groups fitted by default.
 DEFAULT_GROUPS = PARAM_GROUPS
+#: One sd along a direction above which the fit warns that it is weakly identified (relative units).
+WEAK_THRESHOLD = 0.05
+#: The pairs whose scale and ratio ``FitResult.weak_directions`` names: the motion
+#: hardly depends on the friction scale (little inertia), only on the ratio; the
+#: chamber lag and the curvature lag nearly commute.
+PAIRS = {"friction": ("mu_t", "mu_n"), "tau": ("tau1", "tau2")}
+#: The unit of a curvature offset in the relative units of ``FitResult.weak_directions``, 1/m
+#: (5 % of it, 0.1 1/m, turns the circling snake's heading by about 4 degrees in 30 s).
+OFFSET_UNIT = 2.0
 
 # step of one unit of the normalised search coordinate: relative (log) for the
 # positive constants, 1/m for the offsets
@@ -130,6 +140,21 @@ class Parametrisation:
         """The values at x (default: the starting model) by name."""
         return dict(zip(self.names, map(float, self.values(np.zeros(self.dim) if x is None else x))))
 
+    def truth_values(self, truth: SnakeModel) -> dict[str, float]:
+        """A true model's values in these coordinates: its gains and phase scales
+        relative, at the starting model's geometric mean, their own geometric
+        mean folded into ``kappa_max`` and ``tau1`` (the same snake: the
+        curvature is ``g_j kappa_max tanh(...)``, the chamber lag ``tau1 s_j``)."""
+        d = truth.to_dict()
+        n_seg = truth.n_links - 1
+        fields: dict[str, object] = {}
+        for key, const in (("segment_gain", "kappa_max"), ("segment_tau1_scale", "tau1")):
+            v = np.array(d[key] or [1.0] * n_seg)
+            ratio = float(np.exp(np.mean(np.log(v)) - np.mean(np.log(self.seg0[key]))))
+            fields[key] = list(v / ratio)
+            fields[const] = d[const] * ratio
+        return Parametrisation(truth.replace(**fields), self.groups).values_by_name()
+
     def model(self, x: np.ndarray) -> SnakeModel:
         return self.base.replace(**self.fields(x))
 
@@ -161,9 +186,17 @@ def rest_offsets(rec_m: Measurements, schedule: ValveSchedule, settle: float = 1
     return rec_m.kappa[mask].mean(axis=0)
 
 
+#: Residual groups, in their order in a residual vector.
+GROUPS = ("kappa", "com", "step", "pull")
+#: The groups each stage part fits against: the actuator does not depend on the
+#: friction, the friction hardly on the actuator constants beyond the curvatures.
+PARTS = {"actuator": ("kappa", "step"), "friction": ("com", "pull"), "all": GROUPS}
+
+
 @dataclass
 class Problem:
-    """The residuals of candidate models against one recording."""
+    """The residuals of candidate models against one recording (and the extra
+    experiments: step tests, a pull test)."""
 
     rec: Measurements
     schedule: ValveSchedule
@@ -178,18 +211,38 @@ class Problem:
     sim_seconds: float = 0.0
     #: a progress bar (``softsnake.progress.progress``) counting the simulations
     bar: Any = None
+    steps: Sequence[StepTest] = ()
+    pull: PullTest | None = None
+    sigma_step: float = 1.0
 
     def __post_init__(self) -> None:
         self.duration = float(self.rec.t[-1])
         self.record_dt = float(np.median(np.diff(self.rec.t)))
+        n_links = self.par.base.n_links
+        self.step_schedules = [s.schedule(n_links) for s in self.steps]
+        self.pull_rows = (
+            [(d, f, self.pull.spread(d)) for d, fs in self.pull.forces.items() for f in fs] if self.pull else []
+        )
+        sizes = {
+            "kappa": self.rec.kappa.size,
+            "com": 2 * len(self.rec.t),
+            "step": sum(len(s.t) for s in self.steps),
+            "pull": len(self.pull_rows),
+        }
+        self.slices: dict[str, slice] = {}
+        start = 0
+        for g in GROUPS:
+            self.slices[g] = slice(start, start + sizes[g])
+            start += sizes[g]
+        self.size = start
 
-    def simulate(self, models: Sequence[SnakeModel]) -> list[Trajectory | None]:
+    def rollouts(self, models: Sequence[SnakeModel], schedule: ValveSchedule, duration: float, record_dt: float):
         t0 = time.perf_counter()
-        kw = dict(dt=self.dt, record_dt=self.record_dt, errors="none")
+        kw = dict(dt=self.dt, record_dt=record_dt, errors="none")
         if self.one_at_a_time:  # the same simulations without the batch (for the benchmark)
-            out = [rollout_models([m], self.schedule, self.duration, num_threads=1, **kw)[0] for m in models]
+            out = [rollout_models([m], schedule, duration, num_threads=1, **kw)[0] for m in models]
         else:
-            out = rollout_models(models, self.schedule, self.duration, num_threads=self.num_threads, **kw)
+            out = rollout_models(models, schedule, duration, num_threads=self.num_threads, **kw)
         self.sim_seconds += time.perf_counter() - t0
         self.evaluations += len(models)
         self.batches += 1
@@ -197,20 +250,31 @@ class Problem:
             self.bar.update(len(models))
         return out
 
+    def simulate(self, models: Sequence[SnakeModel]) -> list[Trajectory | None]:
+        """The models on the recording's schedule."""
+        return self.rollouts(models, self.schedule, self.duration, self.record_dt)
+
     def _sample(self, traj: Trajectory) -> tuple[np.ndarray, np.ndarray]:
         t = self.rec.t
         kappa = np.stack([np.interp(t, traj.t, traj.kappa[:, j]) for j in range(traj.kappa.shape[1])], axis=1)
         com = np.stack([np.interp(t, traj.t, traj.com[:, c]) for c in range(2)], axis=1)
         return kappa, com
 
-    def residual_of(self, traj: Trajectory | None) -> np.ndarray | None:
-        if traj is None:
+    def residual_of(
+        self, traj: Trajectory | None, step_trajs: Sequence[Trajectory | None] = (), model: SnakeModel | None = None
+    ) -> np.ndarray | None:
+        if traj is None or any(s is None for s in step_trajs):
             return None
         kappa, com = self._sample(traj)
         _, _, aligned = align_path(self.rec.com, com)
-        rk = (kappa - self.rec.kappa).ravel() / self.sigma_kappa
-        rc = (aligned - self.rec.com).ravel() / self.sigma_com
-        return np.concatenate([rk, rc])
+        parts = [(kappa - self.rec.kappa).ravel() / self.sigma_kappa, (aligned - self.rec.com).ravel() / self.sigma_com]
+        for test, st in zip(self.steps, step_trajs):
+            parts.append((np.interp(test.t, st.t, st.kappa[:, test.segment - 1]) - test.kappa) / self.sigma_step)
+        if self.pull_rows:
+            assert model is not None and self.pull is not None
+            pred = {d: pull_force(model, d, self.pull.weight) for d in self.pull.forces}
+            parts.append(np.array([(pred[d] - f) / s for d, f, s in self.pull_rows]))
+        return np.concatenate(parts)
 
     def residuals(self, xs: Sequence[np.ndarray]) -> list[np.ndarray | None]:
         """Residual vectors of a batch of points (None: invalid or failed)."""
@@ -221,8 +285,58 @@ class Problem:
             except ValueError:
                 models.append(None)
         valid = [m for m in models if m is not None]
-        trajs = iter(self.simulate(valid)) if valid else iter(())
-        return [self.residual_of(next(trajs)) if m is not None else None for m in models]
+        if not valid:
+            return [None] * len(models)
+        trajs = self.simulate(valid)
+        step_trajs = [
+            self.rollouts(valid, sched, test.duration, float(np.median(np.diff(test.t))))
+            for test, sched in zip(self.steps, self.step_schedules)
+        ]
+        out: list[np.ndarray | None] = []
+        k = 0
+        for m in models:
+            if m is None:
+                out.append(None)
+                continue
+            out.append(self.residual_of(trajs[k], [s[k] for s in step_trajs], m))
+            k += 1
+        return out
+
+    def part(self, r: np.ndarray, part: str) -> np.ndarray:
+        """The residuals of a stage part ("actuator", "friction", "all")."""
+        if part == "all":
+            return r
+        return np.concatenate([r[self.slices[g]] for g in PARTS[part]])
+
+    def part_size(self, part: str) -> int:
+        return sum(self.slices[g].stop - self.slices[g].start for g in PARTS[part])
+
+    def streams(self) -> np.ndarray:
+        """For each residual, the (stream, frame) it belongs to as one integer
+        label: residuals of one frame of one time series share a label (the
+        recording's curvatures and CoM of a frame; a step test's sample); each
+        pull measurement is its own."""
+        n_seg = self.rec.kappa.shape[1]
+        n_frames = len(self.rec.t)
+        labels = [np.arange(n_frames).repeat(n_seg), np.arange(n_frames).repeat(2)]
+        base = n_frames
+        for test in self.steps:
+            labels.append(base + np.arange(len(test.t)))
+            base += len(test.t)
+        labels.append(base + np.arange(len(self.pull_rows)))
+        return np.concatenate(labels)
+
+    def series(self) -> list[np.ndarray]:
+        """The labels of each time series, in time order: the recording's frames,
+        each step test's samples; each pull measurement a series of one."""
+        n_frames = len(self.rec.t)
+        out = [np.arange(n_frames)]
+        base = n_frames
+        for test in self.steps:
+            out.append(base + np.arange(len(test.t)))
+            base += len(test.t)
+        out += [np.array([base + i]) for i in range(len(self.pull_rows))]
+        return out
 
     @property
     def n_kappa(self) -> int:
@@ -245,10 +359,112 @@ class FitResult:
     wall_seconds: float
     sim_seconds: float
     history: list[tuple[int, float]] = field(default_factory=list)
+    #: the sd of the plain (J^T W J)^-1, which holds only for residuals independent in time
+    sd_white: dict[str, float] = field(default_factory=dict)
+    #: the covariance of the values (``names`` order), correlated residuals accounted for
+    covariance: np.ndarray | None = None
+    #: the lag window (samples) of each time series' correlation (``uncertainty``)
+    lags: list[float] = field(default_factory=list)
+    #: the extra experiments fitted (their files)
+    experiments: list[str] = field(default_factory=list)
+
+    @property
+    def correlation(self) -> np.ndarray:
+        """The correlation matrix of the fitted values (``names`` order)."""
+        c = np.asarray(self.covariance)
+        d = np.sqrt(np.clip(np.diag(c), 1e-300, None))
+        return c / np.outer(d, d)
+
+    def _relative_cov(self) -> np.ndarray:
+        scale = np.array([OFFSET_UNIT if "offset" in n else abs(self.values[n]) for n in self.names])
+        c = np.asarray(self.covariance) / np.outer(scale, scale)
+        return 0.5 * (c + c.T)
+
+    def pairs(self) -> dict[str, tuple[float, float]]:
+        """The named pairs of ``PAIRS`` that were fitted: the relative sd of moving
+        both together (the scale: half the sum of their logarithms) and of moving
+        them against each other (half the difference)."""
+        if self.covariance is None:
+            return {}
+        c = self._relative_cov()
+        out = {}
+        for key, (a, b) in PAIRS.items():
+            if a in self.names and b in self.names:
+                i, k = self.names.index(a), self.names.index(b)
+                together = np.zeros(len(self.names))
+                together[[i, k]] = 0.5
+                against = together.copy()
+                against[k] = -0.5
+                out[key] = (math.sqrt(max(together @ c @ together, 0.0)), math.sqrt(max(against @ c @ against, 0.0)))
+        return out
+
+    def weak_directions(self, threshold: float = WEAK_THRESHOLD) -> list[tuple[float, str, dict[str, float]]]:
+        """The directions of the parameters along which one sd exceeds
+        ``threshold`` (relative: 0.05 is 5 % of each value; the offsets, which may
+        be 0, count in units of ``OFFSET_UNIT``), worst first: (sd along it, a
+        plain description, the direction by name). The named pairs come first:
+        the friction scale (mu_t and mu_n together) against their ratio, tau1
+        against tau2 against their sum; then the eigenvectors of the covariance
+        that are not mostly one of those."""
+        if self.covariance is None:
+            return []
+        out = []
+        words = {
+            "friction": (
+                "the friction scale (mu_t and mu_n together",
+                "the friction ratio mu_n / mu_t (one against the other",
+                "their ratio",
+                "the scale",
+            ),
+            "tau": (
+                "the time scale (tau1 and tau2 together",
+                "tau1 against tau2 (one up, the other down",
+                "the two apart",
+                "their sum",
+            ),
+        }
+        for key, (sd_together, sd_against) in self.pairs().items():
+            a, b = PAIRS[key]
+            for sd, other, (desc, rest) in (
+                (sd_together, sd_against, (words[key][0], words[key][2])),
+                (sd_against, sd_together, (words[key][1], words[key][3])),
+            ):
+                if sd > threshold:
+                    sign = 1.0 if desc == words[key][0] else -1.0
+                    out.append((sd, f"{desc}; {rest} is determined to {100 * other:.0f} %)", {a: 1.0, b: sign}))
+        paired = {n for pair in PAIRS.values() for n in pair}
+        vals, vecs = np.linalg.eigh(self._relative_cov())
+        for k in np.argsort(vals)[::-1]:
+            sd = math.sqrt(max(vals[k], 0.0))
+            if sd <= threshold:
+                break
+            v = vecs[:, k] / vecs[np.argmax(np.abs(vecs[:, k])), k]
+            share = sum(v[i] ** 2 for i, n in enumerate(self.names) if n in paired) / float(v @ v)
+            if share > 0.5 and out:
+                continue  # mostly a named pair, already reported
+            out.append((sd, _describe(v, self.names), dict(zip(self.names, map(float, v)))))
+        return sorted(out, key=lambda w: -w[0])
+
+    def identifiability(self, threshold: float = WEAK_THRESHOLD) -> str:
+        """What the data cannot determine: the weakly identified directions and
+        the strongly correlated pairs, in plain words."""
+        lines = []
+        for sd, desc, _ in self.weak_directions(threshold):
+            lines.append(f"warning: weakly identified (1 sd = {100 * sd:.0f} %): {desc}")
+        if self.covariance is not None:
+            c = self.correlation
+            pairs = [
+                (abs(c[a, b]), a, b) for a in range(len(self.names)) for b in range(a) if abs(c[a, b]) >= 0.9
+            ]
+            for _, a, b in sorted(pairs, reverse=True):
+                lines.append(f"correlated: {self.names[a]} and {self.names[b]}: {c[a, b]:+.3f}")
+        if not lines:
+            lines.append(f"every direction determined to within {100 * threshold:.0f} % (1 sd)")
+        return "\n".join(lines)
 
     def table(self, truth: SnakeModel | None = None) -> str:
         """A text table of the fitted values (and their errors against ``truth``)."""
-        tv = Parametrisation(truth, PARAM_GROUPS).values_by_name() if truth is not None else {}
+        tv = Parametrisation(self.model, PARAM_GROUPS).truth_values(truth) if truth is not None else {}
         lines = [
             f"{'parameter':24s} {'start':>10s} {'fitted':>10s} {'+- sd':>9s}" + ("  true      error" if tv else "")
         ]
@@ -269,6 +485,97 @@ class FitResult:
         return "\n".join(head) + "\n" + self.model.to_toml()
 
 
+def _describe(v: np.ndarray, names: Sequence[str]) -> str:
+    """A direction in plain words: the two largest components named as the pair
+    they are (the friction scale, tau1 against tau2, ...), any other large one listed."""
+    order = [int(i) for i in np.argsort(-np.abs(v))]
+    top = order[:2]
+    pair = {names[i]: v[i] for i in top} if len(top) == 2 else {}
+    same = len(top) == 2 and v[top[0]] * v[top[1]] > 0
+    if set(pair) == {"mu_t", "mu_n"} and abs(v[top[1]]) >= 0.3:
+        desc = (
+            "the friction scale (mu_t and mu_n together; their ratio is determined better)"
+            if same
+            else "the friction ratio mu_n / mu_t"
+        )
+    elif set(pair) == {"tau1", "tau2"} and abs(v[top[1]]) >= 0.3:
+        desc = (
+            "tau1 against tau2 (one up, the other down; their sum is determined better)"
+            if not same
+            else "the time scale (tau1 and tau2 together)"
+        )
+    else:
+        desc, top = names[order[0]], order[:1]
+    rest = [i for i in order if i not in top and abs(v[i]) >= 0.3]
+    if rest:
+        desc += " (with " + ", ".join(f"{names[i]} {v[i]:+.2f}" for i in rest) + ")"
+    return desc
+
+
+def _rms(r: np.ndarray) -> float:
+    """The RMS of a residual group (1 if empty), at least 1e-3 (a group that fits perfectly keeps a weight)."""
+    return max(float(np.sqrt(np.mean(r**2))), 1e-3) if r.size else 1.0
+
+
+@dataclass
+class Uncertainty:
+    """The covariance of the normalised coordinates at the optimum."""
+
+    #: the sandwich H^-1 S H^-1 with S the time-correlated scores' covariance (Bartlett window)
+    cov: np.ndarray
+    #: H^-1 = (J^T W J)^-1: residuals independent in time
+    cov_white: np.ndarray
+    #: the window (samples) of each series of more than one sample
+    lags: list[float]
+
+
+def _bartlett_bandwidth(g: np.ndarray) -> float:
+    """Andrews' (1991) AR(1) plug-in bandwidth of the Bartlett kernel for the
+    score series ``g`` (T, p), each column standardised."""
+    num = den = 0.0
+    for y in g.T:
+        sy = float(np.std(y))
+        if sy == 0.0:
+            continue
+        y = y / sy
+        rho = float(np.clip(y[1:] @ y[:-1] / max(float(y[:-1] @ y[:-1]), 1e-300), -0.97, 0.97))
+        s2 = float(np.mean((y[1:] - rho * y[:-1]) ** 2))
+        num += 4 * rho**2 * s2**2 / ((1 - rho) ** 6 * (1 + rho) ** 2)
+        den += s2**2 / (1 - rho) ** 4
+    return 1.1447 * (num / den * len(g)) ** (1 / 3) if den > 0 else 0.0
+
+
+def uncertainty(j: np.ndarray, r: np.ndarray, labels: np.ndarray, series: Sequence[np.ndarray]) -> Uncertainty:
+    """The covariance of the least-squares estimate from the weighted Jacobian
+    ``j`` and residuals ``r`` (each residual over its noise) when residuals of
+    nearby samples are correlated (a model that cannot follow the recording, a
+    solver step's bias, smooth tracking errors): the heteroskedasticity and
+    autocorrelation consistent sandwich ``H^-1 S H^-1``, ``H = J^T J``, where
+    ``S`` sums the scores ``J_t^T r_t`` of each sample t of a time series and
+    their lagged products with Bartlett weights ``1 - l / b`` (Newey and West
+    1987), the window b from the scores' own lag-1 correlation (Andrews 1991).
+    ``labels`` gives each residual's sample, ``series`` the samples of each time
+    series in time order. For residuals independent in time S = H on average and
+    the sandwich is the plain ``H^-1``."""
+    h = j.T @ j
+    h_inv = np.linalg.pinv(h)
+    g_all = np.zeros((int(labels.max()) + 1, j.shape[1]))
+    np.add.at(g_all, labels, j * r[:, None])
+    s = np.zeros_like(h)
+    lags = []
+    for idx in series:
+        g = g_all[idx]
+        s += g.T @ g
+        if len(idx) < 2:
+            continue
+        b = _bartlett_bandwidth(g)
+        lags.append(b)
+        for lag in range(1, min(int(math.ceil(b)), len(g))):
+            gamma = g[lag:].T @ g[:-lag]
+            s += (1.0 - lag / b) * (gamma + gamma.T)
+    return Uncertainty(h_inv @ s @ h_inv, h_inv, lags)
+
+
 def _scores(res: list[np.ndarray | None]) -> list[float]:
     worst = max((float(r @ r) for r in res if r is not None), default=1.0)
     return [float(r @ r) if r is not None else 10.0 * worst + 1e12 for r in res]
@@ -276,7 +583,7 @@ def _scores(res: list[np.ndarray | None]) -> list[float]:
 
 class _Stage:
     """One stage of the fit: the parameters ``active`` (indices into x, the
-    others held) against the residual part ``part`` ("kappa", "com" or "all")."""
+    others held) against the residual part ``part`` (a key of ``PARTS``)."""
 
     def __init__(self, prob: Problem, x: np.ndarray, active: np.ndarray, part: str):
         self.prob, self.x, self.active, self.part = prob, np.array(x, dtype=float), active, part
@@ -288,10 +595,7 @@ class _Stage:
         return x
 
     def _cut(self, r: np.ndarray | None) -> np.ndarray | None:
-        if r is None or self.part == "all":
-            return r
-        nk = self.prob.n_kappa
-        return r[:nk] if self.part == "kappa" else r[nk:]
+        return None if r is None else self.prob.part(r, self.part)
 
     def residuals(self, zs: Sequence[np.ndarray]) -> list[np.ndarray | None]:
         return [self._cut(r) for r in self.prob.residuals([self.full(z) for z in zs])]
@@ -300,9 +604,7 @@ class _Stage:
         r = self.residuals([z])[0]
         if r is None:
             # an invalid or failed candidate: a residual far worse than any real one, so the step is refused
-            nk = self.prob.n_kappa
-            n = {"kappa": nk, "com": 2 * len(self.prob.rec.t), "all": nk + 2 * len(self.prob.rec.t)}[self.part]
-            return np.full(n, 1e6)
+            return np.full(self.prob.part_size(self.part), 1e6)
         return r
 
     def jac(self, z: np.ndarray, r0: np.ndarray | None = None, h: float = 1e-3) -> np.ndarray:
@@ -385,6 +687,8 @@ def fit_model(
     one_at_a_time: bool = False,
     verbose: bool = False,
     show_progress: bool = False,
+    steps: Sequence[StepTest] = (),
+    pull: PullTest | None = None,
 ) -> FitResult:
     """Fits ``params`` of ``base`` to the recording ``rec`` of ``schedule``.
 
@@ -407,7 +711,9 @@ def fit_model(
     t_start = time.perf_counter()
     rec_m = measure_recording(rec, base, marker_offset)
     par = Parametrisation(base, params)
-    prob = Problem(rec_m, schedule, par, dt=dt, num_threads=num_threads, one_at_a_time=one_at_a_time)
+    prob = Problem(
+        rec_m, schedule, par, dt=dt, num_threads=num_threads, one_at_a_time=one_at_a_time, steps=steps, pull=pull
+    )
     # the bar counts simulations (closed at the end; an error leaves it where it stopped)
     prob.bar = progress(desc="fit", unit="simulations", enabled=show_progress)
     x = par.start(rest_offsets(rec_m, schedule))
@@ -415,7 +721,7 @@ def fit_model(
     generations = 0
     fric = np.arange(par.dim)[par.slices["friction"]] if "friction" in par.slices else np.arange(0)
     act = np.setdiff1d(np.arange(par.dim), fric)
-    for active, part in ((act, "kappa"), (fric, "com")):
+    for active, part in ((act, "actuator"), (fric, "friction")):
         if active.size == 0:
             continue
         stage = _Stage(prob, x, active, part)
@@ -423,32 +729,40 @@ def fit_model(
         generations += stage.generations
         stage.gauss_newton(polish, history, verbose)
         x = stage.x
-    # weigh each residual group by its noise as the fit sees it, then refine all together
+    # weigh each measured group by its noise as the fit sees it (the pull test's
+    # noise is its own scatter), then refine all together
     r = prob.residuals([x])[0]
-    nk = prob.n_kappa
-    prob.sigma_kappa *= max(float(np.sqrt(np.mean(r[:nk] ** 2))), 1e-3)
-    prob.sigma_com *= max(float(np.sqrt(np.mean(r[nk:] ** 2))), 1e-3)
+    prob.sigma_kappa *= _rms(r[prob.slices["kappa"]])
+    prob.sigma_com *= _rms(r[prob.slices["com"]])
+    prob.sigma_step *= _rms(r[prob.slices["step"]])
     if refine_dt:
         prob.dt = refine_dt
     stage = _Stage(prob, x, np.arange(par.dim), "all")
     stage.gauss_newton(refine, history, verbose)
     x = stage.x
     r = stage.fun(x)
-    # the noise of each group at the optimum, then the covariance (J^T W J)^-1
-    sk = float(np.sqrt(np.mean(r[:nk] ** 2)))
-    sc = float(np.sqrt(np.mean(r[nk:] ** 2)))
-    w = np.concatenate([np.full(nk, 1.0 / max(sk, 1e-12)), np.full(len(r) - nk, 1.0 / max(sc, 1e-12))])
+    # each group weighted by its noise at the optimum, then the covariance
+    w = np.ones(len(r))
+    for g in ("kappa", "com", "step"):
+        w[prob.slices[g]] = 1.0 / _rms(r[prob.slices[g]])
     j = stage.jac(x, r) * w[:, None]
-    cov_x = np.linalg.pinv(j.T @ j)
+    unc = uncertainty(j, r * w, prob.streams(), prob.series())
     # to the physical values: D = d values / d x (no simulation)
     v0 = par.values(x)
     dmap = np.stack([(par.values(x + 1e-6 * e) - v0) / 1e-6 for e in np.eye(len(x))], axis=1)
-    sd = np.sqrt(np.clip(np.diag(dmap @ cov_x @ dmap.T), 0.0, None))
+    cov = dmap @ unc.cov @ dmap.T
+    sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    sd_white = np.sqrt(np.clip(np.diag(dmap @ unc.cov_white @ dmap.T), 0.0, None))
     model = par.model(x)
     wall = time.perf_counter() - t_start
     traj = prob.simulate([model])[0]
     prob.bar.close()
     resid = compare(base, rec_m, measure_trajectory(traj, rec_m.t))
+    if steps:
+        resid["step_rms"] = float(np.sqrt(np.mean((r[prob.slices["step"]] * prob.sigma_step) ** 2)))
+    if pull is not None:
+        for d in pull.forces:
+            resid[f"pull_{d}"] = pull_force(model, d, pull.weight) - pull.mean(d)
     return FitResult(
         model=model,
         names=list(par.names),
@@ -462,6 +776,10 @@ def fit_model(
         wall_seconds=wall,
         sim_seconds=prob.sim_seconds,
         history=history,
+        sd_white=dict(zip(par.names, map(float, sd_white))),
+        covariance=cov,
+        lags=unc.lags,
+        experiments=[s.source for s in steps] + ([pull.source] if pull is not None else []),
     )
 
 
