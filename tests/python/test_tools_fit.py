@@ -54,8 +54,8 @@ def test_fit_recovers_friction_time_constants_and_offsets(fitted):
     # README ("From tracked markers to a calibrated snake") and
     # docs/system_identification.md: "recovers the friction within 3.1 %, the time
     # constants within 4.9 % and the offsets that make the snake circle within
-    # 0.16 1/m", each asserted with a 10 % margin on the stated figure (the issue's
-    # own tolerances were 5 % and 10 %)
+    # 0.16 1/m", each asserted with a 10 % margin on the stated figure (the bounds
+    # asked for were 5 % and 10 %)
     for name in ("mu_t", "mu_n"):
         assert abs(res.values[name] / tv[name] - 1) <= 1.1 * 0.031, name
     for name in ("tau1", "tau2"):
@@ -184,15 +184,18 @@ def test_the_friction_scale_is_named_weak_and_a_pull_test_pins_it(richer):
     # without the pull test the recording leaves the scale open: the fit is off by more than
     # 30 % (measured 71 % and 69 %) and says so, naming the friction scale (1 sd along it
     # measured 30 %, the ratio's 3 %); the ratio mu_n / mu_t is off by 6.2 %
+    # (docs/system_identification.md, "Against a snake richer than the model": each
+    # figure asserted at its stated precision)
     assert min(abs(e) for e in err["plain"].values()) > 0.30, err
+    assert abs(err["plain"]["mu_t"] + 0.71) < 0.01 and abs(err["plain"]["mu_n"] + 0.69) < 0.01, err
     together, against = plain.pairs()["friction"]
-    assert together > 0.20 and against < 0.05, plain.pairs()
+    assert abs(together - 0.30) < 0.01 and abs(against - 0.03) < 0.01, plain.pairs()
     assert "the friction scale" in plain.identifiability()
     ratio = plain.values["mu_n"] / plain.values["mu_t"] / (true_mu["mu_n"] / true_mu["mu_t"]) - 1
-    assert abs(ratio) < 0.10, ratio
-    # with the pull test: both within 5 % (the issue's bound; measured 0.6 % and 0.3 %),
+    assert abs(abs(ratio) - 0.062) < 0.002, ratio
+    # with the pull test: both within 5 % (the required bound; measured 0.6 % and 0.3 %),
     # and no warning about the scale
-    assert max(abs(e) for e in err["pull"].values()) < 0.05, err
+    assert max(abs(e) for e in err["pull"].values()) <= 1.1 * 0.006, err
     assert "the friction scale" not in pulled.identifiability()
 
 
@@ -216,11 +219,16 @@ def test_tau1_against_tau2_is_named_weak_and_a_step_test_pins_them(one_gait):
     tv = Parametrisation(ss.SnakeModel.paper_robot()).truth_values(truth)
     err = {k: {n: r.values[n] / tv[n] - 1 for n in ("tau1", "tau2")} for k, r in (("plain", plain), ("step", stepped))}
     print(err, plain.identifiability(), stepped.identifiability(), stepped.residuals, sep="\n")
-    # one gait: the lags trade against each other (off by more than 10 %), and the fit says so
+    # one gait: the lags trade against each other (off by more than 10 %: docs/
+    # system_identification.md, "-26 %" and "+34 %", 1 sd along the pair "18 %"), and the
+    # fit says so
     assert min(abs(e) for e in err["plain"].values()) > 0.10, err
-    assert plain.pairs()["tau"][1] > 0.10 and "tau1 against tau2" in plain.identifiability()
-    # with the step tests (Fig. 5): each within 10 % (the issue's bound), the warning gone
+    assert abs(err["plain"]["tau1"] + 0.26) < 0.005 and abs(err["plain"]["tau2"] - 0.34) < 0.005, err
+    assert abs(plain.pairs()["tau"][1] - 0.18) < 0.005 and "tau1 against tau2" in plain.identifiability()
+    # with the step tests (Fig. 5): each within 10 % (the required bound; docs: "within
+    # 0.8 % and 1.2 %", asserted with a 10 % margin), the warning gone
     assert max(abs(e) for e in err["step"].values()) < 0.10, err
+    assert abs(err["step"]["tau1"]) <= 1.1 * 0.008 and abs(err["step"]["tau2"]) <= 1.1 * 0.012, err
     assert stepped.pairs()["tau"][1] < WEAK, stepped.pairs()
     assert "tau1 against tau2" not in stepped.identifiability()
     # the step tests are fitted to their noise (0.75 1/m): within 5 %
@@ -246,11 +254,15 @@ def test_reported_uncertainties_cover_the_true_errors():
     white = sysid_coverage.coverage(runs, "sd_white")
     print(cov, white)
     assert cov["n"] == 8 * 18
-    # measured: 70 % within 1 sd, 94 % within 2 sd; the bounds are 3 binomial sd of 144 values
+    # honest: within 3 binomial sd of 144 values of a Gaussian's 68 % and 95 %
     assert 0.56 <= cov["within_1sd"] <= 0.80, cov
     assert cov["within_2sd"] >= 0.89, cov
-    # the plain (J^T W J)^-1, blind to correlated residuals, covers less (measured 53 %, 80 %)
+    # the plain (J^T W J)^-1, blind to correlated residuals, covers less
     assert white["within_2sd"] < cov["within_2sd"] - 0.05, (cov, white)
+    # docs/system_identification.md: "70 % ... within 1 sd and 94 % within 2 sd; the plain
+    # (J^T W J)^-1 covers 53 % and 80 %", each at its stated precision (one value of 144)
+    for c, one, two in ((cov, 0.70, 0.94), (white, 0.53, 0.80)):
+        assert abs(c["within_1sd"] - one) <= 0.007 and abs(c["within_2sd"] - two) <= 0.007, c
 
 
 # --- the experiments' files -----------------------------------------------------------
