@@ -294,6 +294,7 @@ def test_step_and_pull_files_round_trip(tmp_path):
     ("text", "where"),
     [
         ("# segment: 2\n# chamber: right\n# pressure: 5\n# open: 0.5\nt,kappa\n0,1\n0.1,2\n0.05,3\n", ":8:"),
+        ("# segment: 2\n# chamber: right\n# pressure: 5\n# open: 0.5\nt,kappa\n0,1\n0,2\n1,3\n", ":7:"),
         ("# segment: 2\n# chamber: up\n# pressure: 5\n# open: 0.5\nt,kappa\n0,1\n1,2\n2,3\n", ":2:"),
         ("# segment: 2\n# chamber: right\n# pressure: 5\n# open: 0.5\nt,kappa\n0,1\n1,x\n2,3\n", ":7:"),
         ("# segment: 2\n# chamber: right\n# pressure: 5\n# open: 1, 0.5\n# close: 2\nt,kappa\n0,1\n1,2\n3,3\n", ":4:"),
