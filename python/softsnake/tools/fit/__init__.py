@@ -20,11 +20,13 @@ package) is simulated in one ``softsnake.rollout_models`` call (parallel, GIL
 released). The score is the sum of squares of the curvature residuals
 (Algorithm 1 against the simulation, per frame and segment) and of the CoM path
 residuals after the best rigid alignment of the two paths, each over its noise
-scale. A Gauss-Newton polish (scipy's ``least_squares``, with a Jacobian of
-forward differences simulated in one batch) follows; the parameter
-uncertainties are the square roots of the diagonal of ``(J^T J)^-1`` with the
-residuals scaled by their estimated noise (optimistic when the residuals are
-correlated in time, i.e. when the model cannot follow the recording).
+scale; the extra experiments of ``softsnake.tools.experiments`` (step tests of
+held segments, a pull test) add their residuals. A Gauss-Newton polish
+(scipy's ``least_squares``, with a Jacobian of forward differences simulated in
+one batch) follows. The parameter uncertainties are the sandwich covariance of
+``uncertainty``, which accounts for residuals correlated in time (a model that
+cannot quite follow the recording); ``FitResult.identifiability`` names the
+directions the data leave open (the friction scale, ``tau1`` against ``tau2``).
 
 ``python -m softsnake.tools.fit RECORDING.csv --valves SCHEDULE.csv --out calibrated.toml``
 (``--help`` for the options) writes the calibrated model as TOML, loadable with
@@ -705,6 +707,9 @@ def fit_model(
     residuals are those at the finest step used. ``one_at_a_time`` simulates
     each candidate by itself, one after the other (what the batch saves).
     ``show_progress``: a progress bar of the simulations run, on stderr.
+    ``steps`` (``StepTest``s) and ``pull`` (a ``PullTest``) are extra
+    experiments: their residuals join the actuator's and the friction's stage
+    and the refinement.
     """
     require("cma", "tools", "softsnake.tools.fit")
     require("scipy", "tools", "softsnake.tools.fit")
