@@ -349,3 +349,32 @@ def test_command_line_fits_with_the_experiments(tmp_path):
     (tmp_path / "pull.csv").write_text("direction,force\nalong,0.12\nalong,zero\n")
     bad = _tool("fit", tmp_path / "rec.csv", *args, "--pull", tmp_path / "pull.csv")
     assert bad.returncode == 2 and f"{tmp_path / 'pull.csv'}:3:" in bad.stderr, bad.stderr
+
+
+def test_a_fit_stopped_short_of_its_optimum_says_so():
+    from softsnake.tools.fit import FitResult
+
+    def result(pending):
+        names = ["mu_t", "mu_n"]
+        return FitResult(
+            model=ss.SnakeModel.paper_robot(),
+            names=names,
+            values={"mu_t": 0.1, "mu_n": 0.6},
+            sd={"mu_t": 0.002, "mu_n": 0.01},
+            start={},
+            residuals={},
+            evaluations=0,
+            batches=0,
+            generations=0,
+            wall_seconds=0.0,
+            sim_seconds=0.0,
+            covariance=np.diag([0.002, 0.01]) ** 2,
+            pending_step=dict(zip(names, pending)),
+        )
+
+    # a further Gauss-Newton step of 3 sd in mu_n: named, with its size in sd
+    text = result([0.001, 0.03]).identifiability()
+    assert "stopped short of its optimum" in text and "mu_n by +0.03 (3.0 sd)" in text, text
+    assert "mu_t by" not in text  # half an sd: within the noise
+    # both within 1 sd, both determined within 5 %: nothing to warn of
+    assert result([0.001, 0.005]).identifiability() == "every direction determined to within 5 % (1 sd)"

@@ -199,6 +199,7 @@ def fit_main(argv: list[str] | None = None) -> int:
                         {"sd": sd, "description": desc, "direction": d} for sd, desc, d in res.weak_directions()
                     ],
                     "experiments": res.experiments,
+                    "pending_step": res.pending_step,
                     "start": res.start,
                     "residuals": res.residuals,
                     "evaluations": res.evaluations,

@@ -369,6 +369,9 @@ class FitResult:
     lags: list[float] = field(default_factory=list)
     #: the extra experiments fitted (their files)
     experiments: list[str] = field(default_factory=list)
+    #: the change of each value a further Gauss-Newton step would make: far beyond
+    #: its sd, the fit stopped short of its optimum (``identifiability`` warns)
+    pending_step: dict[str, float] = field(default_factory=dict)
 
     @property
     def correlation(self) -> np.ndarray:
@@ -451,6 +454,13 @@ class FitResult:
         """What the data cannot determine: the weakly identified directions and
         the strongly correlated pairs, in plain words."""
         lines = []
+        far = sorted(
+            ((abs(d) / self.sd[n], n, d) for n, d in self.pending_step.items() if self.sd.get(n, 0) > 0),
+            reverse=True,
+        )
+        if far and far[0][0] > 1.0:
+            moves = ", ".join(f"{n} by {d:+.3g} ({z:.1f} sd)" for z, n, d in far[:3] if z > 1)
+            lines.append(f"warning: the fit stopped short of its optimum: a Gauss-Newton step more would move {moves}")
         for sd, desc, _ in self.weak_directions(threshold):
             lines.append(f"warning: weakly identified (1 sd = {100 * sd:.0f} %): {desc}")
         if self.covariance is not None:
@@ -758,6 +768,7 @@ def fit_model(
     cov = dmap @ unc.cov @ dmap.T
     sd = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     sd_white = np.sqrt(np.clip(np.diag(dmap @ unc.cov_white @ dmap.T), 0.0, None))
+    pending = dmap @ (-unc.cov_white @ (j.T @ (r * w)))
     model = par.model(x)
     wall = time.perf_counter() - t_start
     traj = prob.simulate([model])[0]
@@ -785,6 +796,7 @@ def fit_model(
         covariance=cov,
         lags=unc.lags,
         experiments=[s.source for s in steps] + ([pull.source] if pull is not None else []),
+        pending_step=dict(zip(par.names, map(float, pending))),
     )
 
 
