@@ -10,8 +10,11 @@ Populations (each fit starts from the nominal paper_robot, fit seed 1, defaults)
 - ``richer``: true snakes richer than the fit's model (tubing drag, left/right
   asymmetry, per-link friction spread: ``random_truth(richer=True)``);
 - ``richer+tests``: the same richer snakes with a step test of every segment
-  (``synthesize_step_test``: pulses at 2 and 5 psi, 60 fps, 0.75 1/m) and a
-  pull test (10 readings per direction, 1.5 % scatter) added to the fit.
+  (``synthesize_step_test``: the right chamber, pulses at 2, 5, 2, 5 psi, 60
+  fps, 0.75 1/m) and a pull test (10 readings per direction, 1.5 % scatter)
+  added to the fit;
+- ``richer+both``: the same with a step test of each chamber of every segment
+  (one pulse at 2 and one at 5 psi each), the same pull test.
 
 For every fitted value the error against the truth is divided by the reported
 sd (``sd``: the correlated-residual sandwich of ``fit.uncertainty``; ``sd_white``:
@@ -23,7 +26,7 @@ spring scale would read, and their curvature offsets none (the asymmetry shifts
 a pressurised segment's mean curvature, which the fitted offsets take up): the
 coverage of the richer snakes leaves the offsets out.
 
-    python benchmarks/sysid_coverage.py --out benchmarks/sysid_coverage      # about an hour on 2 cores
+    python benchmarks/sysid_coverage.py --out benchmarks/sysid_coverage      # 36 min on 2 shared cores
     python benchmarks/sysid_coverage.py --quick --out /tmp/cov              # a smoke run
 """
 
@@ -52,7 +55,7 @@ from softsnake.tools.synthetic import (
     synthesize_step_test,
 )
 
-POPULATIONS = ("noise", "truths", "richer", "richer+tests")
+POPULATIONS = ("noise", "truths", "richer", "richer+tests", "richer+both")
 #: the parameters whose recovery the tables list one by one
 KEY = ("mu_t", "mu_n", "tau1", "tau2", "kappa_max", "p_sat")
 
@@ -92,6 +95,15 @@ def run_one(population: str, k: int, duration: float, fit_kw: dict) -> dict:
     if population.endswith("+tests"):
         extra = dict(
             steps=[synthesize_step_test(truth, segment=j, seed=10 * k + j) for j in range(1, truth.n_links)],
+            pull=synthesize_pull_test(truth, seed=k),
+        )
+    elif population.endswith("+both"):
+        extra = dict(
+            steps=[
+                synthesize_step_test(truth, segment=j, chamber=c, pressures=(2.0, 5.0), seed=10 * k + 2 * j + i)
+                for j in range(1, truth.n_links)
+                for i, c in enumerate(("right", "left"))
+            ],
             pull=synthesize_pull_test(truth, seed=k),
         )
     res = fit_model(rec, sched, ss.SnakeModel.paper_robot(), seed=1, **fit_kw, **extra)
@@ -229,6 +241,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="2 fits per population of 8 s recordings, a short fit")
     ap.add_argument("--out", required=True, help="output prefix: writes PREFIX.json and PREFIX.md")
     ap.add_argument("--summarise", action="store_true", help="only rewrite the tables from PREFIX.json's fits")
+    ap.add_argument("--append", action="store_true", help="add the populations' fits to those of PREFIX.json")
     args = ap.parse_args(argv)
     fits, duration, fit_kw = args.fits, args.duration, {}
     if args.quick:
@@ -244,7 +257,10 @@ def main(argv: list[str] | None = None) -> int:
             r["true"] = {n: tv[n] for n in r["names"]}
     else:
         t0 = time.perf_counter()
-        runs = []
+        runs, earlier = [], None
+        if args.append:
+            earlier = json.loads(out.with_suffix(".json").read_text())
+            runs = earlier["runs"]
         for pop in args.populations.split(","):
             for k in range(fits):
                 runs.append(run_one(pop, k, duration, fit_kw))
@@ -256,6 +272,9 @@ def main(argv: list[str] | None = None) -> int:
             "wall_minutes": (time.perf_counter() - t0) / 60,
             "cpus": os.cpu_count(),
         }
+        if earlier is not None:
+            meta["args"] = earlier["meta"]["args"] + "; then " + meta["args"]
+            meta["wall_minutes"] += earlier["meta"]["wall_minutes"]
     summary = summarise(runs)
     out.with_suffix(".json").write_text(json.dumps({"meta": meta, "summary": summary, "runs": runs}, indent=1))
     out.with_suffix(".md").write_text(markdown(summary, meta))

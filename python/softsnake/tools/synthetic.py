@@ -14,7 +14,7 @@ of ``softsnake.tools.experiments``.
 
 ``python -m softsnake.tools.synthetic --out DIR`` writes such a recording, its
 schedule and the true model into DIR, with ``--experiments`` also a step test of
-every segment and a pull test (``--help`` for the options).
+each chamber of every segment and a pull test (``--help`` for the options).
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ import numpy as np
 
 from .._core import SnakeModel, ValveSchedule, rollout
 from ..cli_args import guarded, parser
-from .experiments import DIRECTIONS, PullTest, StepTest, pull_force, write_pull_test, write_step_test
+from .experiments import CHAMBERS, DIRECTIONS, PullTest, StepTest, pull_force, write_pull_test, write_step_test
 from .measure import marker_offset_of, markers_of
 from .recording import Recording, write_recording, write_schedule
 
@@ -222,7 +222,7 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--experiments",
         action="store_true",
-        help="also write a step test of every segment (step1.csv, ...) and a pull test (pull.csv)",
+        help="also write a step test of each chamber of every segment (step1_right.csv, ...) and a pull test",
     )
     return ap
 
@@ -242,9 +242,13 @@ def main(argv: list[str] | None = None) -> int:
     print(f"wrote {out / 'recording.csv'} ({len(rec.t)} frames), {out / 'schedule.csv'}, {out / 'truth.toml'}")
     if args.experiments:
         for j in range(1, truth.n_links):
-            write_step_test(out / f"step{j}.csv", synthesize_step_test(truth, segment=j, seed=args.seed + j))
+            for i, c in enumerate(CHAMBERS):
+                seed = args.seed + 2 * j + i
+                test = synthesize_step_test(truth, segment=j, chamber=c, pressures=(2.0, 5.0), seed=seed)
+                write_step_test(out / f"step{j}_{c}.csv", test)
         write_pull_test(out / "pull.csv", synthesize_pull_test(truth, seed=args.seed))
-        print(f"wrote {out / 'step1.csv'} ... {out / f'step{truth.n_links - 1}.csv'}, {out / 'pull.csv'}")
+        last = out / f"step{truth.n_links - 1}_left.csv"
+        print(f"wrote {out / 'step1_right.csv'} ... {last}, {out / 'pull.csv'}")
     return 0
 
 
