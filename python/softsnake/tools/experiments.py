@@ -56,7 +56,7 @@ from pathlib import Path
 import numpy as np
 
 from .._core import SnakeModel, ValveSchedule
-from .recording import RecordingError, _parse_float, _split
+from .recording import RecordingError, _parse_float, _split, read_text
 
 CHAMBERS = ("right", "left")
 DIRECTIONS = ("along", "across")
@@ -164,7 +164,7 @@ def _meta_and_rows(path: Path, first: str) -> tuple[dict[str, tuple[int, str]], 
     meta: dict[str, tuple[int, str]] = {}
     header: list[str] | None = None
     rows: list[tuple[int, list[str]]] = []
-    for no, raw in enumerate(path.read_text().splitlines(), start=1):
+    for no, raw in enumerate(read_text(path).splitlines(), start=1):
         line = raw.strip()
         if not line:
             continue
