@@ -261,10 +261,13 @@ def test_reported_uncertainties_cover_the_true_errors():
     assert cov["within_2sd"] >= 0.89, cov
     # the plain (J^T W J)^-1, blind to correlated residuals, covers less
     assert white["within_2sd"] < cov["within_2sd"] - 0.05, (cov, white)
-    # docs/system_identification.md: "70 % ... within 1 sd and 94 % within 2 sd; the plain
-    # (J^T W J)^-1 covers 53 % and 80 %", each within 2 % (three values of 144)
-    for c, one, two in ((cov, 0.70, 0.94), (white, 0.53, 0.80)):
-        assert abs(c["within_1sd"] - one) <= 0.02 and abs(c["within_2sd"] - two) <= 0.02, c
+    # docs/system_identification.md: "70-72 % ... within 1 sd and 94 % within 2 sd; the
+    # plain (J^T W J)^-1 covers 53-55 % and 80-82 %" (the fitted values are the same from
+    # run to run; two or three of the 144 sds land either side of their error), each range
+    # held to one value of 144 either side
+    for c, one, two in ((cov, (0.70, 0.72), (0.94, 0.94)), (white, (0.53, 0.55), (0.80, 0.82))):
+        assert one[0] - 0.007 <= c["within_1sd"] <= one[1] + 0.007, c
+        assert two[0] - 0.007 <= c["within_2sd"] <= two[1] + 0.007, c
 
 
 # --- the experiments' files -----------------------------------------------------------
