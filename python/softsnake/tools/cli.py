@@ -160,6 +160,13 @@ def build_fit_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--seed", type=r["seed"], default=1, help="seed of CMA-ES")
     ap.add_argument("--threads", type=THREADS, help="threads for the batches (default: all cores)")
+    ap.add_argument(
+        "--step",
+        action="append",
+        default=[],
+        help="a step test CSV of one held segment (docs/system_identification.md); repeat for several",
+    )
+    ap.add_argument("--pull", help="a pull test CSV: forces that start the snake sliding along and across its axis")
     ap.add_argument("--truth", help="the true model TOML of a synthetic recording: print the errors")
     ap.add_argument(
         "--plots", type=output_folder, help="directory for the plots of the recording beside the fitted model"
@@ -172,6 +179,7 @@ def build_fit_parser() -> argparse.ArgumentParser:
 
 @guarded("softsnake.tools.fit")
 def fit_main(argv: list[str] | None = None) -> int:
+    from .experiments import read_pull_test, read_step_test
     from .fit import fit_model
 
     args = build_fit_parser().parse_args(argv)
@@ -179,6 +187,8 @@ def fit_main(argv: list[str] | None = None) -> int:
     rec = _read(args, model)
     sched = read_schedule(args.valves, model.n_links)
     truth = _load_model(args.truth) if args.truth else None
+    steps = [read_step_test(p) for p in args.step]
+    pull = read_pull_test(args.pull) if args.pull else None
     res = fit_model(
         rec,
         sched,
@@ -190,9 +200,12 @@ def fit_main(argv: list[str] | None = None) -> int:
             max_generations="generations", num_threads="threads",
         ),
         show_progress=not args.no_progress,
+        steps=steps,
+        pull=pull,
     )
     write_output(args.out, res.toml())
     print(res.table(truth))
+    print(res.identifiability())
     _print_residuals(res.residuals)
     print(
         f"{res.evaluations} simulations in {res.batches} batches ({res.generations} CMA-ES generations), "
@@ -206,6 +219,13 @@ def fit_main(argv: list[str] | None = None) -> int:
                 {
                     "values": res.values,
                     "sd": res.sd,
+                    "sd_white": res.sd_white,
+                    "correlation": {"names": res.names, "matrix": res.correlation.tolist()},
+                    "weak_directions": [
+                        {"sd": sd, "description": desc, "direction": d} for sd, desc, d in res.weak_directions()
+                    ],
+                    "experiments": res.experiments,
+                    "pending_step": res.pending_step,
                     "start": res.start,
                     "residuals": res.residuals,
                     "evaluations": res.evaluations,
