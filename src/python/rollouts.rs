@@ -61,7 +61,8 @@ impl Trajectory {
 pub(crate) fn traj_to_py(py: Python<'_>, tr: CoreTrajectory) -> PyResult<Trajectory> {
     let n = tr.n_links;
     let t_len = tr.t.len();
-    let flat2 = |v: Vec<[f64; 2]>| v.into_iter().flatten().collect::<Vec<f64>>();
+    // in place: a trajectory as large as memory allows is not copied
+    let flat2 = |v: Vec<[f64; 2]>| v.into_flattened();
     Ok(Trajectory {
         t: arr(py, tr.t, &[t_len])?,
         com: arr(py, flat2(tr.com), &[t_len, 2])?,

@@ -57,7 +57,72 @@ pub struct Trajectory {
 }
 
 impl Trajectory {
-    fn record(&mut self, sim: &mut Simulator) {
+    /// An empty trajectory with room for `n_rec` records of `n_links` links, all of
+    /// it reserved before the run: records that do not fit in memory are refused
+    /// by name at the start, never an abort at the record that does not fit.
+    fn reserved(n_links: usize, n_rec: usize, record_dt: f64) -> Result<Self> {
+        let mut tr = Trajectory {
+            n_links,
+            ..Default::default()
+        };
+        let refuse = |_| {
+            SnakeError::invalid(
+                "record_dt",
+                record_dt,
+                format!("records that fit in memory: {n_rec} records of {n_links} links could not be allocated"),
+            )
+        };
+        let n_seg = n_links.saturating_sub(1);
+        for (v, k) in [(&mut tr.t, 1), (&mut tr.heading, 1), (&mut tr.heading_rate, 1)] {
+            v.try_reserve_exact(n_rec * k).map_err(refuse)?;
+        }
+        for (v, k) in [(&mut tr.theta, n_links), (&mut tr.kappa, n_seg)] {
+            v.try_reserve_exact(n_rec * k).map_err(refuse)?;
+        }
+        for v in [&mut tr.kinetic_energy, &mut tr.angular_momentum] {
+            v.try_reserve_exact(n_rec).map_err(refuse)?;
+        }
+        for (v, k) in [(&mut tr.com, 1), (&mut tr.com_vel, 1), (&mut tr.links, n_links)] {
+            v.try_reserve_exact(n_rec * k).map_err(refuse)?;
+        }
+        Ok(tr)
+    }
+
+    /// Appends the simulator's state as a record; a record with a non-finite value
+    /// (an output that overflows while the state stays finite: a near-zero time
+    /// constant, a huge gait frequency) is a [`SnakeError::NonFinite`], never a silent
+    /// infinity in the trajectory.
+    fn record(&mut self, sim: &mut Simulator) -> Result<()> {
+        let (theta0, kappa0, links0) = (self.theta.len(), self.kappa.len(), self.links.len());
+        self.push(sim);
+        let scalars = [
+            self.t.last(),
+            self.heading.last(),
+            self.heading_rate.last(),
+            self.kinetic_energy.last(),
+            self.angular_momentum.last(),
+        ];
+        let finite = scalars.iter().flatten().all(|x| x.is_finite())
+            && self.theta[theta0..]
+                .iter()
+                .chain(&self.kappa[kappa0..])
+                .all(|x| x.is_finite())
+            && [self.com.last(), self.com_vel.last()]
+                .into_iter()
+                .flatten()
+                .chain(&self.links[links0..])
+                .all(|v| v[0].is_finite() && v[1].is_finite());
+        if finite {
+            Ok(())
+        } else {
+            Err(SnakeError::NonFinite {
+                t: sim.t(),
+                step: sim.steps(),
+            })
+        }
+    }
+
+    fn push(&mut self, sim: &mut Simulator) {
         let t = sim.t();
         let o = sim.observe();
         self.t.push(t);
@@ -137,15 +202,12 @@ pub fn rollout_until(
     check_record_memory(n_rec, model.n_links(), opts)?;
     let mut sim = Simulator::new(model.clone(), drive, opts.solver)?;
     sim.set_stop(stop);
-    let mut traj = Trajectory {
-        n_links: model.n_links(),
-        ..Default::default()
-    };
-    traj.record(&mut sim);
+    let mut traj = Trajectory::reserved(model.n_links(), n_rec, opts.record_dt)?;
+    traj.record(&mut sim)?;
     for r in 1..n_rec {
         let t_r = r as f64 * opts.record_dt;
         sim.advance(t_r, opts.dt)?;
-        traj.record(&mut sim);
+        traj.record(&mut sim)?;
     }
     traj.steps = sim.steps();
     traj.rhs_evals = sim.rhs_evals();
