@@ -35,7 +35,7 @@ except ImportError:  # without the rl extra: an error that names it
     raise
 
 from .envs import base
-from .envs.rendering import SnakeRenderer
+from .envs.rendering import SnakeRenderer, render_size
 
 __all__ = ["SoftSnakeVecEnv"]
 
@@ -98,8 +98,9 @@ class SoftSnakeVecEnv(base.BatchViews, VecEnv):
     ) -> None:
         self._lock = base.new_lock(self)
         base.check_scene_keywords("SoftSnakeVecEnv", scene_kwargs)
-        if render_mode is not None and render_mode != "rgb_array":
+        if render_mode is not None and not (isinstance(render_mode, str) and render_mode == "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        size = render_size(width, height)
         if seed is None:
             seed = int(np.random.SeedSequence().generate_state(1, np.uint64)[0] >> np.uint64(1))
         for name, flag in (("spin_wait", spin_wait), ("info_reward_terms", info_reward_terms)):
@@ -128,7 +129,7 @@ class SoftSnakeVecEnv(base.BatchViews, VecEnv):
         self._started = False
         self._terms = np.zeros((batch.num_envs, len(base.REWARD_TERMS)), np.float32)
         self._actions: Any = None
-        self._width, self._height = int(width), int(height)
+        self._width, self._height = size
         self._renderer: SnakeRenderer | None = None
         self._tracker = base.RenderTracker(batch.num_envs) if render_mode is not None else None
         self.render_mode = render_mode

@@ -97,6 +97,13 @@ def available_presets() -> list[str]:
     return sorted(scene_presets())
 
 
+def _read_scene(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise ValueError(f"scene file {str(path)!r} is not UTF-8 text (TOML): {e}") from None
+
+
 def resolve_scene(scene: str | os.PathLike[str] | None, task: str | None = None) -> tuple[str, str]:
     """Turns a ``scene`` argument into ``(toml_text, description)``.
 
@@ -114,7 +121,7 @@ def resolve_scene(scene: str | os.PathLike[str] | None, task: str | None = None)
         path = Path(scene)
         if not path.is_file():
             raise FileNotFoundError(f"scene file {str(path)!r} does not exist")
-        return path.read_text(), f"scene file {str(path)!r}"
+        return _read_scene(path), f"scene file {str(path)!r}"
     if not isinstance(scene, str):
         raise TypeError(f"scene must be a preset name, a path or TOML text, got {type(scene).__name__}")
     stripped = scene.strip()
@@ -129,7 +136,7 @@ def resolve_scene(scene: str | os.PathLike[str] | None, task: str | None = None)
         except (OSError, ValueError):  # e.g. a long line of TOML is no file name
             is_file = False
         if is_file:
-            return path.read_text(), f"scene file {stripped!r}"
+            return _read_scene(path), f"scene file {stripped!r}"
         # one line without '=' or a table header is a name or a path
         if "=" not in stripped and "[" not in stripped:
             raise ValueError(
@@ -168,6 +175,8 @@ def _real(name: str, value: Any) -> float:
 
 def _one_of(choices: tuple[str, ...]) -> Callable[[str, Any], Any]:
     def check(name: str, value: Any) -> Any:
+        if not isinstance(value, str):  # an array would compare element by element
+            raise TypeError(f"{name} must be one of {list(choices)}, got {type(value).__name__}")
         if value not in choices:
             raise ValueError(f"{name} must be one of {list(choices)}, got {value!r}")
         return value
@@ -393,7 +402,7 @@ def make_spaces(batch: BatchEnv, action_space_type: str = "multibinary") -> tupl
     ``MultiBinary(A)`` in valve mode (``MultiDiscrete([2] * A)`` with
     ``action_space_type="multidiscrete"``, the same values), ``Box(-1, 1, (A,))``
     in gait mode, and ``Box(-inf, inf, (D,), float32)``."""
-    if action_space_type not in ACTION_SPACE_TYPES:
+    if not isinstance(action_space_type, str) or action_space_type not in ACTION_SPACE_TYPES:
         raise ValueError(f"action_space_type must be one of {list(ACTION_SPACE_TYPES)}, got {action_space_type!r}")
     if batch.action_mode == "valves":
         action_space: spaces.Space = spaces.MultiBinary(batch.action_dim)

@@ -74,6 +74,23 @@ def _nice_spacing(target: float) -> float:
     return base
 
 
+#: Render sizes in pixels: each side in [RENDER_MIN, RENDER_MAX].
+RENDER_MIN, RENDER_MAX = 16, 8192
+
+
+def render_size(width: Any, height: Any) -> tuple[int, int]:
+    """``(width, height)`` checked: ints (not bools) in [RENDER_MIN, RENDER_MAX] pixels;
+    ``TypeError`` or ``ValueError`` naming the argument."""
+    out = []
+    for name, v in (("width", width), ("height", height)):
+        if isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, np.integer)):
+            raise TypeError(f"{name} must be an int (pixels), got {type(v).__name__}")
+        if not RENDER_MIN <= v <= RENDER_MAX:
+            raise ValueError(f"{name} must be in [{RENDER_MIN}, {RENDER_MAX}] pixels, got {v}")
+        out.append(int(v))
+    return out[0], out[1]
+
+
 class SnakeRenderer:
     """Draws render states (``BatchEnv.render_state(i)`` dicts) as RGB images.
 
@@ -94,14 +111,13 @@ class SnakeRenderer:
         height: int = 480,
         view_body_lengths: float = 5.0,
     ) -> None:
-        if int(width) < 16 or int(height) < 16:
-            raise ValueError(f"render size must be at least 16 x 16 pixels, got {width} x {height}")
+        width, height = render_size(width, height)
         self.model = model
         self.task = task
         self.body_length = float(model.body_length)
         self.goal_radius = float(goal_radius)
-        self.width = int(width)
-        self.height = int(height)
+        self.width = width
+        self.height = height
         self.scale = self.width / (view_body_lengths * self.body_length)  # px per m
         self.grid = _nice_spacing(self.body_length)
 

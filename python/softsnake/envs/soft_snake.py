@@ -35,7 +35,7 @@ from .base import (
     serialized,
     step_info,
 )
-from .rendering import HumanWindow, SnakeRenderer
+from .rendering import HumanWindow, SnakeRenderer, render_size
 
 __all__ = ["SoftSnakeEnv", "SoftSnakeVectorEnv"]
 
@@ -49,7 +49,7 @@ def _check_options(options: dict[str, Any] | None, allowed: tuple[str, ...] = ()
         raise TypeError(f"options must be a dict or None, got {type(options).__name__}")
     unknown = [k for k in options if k not in allowed]
     if unknown:
-        raise ValueError(f"unknown reset option(s) {unknown}; allowed: {list(allowed) or 'none'}")
+        raise ValueError(f"options: unknown reset option(s) {unknown}; allowed: {list(allowed) or 'none'}")
 
 
 class _SnakeBase(BatchViews):
@@ -73,15 +73,16 @@ class _SnakeBase(BatchViews):
         **batch_kwargs: Any,
     ) -> None:
         modes = type(self).metadata["render_modes"]
-        if render_mode is not None and render_mode not in modes:
+        if render_mode is not None and (not isinstance(render_mode, str) or render_mode not in modes):
             raise ValueError(f"render_mode must be None or one of {modes}, got {render_mode!r}")
+        size = render_size(width, height)
         self._lock = new_lock(self)
         batch, text, overrides = make_batch(num_envs, 0, scene, num_threads, scene_kwargs, **batch_kwargs)
         self._batch = batch
         self._scene_text = text
         self._overrides = overrides
         self.render_mode = render_mode
-        self._width, self._height = int(width), int(height)
+        self._width, self._height = size
         self._renderer: SnakeRenderer | None = None
         self._tracker = RenderTracker(batch.num_envs) if render_mode is not None else None
         self._seeded = False
