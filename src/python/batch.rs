@@ -87,7 +87,16 @@ fn seed_arg(name: &str, v: Option<&Bound<'_, PyAny>>) -> PyResult<Option<u64>> {
 /// is not a sequence.
 fn seed_list(seed: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<Option<u64>>>> {
     let Some(v) = seed else { return Ok(None) };
-    if v.is_none() || v.is_instance_of::<PyInt>() || v.hasattr("__index__")? || v.is_instance_of::<PyString>() {
+    // a dict iterates its keys and a set in no order: neither is a list of seeds
+    let unordered = v.is_instance_of::<PyDict>()
+        || v.is_instance_of::<pyo3::types::PySet>()
+        || v.is_instance_of::<pyo3::types::PyFrozenSet>();
+    if v.is_none()
+        || v.is_instance_of::<PyInt>()
+        || v.hasattr("__index__")?
+        || v.is_instance_of::<PyString>()
+        || unordered
+    {
         return Ok(None);
     }
     let Ok(items) = v.try_iter() else { return Ok(None) };

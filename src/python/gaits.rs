@@ -175,9 +175,13 @@ impl SquareWaveValves {
     }
     /// Valve states (2 (N-1) values, 0 closed or 1 open; chamber 2 j is segment j's
     /// left one) of a snake of `n_links` links at time `t` (s).
-    fn valves_at<'py>(&self, py: Python<'py>, t: f64, n_links: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn valves_at<'py>(&self, py: Python<'py>, t: f64, n_links: Count) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        // a negative or huge count is the core's error naming n_links, not an
+        // OverflowError; per-segment values are expanded for at most the longest
+        // snake, never for a count the core refuses
+        let n_links = n_links.0;
         let v = self
-            .to_core(n_links.saturating_sub(1))
+            .to_core(n_links.clamp(1, crate::model::params::MAX_LINKS) - 1)
             .valves_for(n_links, t)
             .map_err(to_py)?;
         Ok(PyArray1::from_vec(py, v))

@@ -218,6 +218,10 @@ class SoftSnakeEnv(_SnakeBase, gym.Env):
         """
         _check_options(options)
         if seed is not None:
+            if isinstance(seed, (bool, np.bool_)) or not isinstance(seed, (int, np.integer)):
+                # one seed, not the list the batch's reset also takes: the core's
+                # check of one seed refuses it by name
+                self._batch.reset_one(0, seed=seed)
             obs = self._batch.reset(seed=seed)  # the core checks the seed: an int in [0, 2**63)
             super().reset(seed=int(seed))
             self._seeded = True
