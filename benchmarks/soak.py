@@ -2,6 +2,7 @@
 
     python benchmarks/soak.py [--cases 400] [--long-seconds 600] [--out benchmarks/soak.md]
     python benchmarks/soak.py --skip-proptest --skip-long      # only the step search
+    python benchmarks/soak.py --only-fuzz --fuzz-cases 5000 --fuzz-examples 150 --out benchmarks/soak_fuzz.md
 
 1. The stress properties of ``tests/stress.rs`` with ``PROPTEST_CASES=--cases`` (random
    models and gaits over the whole valid parameter space; the optimised test profile):
@@ -19,6 +20,10 @@
    increments on at most 25 % more of the steps than the converged motion sampled at
    the same interval (a smooth motion flips only at its extrema, a friction chatter on
    almost every step).
+4. The fuzz and fault suite at a larger size: the mutation fuzzing of every preset
+   (``tests/fuzz.rs`` with ``PROPTEST_CASES=--fuzz-cases``) and the property tests
+   over the Python API and the round trips (``tests/python/test_fuzz_*.py`` with
+   ``SOFTSNAKE_FUZZ_EXAMPLES=--fuzz-examples``, random instead of CI's fixed examples).
 """
 
 from __future__ import annotations
@@ -62,6 +67,35 @@ def run_proptest(cases: int) -> tuple[list[tuple[str, int, int, int, int]], int,
     if p.returncode != 0:
         print(p.stdout[-4000:], p.stderr[-4000:], sep="\n")
     return rows, p.returncode, wall
+
+
+def run_fuzz(cases: int, examples: int) -> list[tuple[str, str, int, int, float]]:
+    """(suite, size, passed, failed, wall s) of the Rust mutation fuzzing and the Python property tests."""
+    rows = []
+    env = dict(os.environ, PROPTEST_CASES=str(cases))
+    t0 = time.perf_counter()
+    p = subprocess.run(["cargo", "test", "--test", "fuzz", "--", "--test-threads", "2"],
+                       cwd=ROOT, env=env, capture_output=True, text=True)
+    passed, failed = len(re.findall(r"^test \w+ \.\.\. ok$", p.stdout, re.M)), len(
+        re.findall(r"^test \w+ \.\.\. FAILED$", p.stdout, re.M))
+    if p.returncode != 0:
+        print(p.stdout[-4000:], p.stderr[-4000:], sep="\n")
+        failed = max(failed, 1)
+    rows.append(("tests/fuzz.rs (preset mutation fuzzing)", f"PROPTEST_CASES={cases}", passed, failed,
+                 time.perf_counter() - t0))
+    env = dict(os.environ, SOFTSNAKE_FUZZ_EXAMPLES=str(examples))
+    t0 = time.perf_counter()
+    p = subprocess.run([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider",
+                        "tests/python/test_fuzz_api.py", "tests/python/test_fuzz_roundtrip.py"],
+                       cwd=ROOT, env=env, capture_output=True, text=True)
+    counts = {k: int(n) for n, k in re.findall(r"(\d+) (passed|failed|xfailed|error)", p.stdout)}
+    if p.returncode != 0:
+        print(p.stdout[-4000:], p.stderr[-4000:], sep="\n")
+    rows.append(("tests/python/test_fuzz_*.py (API properties, round trips)", f"SOFTSNAKE_FUZZ_EXAMPLES={examples}",
+                 counts.get("passed", 0) + counts.get("xfailed", 0),
+                 counts.get("failed", 0) + counts.get("error", 0) + int(p.returncode not in (0,) and not counts),
+                 time.perf_counter() - t0))
+    return rows
 
 
 def chatter_fraction(tr) -> float:
@@ -189,11 +223,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--skip-proptest", action="store_true")
     p.add_argument("--skip-long", action="store_true")
     p.add_argument("--skip-steps", action="store_true")
+    p.add_argument("--fuzz-cases", type=int, default=4096, help="PROPTEST_CASES for tests/fuzz.rs")
+    p.add_argument("--fuzz-examples", type=int, default=300, help="SOFTSNAKE_FUZZ_EXAMPLES for the property tests")
+    p.add_argument("--skip-fuzz", action="store_true")
+    p.add_argument("--only-fuzz", action="store_true", help="the fuzz section alone")
     p.add_argument("--out", type=Path, default=None, help="write the tables (Markdown) here")
     args = p.parse_args(argv)
     lines = ["# Stability soak", "", f"`python benchmarks/soak.py {' '.join(argv or sys.argv[1:])}`".replace(" `", "`"),
              ""]
     failures = 0
+    if args.only_fuzz:
+        args.skip_proptest = args.skip_long = args.skip_steps = True
     if not args.skip_proptest:
         rows, rc, wall = run_proptest(args.cases)
         lines += [f"## Stress properties (`PROPTEST_CASES={args.cases} cargo test --test stress`, "
@@ -233,6 +273,16 @@ def main(argv: list[str] | None = None) -> int:
             stable_txt = f">= {fmt_dt(r['stable'])} (search end)" if r["unstable"] == math.inf else fmt_dt(r["stable"])
             lines.append(f"| {r['scenario']} | {r['law']} | {r['solver']} | {stable_txt} | {fmt_dt(r['unstable'])} "
                          f"| {r['why']} |")
+        lines.append("")
+    if not args.skip_fuzz:
+        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else math.nan
+        rows = run_fuzz(args.fuzz_cases, args.fuzz_examples)
+        lines += [f"## Fuzz and fault suite ({sum(r[4] for r in rows):.0f} s, {os.cpu_count()} CPUs, "
+                  f"load average {load:.1f} at the start)", "",
+                  "| suite | size | tests passed | tests failed | wall |", "| --- | --- | ---: | ---: | ---: |"]
+        for name, size, ok, bad, wall in rows:
+            lines.append(f"| {name} | `{size}` | {ok} | {bad} | {wall:.0f} s |")
+            failures += bad
         lines.append("")
     text = "\n".join(lines)
     print(text)
