@@ -288,10 +288,11 @@ fn inputs_a_compliant_model_cannot_take_are_refused_by_name() {
         let msg = unsupported(Simulator::new(coulomb.clone(), valves(), solver));
         assert!(msg.contains("coulomb") && msg.contains(solver.name()), "{msg}");
     }
-    // the implicit solver, and prescribed curvatures
+    // exact Coulomb with the implicit solver (not implemented), and prescribed curvatures
+    let msg = unsupported(Simulator::new(coulomb.clone(), valves(), Solver::Implicit));
+    assert!(msg.contains("coulomb") && msg.contains("compliant"), "{msg}");
     let m = compliant(|_| ());
-    let msg = unsupported(Simulator::new(m.clone(), valves(), Solver::Implicit));
-    assert!(msg.contains("compliant") && msg.contains("implicit"), "{msg}");
+    assert!(Simulator::new(m.clone(), valves(), Solver::Implicit).is_ok());
     let msg = unsupported(Simulator::new(
         m.clone(),
         Drive::Curvature(softsnake::Serpentine::paper()),
@@ -440,16 +441,174 @@ fn the_papers_floor_shrinks_the_curvature_amplitude_of_the_papers_gait() {
 }
 
 #[test]
-fn an_environment_refuses_a_compliant_model_by_name() {
-    // the environments step with the implicit solver, which takes the kinematic
-    // actuator only: a scene whose model is compliant is refused when built
+fn an_environment_steps_a_compliant_model_at_50_ms() {
+    // a scene whose model is compliant (the implicit solver at the default 50 ms
+    // physics step): every environment steps finitely, without a failure
     let mut model = SnakeModel::paper_robot();
     model.actuator.kind = ActuatorKind::Compliant;
     let toml = format!("[model]\n{}", model.to_toml().replace("\n[", "\n[model."));
     let scene = softsnake::env::scene::Scene::from_toml(&toml).unwrap();
-    match softsnake::env::batch::Batch::new(scene, 2, 0, Some(1)) {
-        Err(SnakeError::Unsupported(msg)) => assert!(msg.contains("compliant") && msg.contains("implicit"), "{msg}"),
-        Err(e) => panic!("{e}"),
-        Ok(_) => panic!("a compliant scene was built"),
+    let mut b = softsnake::env::batch::Batch::new(scene, 2, 0, Some(1)).unwrap();
+    let mut buf = softsnake::env::batch::StepBuffers::new(&b);
+    let mut obs = vec![0.0f32; 2 * b.obs_dim()];
+    b.reset(Some(1), &mut obs).unwrap();
+    for s in 0..200 {
+        let a: Vec<u8> = (0..2 * b.action_dim()).map(|k| ((k + s / 10) % 3 == 0) as u8).collect();
+        b.step(softsnake::env::actions::Actions::Valves(&a), buf.outputs())
+            .unwrap();
+        assert!(buf.obs.iter().all(|x| x.is_finite()), "step {s}");
+    }
+    assert_eq!(b.failures(), 0);
+}
+
+/// Half the peak-to-peak swing of each segment's observed curvature (the first
+/// observation group) after 6 s of the paper's gait (the square-wave valve gait
+/// at 1/3 Hz, 3.75 psi) played as valve actions in an environment of the
+/// prototype on the paper's floor, 1/m.
+fn env_amplitudes(actuator: &str) -> Vec<f32> {
+    use softsnake::env::{actions::Actions, batch::Batch, batch::StepBuffers, scene::Scene};
+    let scene = Scene::from_toml(&format!(
+        "preset = \"paper_robot\"\nactuator = \"{actuator}\"\nepisode_seconds = 60.0\n[randomize]\nenabled = false"
+    ))
+    .unwrap();
+    let mut b = Batch::new(scene, 1, 0, Some(1)).unwrap();
+    let (d, n_seg) = (b.obs_dim(), b.action_dim() / 2);
+    let mut buf = StepBuffers::new(&b);
+    let mut obs = vec![0.0f32; d];
+    b.reset(Some(0), &mut obs).unwrap();
+    let gait = SquareWaveValves::new(1.0 / 3.0, 3.75);
+    let (mut lo, mut hi) = (vec![f32::MAX; n_seg], vec![f32::MIN; n_seg]);
+    let mut valves = vec![0.0; 2 * n_seg];
+    for step in 0..240 {
+        gait.valves_at(n_seg + 1, (step as f64 + 0.5) * 0.05, &mut valves);
+        let a: Vec<u8> = valves.iter().map(|&v| v as u8).collect();
+        b.step(Actions::Valves(&a), buf.outputs()).unwrap();
+        assert!(buf.obs.iter().all(|x| x.is_finite()));
+        if step >= 120 {
+            for j in 0..n_seg {
+                lo[j] = lo[j].min(buf.obs[j]);
+                hi[j] = hi[j].max(buf.obs[j]);
+            }
+        }
+    }
+    assert_eq!(b.failures(), 0);
+    lo.iter().zip(&hi).map(|(l, h)| 0.5 * (h - l)).collect()
+}
+
+#[test]
+fn in_an_environment_the_papers_floor_shrinks_the_curvature_amplitude() {
+    // the bend sensor's reading (the curvature state) of a compliant snake swings
+    // less than the kinematic one's under the paper's gait, in the environment's
+    // 50 ms steps as in the fine rk4 rollout above
+    let (kin, soft) = (env_amplitudes("kinematic"), env_amplitudes("compliant"));
+    let ratio: Vec<f32> = soft.iter().zip(&kin).map(|(s, k)| s / k).collect();
+    println!("environment amplitudes: kinematic {kin:.2?} 1/m, compliant {soft:.2?} 1/m, ratio {ratio:.3?}");
+    // docs/model.md section 8.4: 20.57 1/m kinematic; 0.91, 0.91, 0.91 and 1.04
+    // of it compliant (the fine rollout's 0.914, 0.912, 0.909, 1.040)
+    for a in &kin {
+        assert!((a - 20.57).abs() < 0.01, "{kin:?}");
+    }
+    for (r, stated) in ratio.iter().zip([0.914, 0.913, 0.905, 1.040]) {
+        assert!((r - stated).abs() < 0.005, "{ratio:?}");
+    }
+}
+
+/// Observed orders of convergence between consecutive halvings.
+fn orders(errors: &[(f64, f64)]) -> Vec<(f64, f64)> {
+    errors
+        .windows(2)
+        .map(|w| ((w[0].0 / w[1].0).log2(), (w[0].1 / w[1].1).log2()))
+        .collect()
+}
+
+#[test]
+fn the_implicit_step_converges_at_second_order_to_dopri5() {
+    // the prototype on the paper's floor under a valve gait: the implicit step
+    // against a tight dopri5 reference as the step halves (docs/model.md
+    // section 8.4 states the errors and orders)
+    let m = compliant(|_| ());
+    let reference = run(&m, gait(), 2.0, 1e-2, TIGHT, 0.1);
+    let errors: Vec<(f64, f64)> = [0.0125, 0.00625, 0.003125]
+        .iter()
+        .map(|&h| {
+            let (dk, dp) = distance(&run(&m, gait(), 2.0, h, Solver::Implicit, 0.1), &reference);
+            println!("h = {h}: max |kappa - kappa_ref| = {dk:.4e} 1/m, max |p - p_ref| = {dp:.4e} m");
+            (dk, dp)
+        })
+        .collect();
+    let orders = orders(&errors);
+    println!("observed orders (curvature, CoM): {orders:.3?}");
+    for ((order_k, order_p), (stated_k, stated_p)) in orders.iter().zip([(2.12, 1.77), (2.27, 1.98)]) {
+        assert!((order_k - stated_k).abs() < 0.02, "curvature order {order_k}");
+        assert!((order_p - stated_p).abs() < 0.02, "CoM order {order_p}");
+    }
+}
+
+#[test]
+fn the_implicit_step_is_stable_and_close_at_the_environments_50_ms() {
+    // one 50 ms step per control period, as the environments take: the shape's
+    // stiff modes (the damping EI tau2 against the links' inertia, decaying
+    // within a millisecond) are damped, not resolved; over 2 s the curvatures
+    // stay within 0.81 1/m of dopri5's (4 % of the 21 1/m amplitude) and the CoM
+    // within 0.52 mm (docs/model.md section 8.4)
+    let m = compliant(|_| ());
+    let reference = run(&m, gait(), 2.0, 1e-2, TIGHT, 0.1);
+    let (dk, dp) = distance(&run(&m, gait(), 2.0, 0.05, Solver::Implicit, 0.1), &reference);
+    println!("h = 50 ms: {dk:.4e} 1/m, {dp:.4e} m");
+    assert!((dk - 0.806).abs() < 0.005, "{dk}");
+    assert!((dp - 5.20e-4).abs() < 0.05e-4, "{dp}");
+    // and a long run stays bounded: a minute of the gait
+    let tr = run(&m, gait(), 60.0, 0.05, Solver::Implicit, 0.05);
+    let a = amplitudes(&tr, 30.0);
+    println!("amplitudes after 30 s: {a:.3?} 1/m");
+    assert!(a.iter().all(|a| (15.0..25.0).contains(a)), "{a:?}");
+}
+
+#[test]
+fn the_implicit_stiff_limit_is_the_kinematic_model() {
+    // as the first test, with the implicit step at 2 ms: the curvatures and the
+    // CoM path converge to the kinematic model's at first order in 1 / s
+    let kinematic = Model::new(SnakeModel::paper_robot()).unwrap();
+    let reference = run(&kinematic, gait(), 3.0, 1e-2, TIGHT, 0.05);
+    let errors: Vec<(f64, f64)> = [16.0, 64.0, 256.0]
+        .iter()
+        .map(|&s| {
+            let m = compliant(|m| m.actuator.bending_stiffness *= s);
+            let (dk, dp) = distance(&run(&m, gait(), 3.0, 2e-3, Solver::Implicit, 0.05), &reference);
+            println!("EI x {s}: {dk:.4e} 1/m, {dp:.4e} m");
+            (dk, dp)
+        })
+        .collect();
+    // the scales go up by 4: half the log2 of the error ratio is the order in 1 / s
+    let orders: Vec<(f64, f64)> = orders(&errors).iter().map(|(k, p)| (k / 2.0, p / 2.0)).collect();
+    println!("observed orders in 1 / s (curvature, CoM): {orders:.3?}");
+    // docs/model.md section 8.5: curvature 1.00 and 1.01, CoM 0.87 and 0.95, as
+    // with dopri5 (the implicit step's own error at 2 ms is far below these)
+    for (&(order_k, order_p), (stated_k, stated_p)) in orders.iter().zip([(1.00, 0.87), (1.01, 0.95)]) {
+        assert!((order_k - stated_k).abs() < 0.01, "curvature order {order_k}");
+        assert!((order_p - stated_p).abs() < 0.01, "CoM order {order_p}");
+    }
+}
+
+#[test]
+fn without_friction_the_implicit_step_conserves_momentum() {
+    // BDF2 on the linear and angular momenta: without friction the CoM stays put
+    // and the angular momentum about it stays 0 to round-off, at 50 ms as at 1 ms
+    let m = compliant(|m| {
+        m.mu_t = 0.0;
+        m.mu_n = 0.0;
+        m.segments.offset = vec![2.0, -1.0, 0.0, 1.0];
+    });
+    let drive = Drive::SquareWave(SquareWaveValves::new(1.0, 3.75));
+    let l_scale = m.spec().mass * m.spec().body_length().powi(2);
+    for dt in [0.05, 1e-3] {
+        let tr = run(&m, drive.clone(), 3.0, dt, Solver::Implicit, 0.05);
+        let max_com = tr.com.iter().map(|c| c[0].abs().max(c[1].abs())).fold(0.0, f64::max);
+        let max_l = tr.angular_momentum.iter().map(|l| l.abs()).fold(0.0, f64::max);
+        println!("dt = {dt}: max |com| {max_com:e} m, max |L| {max_l:e} kg m^2/s");
+        assert!(max_com < 1e-14, "{dt}: the CoM moved {max_com}");
+        assert!(max_l < 1e-12 * l_scale, "{dt}: L = {max_l}");
+        let swing = tr.heading.iter().fold(0.0f64, |a, h| a.max(h.abs()));
+        assert!(swing > 0.01, "{dt}: {swing}");
     }
 }

@@ -5,7 +5,7 @@ use rand::{Rng, SeedableRng};
 use rand_pcg::Pcg64;
 
 use crate::env::scene::RandomizeConfig;
-use crate::model::params::SnakeModel;
+use crate::model::params::{ActuatorKind, SnakeModel};
 
 /// Splits a 64-bit seed into a well-mixed PCG state (SplitMix64).
 pub(crate) fn rng_for(seed: u64) -> Pcg64 {
@@ -60,5 +60,13 @@ pub(crate) fn sample_model(base: &SnakeModel, r: &RandomizeConfig, rng: &mut Pcg
     spec.segments.asymmetry = asym;
     spec.link_friction_scale = fric;
     spec.tail_drag += drag * spec.mass * spec.gravity;
+    if spec.actuator.kind == ActuatorKind::Compliant {
+        let base_scale = |j: usize| spec.segments.stiffness_scale.get(j).copied().unwrap_or(1.0);
+        let w = r.stiffness;
+        let scale: Vec<f64> = (0..n_seg)
+            .map(|j| base_scale(j) * (1.0 + if w > 0.0 { rng.random_range(-w..=w) } else { 0.0 }))
+            .collect();
+        spec.segments.stiffness_scale = scale;
+    }
     spec
 }

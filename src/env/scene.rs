@@ -33,7 +33,7 @@ use serde::{Deserialize, Serialize};
 use crate::env::observe::ObsGroup;
 use crate::error::{check_positive, check_range, Result, SnakeError};
 use crate::model::ground::{FrictionPatch, Ground};
-use crate::model::params::SnakeModel;
+use crate::model::params::{ActuatorKind, SnakeModel};
 
 /// How the policy acts.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -127,6 +127,9 @@ pub struct RandomizeConfig {
     pub tail_drag: f64,
     /// Per-link friction scale: 1 +- friction_spread.
     pub friction_spread: f64,
+    /// Per-segment bending stiffness scale of a compliant model: 1 +- stiffness
+    /// (drawn after the others, and only for a compliant model).
+    pub stiffness: f64,
 }
 
 impl Default for RandomizeConfig {
@@ -140,6 +143,7 @@ impl Default for RandomizeConfig {
             asymmetry: 0.1,
             tail_drag: 0.3,
             friction_spread: 0.1,
+            stiffness: 0.2,
         }
     }
 }
@@ -219,6 +223,14 @@ pub struct Scene {
     /// A full model (exclusive with `preset`).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub model: Option<SnakeModel>,
+    /// The actuator of the model (`"kinematic"` or `"compliant"`, docs/model.md
+    /// section 8; None: the model's own).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub actuator: Option<ActuatorKind>,
+    /// The segments' bending stiffness `EI` of the model, N m^2 (read by the
+    /// compliant actuator; None: the model's own).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub bending_stiffness: Option<f64>,
     /// Control period: how long one action is held, s.
     #[serde(default = "default_control")]
     pub control_period: f64,
@@ -331,8 +343,20 @@ impl Scene {
         toml::to_string(self).expect("a Scene always serialises")
     }
 
-    /// The nominal model of the scene.
+    /// The nominal model of the scene: the preset or the `[model]` table, with
+    /// the scene's `actuator` and `bending_stiffness` when given.
     pub fn base_model(&self) -> Result<SnakeModel> {
+        let mut model = self.model_table()?;
+        if let Some(kind) = self.actuator {
+            model.actuator.kind = kind;
+        }
+        if let Some(ei) = self.bending_stiffness {
+            model.actuator.bending_stiffness = ei;
+        }
+        Ok(model)
+    }
+
+    fn model_table(&self) -> Result<SnakeModel> {
         if let Some(m) = &self.model {
             if let Some(p) = &self.preset {
                 return Err(SnakeError::invalid(
@@ -346,10 +370,11 @@ impl Scene {
         match self.preset.as_deref() {
             Some("paper_simulation") | None => Ok(SnakeModel::paper_simulation()),
             Some("paper_robot") => Ok(SnakeModel::paper_robot()),
+            Some("paper_robot_compliant") => Ok(SnakeModel::paper_robot_compliant()),
             Some(other) => Err(SnakeError::invalid(
                 "preset",
                 other,
-                "\"paper_simulation\" or \"paper_robot\"",
+                "\"paper_simulation\", \"paper_robot\" or \"paper_robot_compliant\"",
             )),
         }
     }
@@ -390,6 +415,10 @@ impl Scene {
 
     /// Checks every field; errors name the field and its allowed range.
     pub fn validate(&self) -> Result<()> {
+        if let Some(ei) = self.bending_stiffness {
+            check_positive("bending_stiffness", ei)?;
+            check_range("bending_stiffness", ei, 0.0, 1e3)?;
+        }
         let model = self.base_model()?;
         model.validate()?;
         check_positive("control_period", self.control_period)?;
@@ -443,6 +472,7 @@ impl Scene {
         check_range("randomize.asymmetry", r.asymmetry, 0.0, 0.9)?;
         check_range("randomize.tail_drag", r.tail_drag, 0.0, 10.0)?;
         check_range("randomize.friction_spread", r.friction_spread, 0.0, 0.9)?;
+        check_range("randomize.stiffness", r.stiffness, 0.0, 0.9)?;
         if let Some(n) = &self.sensor_noise {
             for (name, v) in [
                 ("sensor_noise.kappa", n.kappa),

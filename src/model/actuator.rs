@@ -130,8 +130,9 @@ impl ActuatorDecay {
         self.e1.clear();
     }
 
-    /// [`actuator_step_exponential`] with the factors of `h` cached.
-    pub fn step(&mut self, model: &Model, act: &mut [f64], valves: &[f64], pressure: f64, h: f64) {
+    /// The factors for the step `h` (recomputed when `h` or the model's size changed).
+    #[inline]
+    fn refresh(&mut self, model: &Model, h: f64) {
         let n_seg = model.n_segments();
         if self.e1.len() != n_seg || self.h != h {
             self.h = h;
@@ -142,6 +143,12 @@ impl ActuatorDecay {
                 self.e2.push((-h / model.seg_tau2[j]).exp());
             }
         }
+    }
+
+    /// [`actuator_step_exponential`] with the factors of `h` cached.
+    pub fn step(&mut self, model: &Model, act: &mut [f64], valves: &[f64], pressure: f64, h: f64) {
+        let n_seg = model.n_segments();
+        self.refresh(model, h);
         let a = &model.spec().actuator;
         for j in 0..n_seg {
             let e1 = self.e1[j];
@@ -159,6 +166,24 @@ impl ActuatorDecay {
             act[3 * j] = pl;
             act[3 * j + 1] = pr;
             act[3 * j + 2] = kss + (act[3 * j + 2] - kss) * self.e2[j];
+        }
+    }
+}
+
+impl ActuatorDecay {
+    /// The chamber pressures of `act` (the kinematic layout) advanced exactly by
+    /// `h` with valves held, the curvatures left as they are: the part of the
+    /// exponential step that a compliant model's implicit step takes (its
+    /// curvatures are degrees of freedom of the body's step).
+    pub fn step_pressures(&mut self, model: &Model, act: &mut [f64], valves: &[f64], pressure: f64, h: f64) {
+        let n_seg = model.n_segments();
+        self.refresh(model, h);
+        for j in 0..n_seg {
+            let e1 = self.e1[j];
+            for (slot, valve) in [(3 * j, 2 * j), (3 * j + 1, 2 * j + 1)] {
+                let p_inf = pressure * valves[valve];
+                act[slot] = p_inf + (act[slot] - p_inf) * e1;
+            }
         }
     }
 }

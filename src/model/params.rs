@@ -277,6 +277,15 @@ impl SnakeModel {
         }
     }
 
+    /// [`SnakeModel::paper_robot`] with compliant segments (docs/model.md section
+    /// 8): the same body and actuators, the curvatures bent by the pressure
+    /// moments against the stiffness of the prototype's segments.
+    pub fn paper_robot_compliant() -> Self {
+        let mut m = Self::paper_robot();
+        m.actuator.kind = ActuatorKind::Compliant;
+        m
+    }
+
     /// The base of the presets: every field a spec may leave out at the default
     /// it then takes (`tanh` friction with `friction_eps = 1e-3`, the nominal
     /// actuators and segments, no per-link friction scale, no tail drag). The

@@ -60,6 +60,12 @@ impl SnakeModel {
         Self::from_spec(Spec::paper_robot())
     }
 
+    /// The prototype of Table 2 with compliant segments.
+    #[staticmethod]
+    fn paper_robot_compliant() -> PyResult<Self> {
+        Self::from_spec(Spec::paper_robot_compliant())
+    }
+
     /// A copy with the given fields changed.
     #[pyo3(signature = (**kwargs))]
     fn replace(&self, kwargs: Option<&Bound<'_, PyDict>>) -> PyResult<Self> {

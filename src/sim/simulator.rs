@@ -3,15 +3,17 @@
 
 use crate::error::{check_positive, check_range, Result, SnakeError};
 use crate::model::actuator::{
-    actuator_curvatures, actuator_rates, compliant_pressure_rates, ActuatorDecay, ACT_STATE_PER_SEGMENT,
+    actuator_curvatures, actuator_rates, compliant_moments, compliant_pressure_rates, ActuatorDecay,
+    ACT_STATE_PER_SEGMENT,
 };
 use crate::model::gaits::{Serpentine, SquareWaveValves, ValveSchedule};
 use crate::model::geometry::{CurvatureBuffers, Shape, Vec2};
 use crate::model::ground::{Ground, NoGround};
 use crate::model::params::{FrictionLaw, Model};
 use crate::solver::dynamics::{
-    angular_momentum, angular_momentum_parts, body_rhs, compliant_rhs, idx, implicit_velocity, kinetic_energy,
-    CompliantWorkspace, ImplicitWorkspace, VelocityStepInput,
+    angular_momentum, angular_momentum_parts, body_rhs, compliant_implicit_velocity, compliant_rhs, idx,
+    implicit_velocity, kinetic_energy, CompliantStepInput, CompliantStepWorkspace, CompliantWorkspace,
+    ImplicitWorkspace, VelocityStepInput,
 };
 use crate::solver::integrators::{dopri5_integrate, euler_step, rk4_step, Dopri5Control, OdeBuffers, Solver};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -187,7 +189,7 @@ impl Simulator {
         }
         let compliant = model.is_compliant();
         if compliant {
-            check_compliant(&drive, solver)?;
+            check_compliant(&drive, solver, model.spec().friction)?;
         }
         let n = model.n_links();
         let n_seg = n - 1;
@@ -228,6 +230,7 @@ impl Simulator {
                 ws: ImplicitWorkspace::new(n),
                 decay: ActuatorDecay::default(),
                 history: ImplicitHistory::default(),
+                compliant: compliant.then(|| CompliantImplicit::new(n)),
             },
             dscratch: vec![0.0; dim],
             valve_scratch: vec![0.0; 2 * n_seg],
@@ -552,6 +555,7 @@ impl Simulator {
             match self.solver {
                 Solver::Euler => euler_step(&mut f, &mut self.ode, t, &mut self.y, h),
                 Solver::Rk4 => rk4_step(&mut f, &mut self.ode, t, &mut self.y, h),
+                _ if rhs.compliant.is_some() => compliant_implicit_step(model, rhs, &mut self.implicit, &mut self.y, h),
                 _ => implicit_step(model, drive, rhs, &mut self.implicit, t, &mut self.y, h),
             }
             self.steps += 1;
@@ -680,8 +684,9 @@ impl Observation<'_> {
 
 /// What a compliant model needs of its drive and solver: valves (a prescribed
 /// serpentine sets the curvatures, which a compliant segment leaves to its
-/// moments) and an explicit solver (which the `coulomb` law already refuses).
-fn check_compliant(drive: &Drive, solver: Solver) -> Result<()> {
+/// moments) and the `tanh` law with the implicit solver (the explicit solvers
+/// already refuse `coulomb`).
+fn check_compliant(drive: &Drive, solver: Solver, friction: FrictionLaw) -> Result<()> {
     if !drive.has_actuators() {
         return Err(SnakeError::Unsupported(
             "actuator = \"compliant\" bends its segments by the chamber pressures: drive it by valves \
@@ -689,10 +694,10 @@ fn check_compliant(drive: &Drive, solver: Solver) -> Result<()> {
                 .into(),
         ));
     }
-    if !solver.is_explicit() {
+    if !solver.is_explicit() && friction == FrictionLaw::Coulomb {
         return Err(SnakeError::Unsupported(
-            "actuator = \"compliant\" runs with the explicit solvers \"euler\", \"rk4\" and \"dopri5\" \
-             (friction = \"tanh\"); the implicit solver takes actuator = \"kinematic\""
+            "actuator = \"compliant\" with solver = \"implicit\" takes friction = \"tanh\" (with friction_eps); \
+             friction = \"coulomb\" takes actuator = \"kinematic\""
                 .into(),
         ));
     }
@@ -726,6 +731,43 @@ struct ImplicitSolverState {
     ws: ImplicitWorkspace,
     decay: ActuatorDecay,
     history: ImplicitHistory,
+    /// A compliant model's step buffers and its curvature history (None: kinematic).
+    compliant: Option<CompliantImplicit>,
+}
+
+/// What a compliant model's implicit step adds to [`ImplicitSolverState`]: its
+/// solve's buffers, the curvatures and rates at the start of the previous step
+/// (valid while the [`ImplicitHistory`] counts steps), and the step's vectors.
+#[derive(Debug, Clone)]
+struct CompliantImplicit {
+    step: CompliantStepWorkspace,
+    /// `kappa` at the start of the previous step.
+    kappa_prev: Vec<f64>,
+    /// `(psi_dot, kappa_dot)` at the start of the previous step.
+    rate_prev: Vec<f64>,
+    kappa_n: Vec<f64>,
+    rate_n: Vec<f64>,
+    rate_star: Vec<f64>,
+    kappa_base: Vec<f64>,
+    kappa_pred: Vec<f64>,
+    /// `(v, psi_dot, kappa_dot)`: the prediction, then the solution.
+    w: Vec<f64>,
+}
+
+impl CompliantImplicit {
+    fn new(n: usize) -> Self {
+        CompliantImplicit {
+            step: CompliantStepWorkspace::new(n),
+            kappa_prev: vec![0.0; n - 1],
+            rate_prev: vec![0.0; n],
+            kappa_n: vec![0.0; n - 1],
+            rate_n: vec![0.0; n],
+            rate_star: vec![0.0; n],
+            kappa_base: vec![0.0; n - 1],
+            kappa_pred: vec![0.0; n - 1],
+            w: vec![0.0; n + 2],
+        }
+    }
 }
 
 /// The previous step of the implicit solver, for its two-step (BDF2) formula.
@@ -771,6 +813,7 @@ fn implicit_step(
         ws,
         decay,
         history: hist,
+        ..
     } = state;
     let sp = model.spec();
     // angular momentum at t_n (rotation invariant: psi_n is fine), from the
@@ -864,4 +907,163 @@ fn implicit_step(
     y[idx::VX] = w[0];
     y[idx::VY] = w[1];
     y[idx::PSI_DOT] = w[2];
+}
+
+/// One implicit step of a compliant model (docs/model.md section 8.4) of size `h`:
+/// the chamber pressures advanced exactly, then the rates `(v, psi_dot,
+/// kappa_dot)` of the end of the step from one convex problem
+/// ([`compliant_implicit_velocity`]). BDF2 (variable step, as [`implicit_step`])
+/// on the linear and angular momenta and on the curvature rows, whose elastic
+/// moment acts at `kappa_{n+1} = a kappa_n - b kappa_{n-1} + h' kappa_dot_{n+1}`,
+/// with the CoM and heading by the trapezoidal rule; backward Euler for the
+/// first two steps after a restart. The shape (link directions, Jacobian, mass
+/// matrix, velocity products) is that of the end of the step predicted from the
+/// rates extrapolated from the last two steps (an O(h^2) error in the shape,
+/// as the kinematic step's predicted heading: second order; a second pass at
+/// the solution's shape changes the error at 50 ms by under 0.2 %).
+fn compliant_implicit_step(model: &Model, rhs: &mut Rhs, state: &mut ImplicitSolverState, y: &mut [f64], h: f64) {
+    let ImplicitSolverState {
+        decay,
+        history: hist,
+        compliant: Some(ci),
+        ..
+    } = state
+    else {
+        return;
+    };
+    let Some(ws) = rhs.compliant.as_mut() else {
+        return;
+    };
+    let sp = model.spec();
+    let n = model.n_links();
+    let n_seg = n - 1;
+    let off_rate = idx::BODY + ACT_STATE_PER_SEGMENT * n_seg;
+    // the state at t_n and its angular momentum about the CoM
+    let p_n = [y[idx::PX], y[idx::PY]];
+    let v_n = [y[idx::VX], y[idx::VY]];
+    let (psi_n, psi_dot_n) = (y[idx::PSI], y[idx::PSI_DOT]);
+    for j in 0..n_seg {
+        ci.kappa_n[j] = y[idx::BODY + ACT_STATE_PER_SEGMENT * j + 2];
+    }
+    ci.rate_n[0] = psi_dot_n;
+    ci.rate_n[1..].copy_from_slice(&y[off_rate..]);
+    let (ls, inertia) = match hist.parts {
+        Some(parts) => parts,
+        None => {
+            let curv = &mut rhs.curv;
+            curv.kappa.copy_from_slice(&ci.kappa_n);
+            curv.kappa_dot.copy_from_slice(&ci.rate_n[1..]);
+            rhs.shape.compute(sp.l1, sp.l2, psi_n, 0.0, &curv.jets(), false);
+            angular_momentum_parts(model, &rhs.shape)
+        }
+    };
+    let l_n = inertia * psi_dot_n + ls;
+    // the pressures to t_{n+1} and their moments there
+    decay.step_pressures(model, &mut y[idx::BODY..off_rate], &rhs.valves, rhs.pressure, h);
+    compliant_moments(model, &y[idx::BODY..off_rate], &mut ws.moment);
+    let ratio = if hist.count > 0 { h / hist.h } else { f64::NAN };
+    let same_h = ratio <= BDF2_MAX_RATIO;
+    let bdf2 = same_h && hist.count >= 2;
+    let (v_star, l_star, h_eff) = if bdf2 {
+        let den = 1.0 / (1.0 + 2.0 * ratio);
+        let a = (1.0 + ratio) * (1.0 + ratio) * den;
+        let b = ratio * ratio * den;
+        for c in 0..n {
+            ci.rate_star[c] = a * ci.rate_n[c] - b * ci.rate_prev[c];
+        }
+        for j in 0..n_seg {
+            ci.kappa_base[j] = a * ci.kappa_n[j] - b * ci.kappa_prev[j];
+        }
+        let v_star = [a * v_n[0] - b * hist.v[0], a * v_n[1] - b * hist.v[1]];
+        (v_star, a * l_n - b * hist.l, h * (1.0 + ratio) * den)
+    } else {
+        ci.rate_star.copy_from_slice(&ci.rate_n);
+        ci.kappa_base.copy_from_slice(&ci.kappa_n);
+        (v_n, l_n, h)
+    };
+    // the rates extrapolated linearly from the last two (the start of the
+    // iteration and the predicted shape's rates)
+    if same_h {
+        ci.w[0] = v_n[0] + ratio * (v_n[0] - hist.v[0]);
+        ci.w[1] = v_n[1] + ratio * (v_n[1] - hist.v[1]);
+        for c in 0..n {
+            ci.w[2 + c] = ci.rate_n[c] + ratio * (ci.rate_n[c] - ci.rate_prev[c]);
+        }
+    } else {
+        ci.w[..2].copy_from_slice(&v_n);
+        ci.w[2..].copy_from_slice(&ci.rate_n);
+    }
+    let p_pred = [p_n[0] + h * v_n[0], p_n[1] + h * v_n[1]];
+    let l_end = {
+        // the shape at the end of the step for the rates in ci.w
+        let psi_pred = if bdf2 {
+            psi_n + 0.5 * h * (psi_dot_n + ci.w[2])
+        } else {
+            psi_n + h * ci.w[2]
+        };
+        for j in 0..n_seg {
+            ci.kappa_pred[j] = ci.kappa_base[j] + h_eff * ci.w[3 + j];
+        }
+        let curv = &mut rhs.curv;
+        curv.kappa.copy_from_slice(&ci.kappa_pred);
+        curv.kappa_dot.copy_from_slice(&ci.w[3..]);
+        curv.kappa_ddot.iter_mut().for_each(|k| *k = 0.0);
+        rhs.shape.compute(sp.l1, sp.l2, psi_pred, ci.w[2], &curv.jets(), true);
+        let input = CompliantStepInput {
+            p_pred,
+            v_star,
+            l_star,
+            rate_star: &ci.rate_star,
+            kappa_base: &ci.kappa_base,
+            h_eff,
+            w0: &ci.w,
+        };
+        let l_end = match &rhs.ground {
+            None => compliant_implicit_velocity(model, &NoGround, &rhs.shape, &ci.kappa_pred, ws, &mut ci.step, &input),
+            Some(g) => compliant_implicit_velocity(model, g, &rhs.shape, &ci.kappa_pred, ws, &mut ci.step, &input),
+        };
+        ci.w.copy_from_slice(&ci.step.w);
+        l_end
+    };
+    // The solve balanced the angular momentum at the predicted shape; the heading
+    // rate takes the solution's angular momentum to the shape the step ends in
+    // (an O(h^2) change), so that without friction it is conserved to round-off.
+    let curv = &mut rhs.curv;
+    for j in 0..n_seg {
+        curv.kappa[j] = ci.kappa_base[j] + h_eff * ci.w[3 + j];
+    }
+    curv.kappa_dot.copy_from_slice(&ci.w[3..]);
+    rhs.shape.compute(sp.l1, sp.l2, psi_n, 0.0, &curv.jets(), false);
+    let (ls_end, inertia_end) = angular_momentum_parts(model, &rhs.shape);
+    ci.w[2] = (l_end - ls_end) / inertia_end;
+    *hist = ImplicitHistory {
+        count: if same_h { hist.count + 1 } else { 1 },
+        h,
+        v: v_n,
+        psi_dot: psi_dot_n,
+        parts: Some((ls_end, inertia_end)),
+        l: l_n,
+        switched: false,
+    };
+    ci.kappa_prev.copy_from_slice(&ci.kappa_n);
+    ci.rate_prev.copy_from_slice(&ci.rate_n);
+    let w = &ci.w;
+    if bdf2 {
+        y[idx::PX] = p_n[0] + 0.5 * h * (v_n[0] + w[0]);
+        y[idx::PY] = p_n[1] + 0.5 * h * (v_n[1] + w[1]);
+        y[idx::PSI] = psi_n + 0.5 * h * (psi_dot_n + w[2]);
+    } else {
+        y[idx::PX] = p_n[0] + h * w[0];
+        y[idx::PY] = p_n[1] + h * w[1];
+        y[idx::PSI] = psi_n + h * w[2];
+    }
+    y[idx::VX] = w[0];
+    y[idx::VY] = w[1];
+    y[idx::PSI_DOT] = w[2];
+    let curv = &mut rhs.curv;
+    for j in 0..n_seg {
+        y[idx::BODY + ACT_STATE_PER_SEGMENT * j + 2] = curv.kappa[j];
+        curv.kappa_ddot[j] = (w[3 + j] - ci.rate_n[1 + j]) / h;
+    }
+    y[off_rate..].copy_from_slice(&w[3..]);
 }

@@ -178,43 +178,26 @@ pub fn compliant_rhs<G: FrictionField>(
     shape.compute(sp.l1, sp.l2, y[idx::PSI], y[idx::PSI_DOT], &jets, true);
     shape.kappa_jacobian(sp.l1, sp.l2, kappa, &mut ws.drho);
     let (vx, vy) = (y[idx::VX], y[idx::VY]);
-    let (m, jl, l2) = (sp.mass, sp.inertia, sp.l2);
+    let (m, l2) = (sp.mass, sp.l2);
     let force = &mut ws.force;
     let [fx, fy, torque, shape_term, i_rho] = friction_sums(model, ground, shape, y, |i, f| force[i] = f);
     let torque = torque + ws.link_moment.iter().sum::<f64>();
     let nn = n as f64;
-    let (mat, rhs) = (&mut ws.mat, &mut ws.rhs);
-    mat[0] = nn * jl + m * i_rho;
+    compliant_mass_matrix(model, shape, &ws.drho, i_rho, &mut ws.mat);
+    let rhs = &mut ws.rhs;
     rhs[0] = torque - m * shape_term;
     for j in 0..n_seg {
         let col = &ws.drho[j * n..(j + 1) * n];
-        let (mut coupling, mut q) = (0.0, 0.0);
-        for (((d, f), a0), r) in col.iter().zip(&ws.force).zip(&shape.rho0_ddot).zip(&shape.rho) {
-            coupling += cross(*r, *d);
+        let mut q = 0.0;
+        for ((d, f), a0) in col.iter().zip(&ws.force).zip(&shape.rho0_ddot) {
             q += (f[0] - m * a0[0]) * d[0] + (f[1] - m * a0[1]) * d[1];
-        }
-        // external moments through d theta_i / d kappa_j = l2 ([j >= i] - (j + 1) / N)
-        let a_j = (j + 1) as f64 / nn;
-        let mut q_ext = 0.0;
-        for (i, &mi) in ws.link_moment.iter().enumerate() {
-            q_ext += mi * l2 * (if j >= i { 1.0 } else { 0.0 } - a_j);
         }
         let seg = ws.moment[j]
             - model.seg_stiffness[j] * (kappa[j] - model.seg_offset[j])
             - model.seg_damping[j] * kappa_dot[j];
-        rhs[1 + j] = q + q_ext + l2 * seg;
-        mat[1 + j] = m * coupling;
-        mat[(1 + j) * n] = m * coupling;
-        for k in 0..=j {
-            let colk = &ws.drho[k * n..(k + 1) * n];
-            let mm: f64 = col.iter().zip(colk).map(|(a, b)| a[0] * b[0] + a[1] * b[1]).sum();
-            // J sum_i dtheta_i/dkappa_j dtheta_i/dkappa_k = J l2^2 (min(j, k) + 1 - (j + 1)(k + 1) / N)
-            let rot = jl * l2 * l2 * ((k + 1) as f64 - (j + 1) as f64 * (k + 1) as f64 / nn);
-            let v = m * mm + rot;
-            mat[(1 + j) * n + 1 + k] = v;
-            mat[(1 + k) * n + 1 + j] = v;
-        }
+        rhs[1 + j] = q + link_moment_force(&ws.link_moment, l2, j) + l2 * seg;
     }
+    let mat = &mut ws.mat;
     cholesky_solve(mat, rhs, n);
     let nm = nn * m;
     dy[idx::PX] = vx;
@@ -224,6 +207,338 @@ pub fn compliant_rhs<G: FrictionField>(
     dy[idx::VY] = fy / nm;
     dy[idx::PSI_DOT] = rhs[0];
     kappa_ddot.copy_from_slice(&rhs[1..n]);
+}
+
+/// What the compliant model's implicit step ([`compliant_implicit_velocity`])
+/// solves for besides the shape: the targets of the momenta, the curvatures the
+/// elastic moment starts from, the weight of the impulses and the start of the
+/// iteration (docs/model.md section 8.4).
+#[derive(Debug, Clone, Copy)]
+pub struct CompliantStepInput<'a> {
+    /// The predicted CoM, where the ground's friction patches are looked up, m.
+    pub p_pred: [f64; 2],
+    /// The target linear velocity (without friction), m/s.
+    pub v_star: [f64; 2],
+    /// The target angular momentum about the CoM (without friction), kg m^2/s.
+    pub l_star: f64,
+    /// The target rates `(psi_dot, kappa_dot)` of the curvature rows (their
+    /// momenta are `M` times these at the end of the step).
+    pub rate_star: &'a [f64],
+    /// The curvatures at the end of the step are `kappa_base + h_eff kappa_dot`, 1/m.
+    pub kappa_base: &'a [f64],
+    /// The weight of the impulses (and of the rates in the curvatures), s.
+    pub h_eff: f64,
+    /// The start of the iteration, `(v, psi_dot, kappa_dot)` (N + 2 values).
+    pub w0: &'a [f64],
+}
+
+/// Buffers of the compliant model's implicit step for N links (N + 2 unknowns).
+#[derive(Debug, Clone)]
+pub struct CompliantStepWorkspace {
+    nu: usize,
+    /// The quadratic part of the objective (nu x nu, row-major), then its
+    /// Hessian's Cholesky factor.
+    a: Vec<f64>,
+    hess: Vec<f64>,
+    /// The linear part of the objective.
+    b: Vec<f64>,
+    /// The friction terms: `g_k` (nu values each), weights `beta_k`, arguments,
+    /// tanh values, changes of the arguments along a Newton step.
+    g: Vec<f64>,
+    beta: Vec<f64>,
+    x: Vec<f64>,
+    th: Vec<f64>,
+    d: Vec<f64>,
+    grad: Vec<f64>,
+    dirn: Vec<f64>,
+    /// The solution, `(v, psi_dot, kappa_dot)`.
+    pub w: Vec<f64>,
+    /// Newton iterations of the last solve.
+    pub iterations: u32,
+}
+
+impl CompliantStepWorkspace {
+    /// Buffers for `n` links.
+    pub fn new(n: usize) -> Self {
+        let nu = n + 2;
+        CompliantStepWorkspace {
+            nu,
+            a: vec![0.0; nu * nu],
+            hess: vec![0.0; nu * nu],
+            b: vec![0.0; nu],
+            g: vec![0.0; 2 * n * nu],
+            beta: vec![0.0; 2 * n],
+            x: vec![0.0; 2 * n],
+            th: vec![0.0; 2 * n],
+            d: vec![0.0; 2 * n],
+            grad: vec![0.0; nu],
+            dirn: vec![0.0; nu],
+            w: vec![0.0; nu],
+            iterations: 0,
+        }
+    }
+}
+
+/// The implicit velocity step of a compliant model for the `tanh` law
+/// (docs/model.md section 8.4): the new rates `w = (v, psi_dot, kappa_dot)` (N + 2
+/// unknowns, into `step_ws.w`) minimise
+///
+/// `1/2 w^T M w - pi*^T w + h' sum_j l2 (1/2 (c_j + h' EI_j) kappa_dot_j^2 - r_j kappa_dot_j)
+///   + h' sum_i (F_t,i phi(t_i . v_i) + F_n,i phi(n_i . v_i))`
+///
+/// with `M` the mass matrix at the shape of `shape`, the momentum targets `pi*`
+/// (`N m v*`, `L*` and `M` times the curvature rows' target rates), and
+/// `r_j = a_j - EI_j (kappa_base,j - b_j) + (loads)`, where the loads are the
+/// external link moments and the links' velocity-product forces
+/// `-m sum_i (d rho_i / d kappa_j) . a0_i` at the shape's rates. Its optimality
+/// condition is the momentum balance of the step with the elastic moment at
+/// `kappa_base + h' kappa_dot`, the damping, the pressure moment and the friction
+/// at the new rates: strictly convex, solved by Newton's method with a line search
+/// on the directional derivative.
+///
+/// `shape` holds the predicted shape at the end of the step, computed with its
+/// predicted rates and `accel` (its `rho0_ddot` are the velocity products);
+/// `ws.moment` the pressure moments at the end of the step. Returns the
+/// solution's angular momentum about the CoM at that shape, kg m^2/s.
+pub fn compliant_implicit_velocity<G: FrictionField>(
+    model: &Model,
+    ground: &G,
+    shape: &Shape,
+    kappa_pred: &[f64],
+    ws: &mut CompliantWorkspace,
+    step_ws: &mut CompliantStepWorkspace,
+    step: &CompliantStepInput,
+) -> f64 {
+    let sp = model.spec();
+    let n = model.n_links();
+    let n_seg = n - 1;
+    let nu = step_ws.nu;
+    debug_assert_eq!(nu, n + 2);
+    let (m, l2) = (sp.mass, sp.l2);
+    let h = step.h_eff;
+    shape.kappa_jacobian(sp.l1, sp.l2, kappa_pred, &mut ws.drho);
+    let i_rho: f64 = shape.rho.iter().map(|r| r[0] * r[0] + r[1] * r[1]).sum();
+    compliant_mass_matrix(model, shape, &ws.drho, i_rho, &mut ws.mat);
+    let CompliantStepWorkspace { a, b, g, beta, .. } = step_ws;
+    // the quadratic part: N m for the CoM, M for (psi, kappa), the damping and the
+    // elastic moment at the end of the step on the curvature rates
+    a.iter_mut().for_each(|v| *v = 0.0);
+    a[0] = n as f64 * m;
+    a[nu + 1] = n as f64 * m;
+    for r in 0..n {
+        for c in 0..n {
+            a[(2 + r) * nu + 2 + c] = ws.mat[r * n + c];
+        }
+    }
+    b[0] = n as f64 * m * step.v_star[0];
+    b[1] = n as f64 * m * step.v_star[1];
+    b[2] = step.l_star + h * ws.link_moment.iter().sum::<f64>();
+    for j in 0..n_seg {
+        let k = 3 + j;
+        let (ei, c) = (model.seg_stiffness[j], model.seg_damping[j]);
+        a[k * nu + k] += h * l2 * (c + h * ei);
+        let col = &ws.drho[j * n..(j + 1) * n];
+        let inertial: f64 = col
+            .iter()
+            .zip(&shape.rho0_ddot)
+            .map(|(d, a0)| d[0] * a0[0] + d[1] * a0[1])
+            .sum();
+        let momentum: f64 = (0..n).map(|c| ws.mat[(1 + j) * n + c] * step.rate_star[c]).sum();
+        let r = ws.moment[j] - ei * (step.kappa_base[j] - model.seg_offset[j]);
+        b[k] = momentum + h * (l2 * r + link_moment_force(&ws.link_moment, l2, j) - m * inertial);
+    }
+    // the friction terms: d . v_i = g . w for d = t_i, n_i
+    for i in 0..n {
+        let u = shape.tangent[i];
+        let nv = [-u[1], u[0]];
+        let r = shape.rho[i];
+        let s = ground.scale(step.p_pred[0] + r[0], step.p_pred[1] + r[1]);
+        for (slot, d, f_max) in [(2 * i, u, s * model.link_ft[i]), (2 * i + 1, nv, s * model.link_fn[i])] {
+            let gk = &mut g[slot * nu..(slot + 1) * nu];
+            gk[0] = d[0];
+            gk[1] = d[1];
+            gk[2] = cross(r, d);
+            for j in 0..n_seg {
+                let dr = ws.drho[j * n + i];
+                gk[3 + j] = d[0] * dr[0] + d[1] * dr[1];
+            }
+            beta[slot] = h * f_max;
+        }
+    }
+    step_ws.w.copy_from_slice(step.w0);
+    smooth_convex_solve(step_ws, sp.friction_eps);
+    (0..n).map(|c| ws.mat[c] * step_ws.w[2 + c]).sum()
+}
+
+/// Newton's method on `1/2 w^T A w - b^T w + sum_k beta_k eps log cosh(g_k . w / eps)`
+/// (strictly convex; `A` positive definite) from `ws.w`, of any dimension: the
+/// step length from the directional derivative (the root of the decreasing slope
+/// on (0, 1] by safeguarded regula falsi, accepted once the slope is down to
+/// [`LINE_TOL`] of its start, as [`smooth_velocity_solve`]), stopping once a full
+/// step changes no weighted term's argument by more than [`NEWTON_ARG_TOL`] (in
+/// units of eps) or the gradient is at its round-off.
+fn smooth_convex_solve(ws: &mut CompliantStepWorkspace, eps: f64) {
+    let nu = ws.nu;
+    let kk = ws.beta.len();
+    let inv_eps = 1.0 / eps;
+    let CompliantStepWorkspace {
+        a,
+        hess,
+        b,
+        g,
+        beta,
+        x,
+        th,
+        d,
+        grad,
+        dirn,
+        w,
+        iterations,
+        ..
+    } = ws;
+    *iterations = 0;
+    for _ in 0..60 {
+        *iterations += 1;
+        // gradient and Hessian at w
+        for r in 0..nu {
+            grad[r] = (0..nu).map(|c| a[r * nu + c] * w[c]).sum::<f64>() - b[r];
+        }
+        hess.copy_from_slice(a);
+        let mut scale = 0.0f64;
+        for k in 0..kk {
+            let gk = &g[k * nu..(k + 1) * nu];
+            x[k] = gk.iter().zip(w.iter()).map(|(p, q)| p * q).sum::<f64>() * inv_eps;
+            th[k] = tanh_fast(x[k]);
+            let f = beta[k] * th[k];
+            let curv = beta[k] * inv_eps * (1.0 - th[k] * th[k]);
+            for r in 0..nu {
+                grad[r] += f * gk[r];
+                if curv != 0.0 {
+                    for c in 0..=r {
+                        hess[r * nu + c] += curv * gk[r] * gk[c];
+                    }
+                }
+            }
+            scale = scale.max(beta[k]);
+        }
+        for r in 0..nu {
+            for c in 0..r {
+                hess[c * nu + r] = hess[r * nu + c];
+            }
+        }
+        let bscale = b.iter().fold(scale, |s, v| s.max(v.abs()));
+        if grad.iter().all(|v| v.abs() <= 1e-15 * bscale + 1e-300) {
+            break;
+        }
+        // the Newton direction: w - t dirn
+        dirn.copy_from_slice(grad);
+        cholesky_solve(hess, dirn, nu);
+        if !dirn.iter().all(|v| v.is_finite()) {
+            break;
+        }
+        let s0: f64 = grad.iter().zip(dirn.iter()).map(|(p, q)| p * q).sum();
+        if s0.is_nan() || s0 <= 0.0 {
+            break;
+        }
+        // the slope along -dw: q0 - t q1 + sum_k beta_k eps d_k tanh(x_k - t d_k)
+        // (q0 = (A w - b) . dirn, q1 = dirn^T A dirn)
+        let mut q0 = s0;
+        let mut q1 = 0.0;
+        for r in 0..nu {
+            let adw: f64 = (0..nu).map(|c| a[r * nu + c] * dirn[c]).sum();
+            q1 += dirn[r] * adw;
+        }
+        for k in 0..kk {
+            let gk = &g[k * nu..(k + 1) * nu];
+            d[k] = gk.iter().zip(dirn.iter()).map(|(p, q)| p * q).sum::<f64>() * inv_eps;
+            q0 -= beta[k] * eps * d[k] * th[k];
+        }
+        let slope = |t: f64| -> f64 {
+            let mut s = q0 - t * q1;
+            for k in 0..kk {
+                s += beta[k] * eps * d[k] * tanh_fast(x[k] - t * d[k]);
+            }
+            s
+        };
+        let mut t = 1.0;
+        let s1 = slope(1.0);
+        if s1 < -LINE_TOL * s0 {
+            // regula falsi (Illinois) on the slope in (0, 1)
+            let (mut lo, mut slo, mut hi, mut shi) = (0.0, s0, 1.0, s1);
+            let mut side = 0i32;
+            for _ in 0..40 {
+                t = (lo * shi - hi * slo) / (shi - slo);
+                let st = slope(t);
+                if st.abs() <= LINE_TOL * s0 {
+                    break;
+                }
+                if st > 0.0 {
+                    lo = t;
+                    slo = st;
+                    if side == 1 {
+                        shi *= 0.5;
+                    }
+                    side = 1;
+                } else {
+                    hi = t;
+                    shi = st;
+                    if side == -1 {
+                        slo *= 0.5;
+                    }
+                    side = -1;
+                }
+            }
+        }
+        let mut moved = 0.0f64;
+        for r in 0..nu {
+            w[r] -= t * dirn[r];
+        }
+        for k in 0..kk {
+            if beta[k] != 0.0 {
+                moved = moved.max((t * d[k]).abs());
+            }
+        }
+        if t == 1.0 && moved * moved <= NEWTON_ARG_TOL {
+            break;
+        }
+    }
+}
+
+/// The mass matrix of `(psi, kappa)` of a compliant model (docs/model.md section
+/// 8.1; N x N, row-major, into `mat`) at the shape of `shape` with the Jacobian
+/// columns `drho` and `i_rho = sum_i |rho_i|^2`.
+fn compliant_mass_matrix(model: &Model, shape: &Shape, drho: &[Vec2], i_rho: f64, mat: &mut [f64]) {
+    let sp = model.spec();
+    let n = model.n_links();
+    let (m, jl, l2) = (sp.mass, sp.inertia, sp.l2);
+    let nn = n as f64;
+    mat[0] = nn * jl + m * i_rho;
+    for j in 0..n - 1 {
+        let col = &drho[j * n..(j + 1) * n];
+        let coupling: f64 = col.iter().zip(&shape.rho).map(|(d, r)| cross(*r, *d)).sum();
+        mat[1 + j] = m * coupling;
+        mat[(1 + j) * n] = m * coupling;
+        for k in 0..=j {
+            let colk = &drho[k * n..(k + 1) * n];
+            let mm: f64 = col.iter().zip(colk).map(|(a, b)| a[0] * b[0] + a[1] * b[1]).sum();
+            // J sum_i dtheta_i/dkappa_j dtheta_i/dkappa_k = J l2^2 (min(j, k) + 1 - (j + 1)(k + 1) / N)
+            let rot = jl * l2 * l2 * ((k + 1) as f64 - (j + 1) as f64 * (k + 1) as f64 / nn);
+            let v = m * mm + rot;
+            mat[(1 + j) * n + 1 + k] = v;
+            mat[(1 + k) * n + 1 + j] = v;
+        }
+    }
+}
+
+/// The generalised force on `kappa_j` of the external link moments, through
+/// `d theta_i / d kappa_j = l2 ([j >= i] - (j + 1) / N)`.
+fn link_moment_force(link_moment: &[f64], l2: f64, j: usize) -> f64 {
+    let a_j = (j + 1) as f64 / link_moment.len() as f64;
+    let mut q_ext = 0.0;
+    for (i, &mi) in link_moment.iter().enumerate() {
+        q_ext += mi * l2 * (if j >= i { 1.0 } else { 0.0 } - a_j);
+    }
+    q_ext
 }
 
 /// Solves `A x = b` in place for a symmetric positive definite `n x n` `A`

@@ -158,6 +158,8 @@ def test_committed_presets_match_the_built_in_ones():
     sim = (models / "paper_simulation.toml").read_text()
     assert ss.SnakeModel.from_toml(sim) == ss.SnakeModel.paper_simulation()
     assert ss.SnakeModel.from_toml((models / "paper_robot.toml").read_text()) == ss.SnakeModel.paper_robot()
+    compliant = (models / "paper_robot_compliant.toml").read_text()
+    assert ss.SnakeModel.from_toml(compliant) == ss.SnakeModel.paper_robot_compliant()
 
 
 def test_body_outline_draws_links_and_arcs():

@@ -37,7 +37,13 @@ def test_docstrings_carry_the_table(cls):
 
 
 def test_each_keyword_sets_its_scene_key():
-    values = {"task": "goal", "randomize": False, "action_mode": "gait", "goal_distance": 2.0}
+    values = {
+        "task": "goal",
+        "randomize": False,
+        "action_mode": "gait",
+        "goal_distance": 2.0,
+        "actuator": "compliant",
+    }
     for name, kw in SCENE_KEYWORDS.items():
         if kw.key is None:
             continue

@@ -91,6 +91,7 @@ TRAIL_MAX = 20_000
 TASKS = ("straight", "goal", "speed")
 #: Action modes of the core.
 ACTION_MODES = ("valves", "gait")
+ACTUATORS = ("kinematic", "compliant")
 
 def available_presets() -> list[str]:
     """Names of the scene presets: the registered environments' scenes."""
@@ -265,6 +266,21 @@ SCENE_KEYWORDS: dict[str, SceneKeyword] = {
             _distance_range,
             "float | tuple[float, float]",
             "``(min, max)`` distance of random goals in body lengths (a number: both).",
+        ),
+        SceneKeyword(
+            "actuator",
+            "actuator",
+            _one_of(ACTUATORS),
+            "str",
+            '``"kinematic"`` (curvatures follow the pressures) or ``"compliant"`` (segments bent by the '
+            "pressure moments against their stiffness and the body's loads; None: the model's).",
+        ),
+        SceneKeyword(
+            "bending_stiffness",
+            "bending_stiffness",
+            _real,
+            "float",
+            "a segment's bending stiffness EI, N m^2, read by the compliant actuator (None: the model's).",
         ),
         SceneKeyword(
             "overrides",
