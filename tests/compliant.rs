@@ -612,3 +612,43 @@ fn without_friction_the_implicit_step_conserves_momentum() {
         assert!(swing > 0.01, "{dt}: {swing}");
     }
 }
+
+#[test]
+fn scene_keys_set_the_actuator_and_randomise_the_stiffness_of_compliant_snakes_only() {
+    use softsnake::env::{batch::Batch, scene::Scene};
+    // the scene keys and the preset make the same model
+    let keyed = Scene::from_toml("preset = \"paper_robot\"\nactuator = \"compliant\"").unwrap();
+    let preset = Scene::from_toml("preset = \"paper_robot_compliant\"").unwrap();
+    assert_eq!(keyed.base_model().unwrap(), preset.base_model().unwrap());
+    let soft = Scene::from_toml("preset = \"paper_robot_compliant\"\nbending_stiffness = 2e-3").unwrap();
+    assert_eq!(soft.base_model().unwrap().actuator.bending_stiffness, 2e-3);
+    // each episode's compliant snake draws its segments' stiffness in 1 +- 0.2;
+    // a kinematic snake draws none (its random stream is the one of before)
+    let b = Batch::new(preset, 8, 3, Some(1)).unwrap();
+    let scales: Vec<f64> = (0..8)
+        .flat_map(|i| b.env_model(i).unwrap().segments.stiffness_scale.clone())
+        .collect();
+    assert_eq!(scales.len(), 32);
+    assert!(scales.iter().all(|s| (0.8..=1.2).contains(s)), "{scales:?}");
+    assert!(scales.iter().any(|s| (s - 1.0).abs() > 0.1), "{scales:?}");
+    let rigid = Batch::new(Scene::from_toml("preset = \"paper_robot\"").unwrap(), 2, 3, Some(1)).unwrap();
+    assert!(rigid.env_model(0).unwrap().segments.stiffness_scale.is_empty());
+    // bad values name their key
+    for (text, field) in [
+        ("bending_stiffness = 0.0", "bending_stiffness"),
+        ("bending_stiffness = -1e-3", "bending_stiffness"),
+        ("bending_stiffness = nan", "bending_stiffness"),
+        ("bending_stiffness = inf", "bending_stiffness"),
+        ("[randomize]\nstiffness = -0.1", "randomize.stiffness"),
+        ("[randomize]\nstiffness = 1.5", "randomize.stiffness"),
+    ] {
+        match Scene::from_toml(&format!("preset = \"paper_robot_compliant\"\n{text}")) {
+            Err(SnakeError::InvalidParameter { field: f, .. }) => assert_eq!(f, field, "{text}"),
+            other => panic!("{text}: {other:?}"),
+        }
+    }
+    match Scene::from_toml("actuator = \"soft\"") {
+        Err(SnakeError::Parse { message, .. }) => assert!(message.contains("compliant"), "{message}"),
+        other => panic!("{other:?}"),
+    }
+}

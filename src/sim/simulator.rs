@@ -790,6 +790,22 @@ struct ImplicitHistory {
     switched: bool,
 }
 
+/// The step ratio `w = h_n / h_{n-1}`, whether the history carries on (within
+/// [`BDF2_MAX_RATIO`]), and, once two steps lie behind, the variable-step BDF2
+/// coefficients `[a, b, 1 / (1 + 2w)]` of
+/// `y_{n+1} - a y_n + b y_{n-1} = h c f_{n+1}` with `a = (1 + w)^2 / (1 + 2w)`,
+/// `b = w^2 / (1 + 2w)`, `c = (1 + w) / (1 + 2w)` (w = 1: 4/3, 1/3, 2/3).
+#[inline(always)]
+fn bdf2_plan(hist: &ImplicitHistory, h: f64) -> (f64, bool, Option<[f64; 3]>) {
+    let ratio = if hist.count > 0 { h / hist.h } else { f64::NAN };
+    let same_h = ratio <= BDF2_MAX_RATIO;
+    let coefficients = (same_h && hist.count >= 2).then(|| {
+        let den = 1.0 / (1.0 + 2.0 * ratio);
+        [(1.0 + ratio) * (1.0 + ratio) * den, ratio * ratio * den, den]
+    });
+    (ratio, same_h, coefficients)
+}
+
 /// One implicit step (docs/model.md section 5) of size `h` from `t`: BDF2 (second
 /// order, L-stable; the variable-step form for a step ratio `w = h_n / h_{n-1}`
 /// up to [`BDF2_MAX_RATIO`], so that steps cut short at a valve switch or a
@@ -836,17 +852,9 @@ fn implicit_step(
         decay.step(model, &mut y[idx::BODY..], &rhs.valves, rhs.pressure, h);
     }
     rhs.curvature_jets(model, drive, t + h, y);
-    // step ratio w = h_n / h_{n-1}; within the limit the history carries on
-    let ratio = if hist.count > 0 { h / hist.h } else { f64::NAN };
-    let same_h = ratio <= BDF2_MAX_RATIO;
-    let bdf2 = same_h && hist.count >= 2;
-    let (v_star, l_star, h_eff) = if bdf2 {
-        // variable-step BDF2: y_{n+1} - a y_n + b y_{n-1} = h c f_{n+1} with
-        // a = (1 + w)^2 / (1 + 2w), b = w^2 / (1 + 2w), c = (1 + w) / (1 + 2w)
-        // (w = 1: 4/3, 1/3, 2/3)
-        let den = 1.0 / (1.0 + 2.0 * ratio);
-        let a = (1.0 + ratio) * (1.0 + ratio) * den;
-        let b = ratio * ratio * den;
+    let (ratio, same_h, coefficients) = bdf2_plan(hist, h);
+    let bdf2 = coefficients.is_some();
+    let (v_star, l_star, h_eff) = if let Some([a, b, den]) = coefficients {
         let v_star = [a * v_n[0] - b * hist.v[0], a * v_n[1] - b * hist.v[1]];
         (v_star, a * l_n - b * hist.l, h * (1.0 + ratio) * den)
     } else {
@@ -895,6 +903,15 @@ fn implicit_step(
     // Positions: the trapezoidal rule once BDF2 runs (second order, and a body
     // that sticks stops dead: no creep from the two-step history), the right
     // endpoint with backward Euler.
+    set_body(y, bdf2, h, w);
+}
+
+/// The body's state at the end of an implicit step from its velocities `w =
+/// (v, psi_dot)` there (`y` holding those at the start): the trapezoidal rule
+/// for the CoM and the heading with BDF2, the right endpoint with backward Euler.
+#[inline(always)]
+fn set_body(y: &mut [f64], bdf2: bool, h: f64, w: [f64; 3]) {
+    let (p_n, v_n, psi_n) = ([y[idx::PX], y[idx::PY]], [y[idx::VX], y[idx::VY]], y[idx::PSI]);
     if bdf2 {
         y[idx::PX] = p_n[0] + 0.5 * h * (v_n[0] + w[0]);
         y[idx::PY] = p_n[1] + 0.5 * h * (v_n[1] + w[1]);
@@ -961,13 +978,9 @@ fn compliant_implicit_step(model: &Model, rhs: &mut Rhs, state: &mut ImplicitSol
     // the pressures to t_{n+1} and their moments there
     decay.step_pressures(model, &mut y[idx::BODY..off_rate], &rhs.valves, rhs.pressure, h);
     compliant_moments(model, &y[idx::BODY..off_rate], &mut ws.moment);
-    let ratio = if hist.count > 0 { h / hist.h } else { f64::NAN };
-    let same_h = ratio <= BDF2_MAX_RATIO;
-    let bdf2 = same_h && hist.count >= 2;
-    let (v_star, l_star, h_eff) = if bdf2 {
-        let den = 1.0 / (1.0 + 2.0 * ratio);
-        let a = (1.0 + ratio) * (1.0 + ratio) * den;
-        let b = ratio * ratio * den;
+    let (ratio, same_h, coefficients) = bdf2_plan(hist, h);
+    let bdf2 = coefficients.is_some();
+    let (v_star, l_star, h_eff) = if let Some([a, b, den]) = coefficients {
         for c in 0..n {
             ci.rate_star[c] = a * ci.rate_n[c] - b * ci.rate_prev[c];
         }
@@ -1048,18 +1061,7 @@ fn compliant_implicit_step(model: &Model, rhs: &mut Rhs, state: &mut ImplicitSol
     ci.kappa_prev.copy_from_slice(&ci.kappa_n);
     ci.rate_prev.copy_from_slice(&ci.rate_n);
     let w = &ci.w;
-    if bdf2 {
-        y[idx::PX] = p_n[0] + 0.5 * h * (v_n[0] + w[0]);
-        y[idx::PY] = p_n[1] + 0.5 * h * (v_n[1] + w[1]);
-        y[idx::PSI] = psi_n + 0.5 * h * (psi_dot_n + w[2]);
-    } else {
-        y[idx::PX] = p_n[0] + h * w[0];
-        y[idx::PY] = p_n[1] + h * w[1];
-        y[idx::PSI] = psi_n + h * w[2];
-    }
-    y[idx::VX] = w[0];
-    y[idx::VY] = w[1];
-    y[idx::PSI_DOT] = w[2];
+    set_body(y, bdf2, h, [w[0], w[1], w[2]]);
     let curv = &mut rhs.curv;
     for j in 0..n_seg {
         y[idx::BODY + ACT_STATE_PER_SEGMENT * j + 2] = curv.kappa[j];

@@ -472,21 +472,7 @@ fn smooth_convex_solve(ws: &mut CompliantStepWorkspace, eps: f64) {
                 if st.abs() <= LINE_TOL * s0 {
                     break;
                 }
-                if st > 0.0 {
-                    lo = t;
-                    slo = st;
-                    if side == 1 {
-                        shi *= 0.5;
-                    }
-                    side = 1;
-                } else {
-                    hi = t;
-                    shi = st;
-                    if side == -1 {
-                        slo *= 0.5;
-                    }
-                    side = -1;
-                }
+                illinois(t, st, (&mut lo, &mut slo), (&mut hi, &mut shi), &mut side);
             }
         }
         let mut moved = 0.0f64;
@@ -954,21 +940,7 @@ pub fn smooth_velocity_solve(
             if st.abs() <= LINE_TOL * s0 || (t == 1.0 && st > 0.0) {
                 break;
             }
-            if st > 0.0 {
-                lo = t;
-                slo = st;
-                if side == 1 {
-                    shi *= 0.5;
-                }
-                side = 1;
-            } else {
-                hi = t;
-                shi = st;
-                if side == -1 {
-                    slo *= 0.5;
-                }
-                side = -1;
-            }
+            illinois(t, st, (&mut lo, &mut slo), (&mut hi, &mut shi), &mut side);
             let tn = t - st / dst;
             t = if tn > lo && tn < hi {
                 tn
@@ -1019,6 +991,29 @@ pub fn smooth_velocity_solve(
     last_th[..kk].copy_from_slice(&th_bufs[cur][..kk]);
     *last_len = if w.iter().all(|v| v.is_finite()) { kk } else { 0 };
     w
+}
+
+/// One update of the bracket `(lo, s(lo))`, `(hi, s(hi))` of the root of a
+/// decreasing slope `s` with its value `st` at `t`, Illinois' way: the end kept
+/// twice in a row has its slope halved (`side`: the end moved last, 1 low, -1 high).
+#[inline(always)]
+fn illinois(t: f64, st: f64, low: (&mut f64, &mut f64), high: (&mut f64, &mut f64), side: &mut i32) {
+    let ((lo, slo), (hi, shi)) = (low, high);
+    if st > 0.0 {
+        *lo = t;
+        *slo = st;
+        if *side == 1 {
+            *shi *= 0.5;
+        }
+        *side = 1;
+    } else {
+        *hi = t;
+        *shi = st;
+        if *side == -1 {
+            *slo *= 0.5;
+        }
+        *side = -1;
+    }
 }
 
 /// The start of [`smooth_velocity_solve`] predicted from the last solution's

@@ -53,9 +53,33 @@ def test_a_compliant_rollout_and_the_solvers_it_refuses():
     # the floor loads the nominal segments; a stiff one follows the kinematic curvature
     assert np.max(np.abs(traj.kappa - kinematic.kappa)) > 0.5
     assert np.max(np.abs(stiff.kappa - kinematic.kappa)) < 0.05
-    with pytest.raises(ValueError, match="implicit"):
-        ss.rollout(soft, gait, duration=1.0, solver="implicit")
+    implicit = ss.rollout(soft, gait, duration=1.0, dt=1e-3, solver="implicit", record_dt=0.1)
+    # the implicit step at 1 ms against rk4 at 0.1 ms: second order, 1e-3 1/m
+    # (docs/model.md section 8.4 at 3.125 ms: 4.4e-3 1/m)
+    assert np.max(np.abs(implicit.kappa - traj.kappa)) < 1e-3
+    with pytest.raises(ValueError, match="coulomb"):
+        ss.rollout(soft.replace(friction="coulomb"), gait, duration=1.0, solver="implicit")
     with pytest.raises(ValueError, match="coulomb"):
         ss.rollout(soft.replace(friction="coulomb"), gait, duration=1.0, solver="rk4")
     with pytest.raises(ValueError, match="valves"):
         ss.rollout(soft, ss.Serpentine(), duration=1.0, solver="rk4")
+
+
+def test_an_environment_with_the_compliant_actuator_passes_check_env():
+    import warnings
+
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make("SoftSnake-v0", actuator="compliant", bending_stiffness=1.5e-3, episode_seconds=2.0)
+    with warnings.catch_warnings(record=True):
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
+    obs, _ = env.reset(seed=0)
+    for _ in range(40):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        assert np.all(np.isfinite(obs)) and np.isfinite(reward)
+        assert not info["numerical_failure"]
+    env.close()
+    with pytest.raises(ValueError, match="`bending_stiffness`"):
+        gym.make("SoftSnake-v0", actuator="compliant", bending_stiffness=-1.0)
