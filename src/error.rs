@@ -41,6 +41,9 @@ pub enum SnakeError {
     /// The caller asked the computation to stop (a stop flag was set: Ctrl-C).
     #[error("interrupted at t = {t} s")]
     Interrupted { t: f64 },
+    /// A bug: the core panicked (a binding reports the panic's message).
+    #[error("internal error: {0} (a bug in softsnake; please report it with the call that raised it)")]
+    Internal(String),
     /// A TOML/JSON document could not be parsed into a model.
     #[error("could not parse {format}: {message}")]
     Parse { format: String, message: String },
@@ -131,4 +134,105 @@ pub(crate) fn check_per_segment(field: &str, list: &[f64], n_seg: usize) -> Resu
         check_indexed(field, i, |f| check_finite(f, v))?;
     }
     Ok(())
+}
+
+/// A JSON parse error of document `text` as a [`SnakeError::Parse`] that names
+/// the field where it happened (`actuator.tau1`, `segments.gain[2]`) beside
+/// serde_json's line and column.
+pub(crate) fn json_error(text: &str, e: &serde_json::Error) -> SnakeError {
+    let path = json_path_at(text, e.line(), e.column());
+    let message = if path.is_empty() {
+        e.to_string()
+    } else {
+        format!("{e} (in `{path}`)")
+    };
+    SnakeError::Parse {
+        format: "JSON".into(),
+        message,
+    }
+}
+
+/// The dotted path of the value that line `line`, column `column` (1-based) of
+/// a JSON document lies in: the keys of the objects and the indices of the
+/// arrays open there.
+fn json_path_at(text: &str, line: usize, column: usize) -> String {
+    enum Frame {
+        Object { key: Option<String>, expect_key: bool },
+        Array(usize),
+    }
+    let start: usize = text
+        .split_inclusive('\n')
+        .take(line.saturating_sub(1))
+        .map(str::len)
+        .sum();
+    let end = (start + column).min(text.len());
+    let mut stack: Vec<Frame> = Vec::new();
+    let mut chars = text.char_indices().take_while(|&(i, _)| i < end);
+    while let Some((_, c)) = chars.next() {
+        match c {
+            '{' => stack.push(Frame::Object {
+                key: None,
+                expect_key: true,
+            }),
+            '[' => stack.push(Frame::Array(0)),
+            '}' | ']' => {
+                stack.pop();
+            }
+            ',' => match stack.last_mut() {
+                Some(Frame::Array(i)) => *i += 1,
+                Some(Frame::Object { key, expect_key }) => {
+                    *key = None;
+                    *expect_key = true;
+                }
+                None => {}
+            },
+            '"' => {
+                let mut s = String::new();
+                while let Some((_, c)) = chars.next() {
+                    match c {
+                        '\\' => {
+                            chars.next();
+                        }
+                        '"' => break,
+                        c => s.push(c),
+                    }
+                }
+                if let Some(Frame::Object { key, expect_key }) = stack.last_mut() {
+                    if *expect_key {
+                        *key = Some(s);
+                        *expect_key = false;
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+    let mut path = String::new();
+    for f in &stack {
+        match f {
+            Frame::Object { key: Some(k), .. } => {
+                if !path.is_empty() {
+                    path.push('.');
+                }
+                path.push_str(k);
+            }
+            Frame::Object { key: None, .. } => {}
+            Frame::Array(i) => path.push_str(&format!("[{i}]")),
+        }
+    }
+    path
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn json_errors_name_the_field() {
+        let text = "{\n  \"n_links\": 5,\n  \"actuator\": {\"tau1\": 0.1,\n \"tau2\": \"slow\"},\n  \"x\": [1, 2]\n}";
+        let e = serde_json::from_str::<crate::SnakeModel>(text).unwrap_err();
+        assert!(json_error(text, &e).to_string().contains("(in `actuator.tau2`)"), "{e}");
+        assert_eq!(json_path_at("{\"a\": [1, {\"b\": 2}]}", 1, 17), "a[1].b");
+        assert_eq!(json_path_at("{\"a\": \"x,{\", \"b\": 1}", 1, 19), "b");
+    }
 }

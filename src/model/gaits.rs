@@ -45,15 +45,28 @@ impl Serpentine {
         Serpentine::new(21.0, 2.0 * std::f64::consts::PI / 3.0)
     }
 
+    /// Checks the fields that need no model (the error names the field): a
+    /// finite amplitude, `|omega| <= 2 pi 1000` rad/s (the square-wave gait's
+    /// 1 kHz: faster is no gait a body follows, and its curvature rates
+    /// overflow), `delta` and `phase` within +-MAX_GAIT_PHASE rad.
+    pub fn check(&self) -> Result<()> {
+        check_finite("amplitude", self.amplitude)?;
+        let w = 2.0 * std::f64::consts::PI * 1e3;
+        check_range("omega", self.omega, -w, w)?;
+        if let Some(d) = self.delta {
+            check_range("delta", d, -MAX_GAIT_PHASE, MAX_GAIT_PHASE)?;
+        }
+        for (i, &p) in self.phase.iter().enumerate() {
+            check_indexed("phase", i, |f| check_range(f, p, -MAX_GAIT_PHASE, MAX_GAIT_PHASE))?;
+        }
+        Ok(())
+    }
+
     /// Checks the gait against a model: list lengths N-1, finite values, and
     /// `|bias_j| + |amplitude scale_j|` within the segment's physical limit.
     pub fn validate(&self, model: &Model) -> Result<()> {
         let n_seg = model.n_segments();
-        check_finite("amplitude", self.amplitude)?;
-        check_finite("omega", self.omega)?;
-        if let Some(d) = self.delta {
-            check_finite("delta", d)?;
-        }
+        self.check()?;
         for (name, list) in [
             ("bias", &self.bias),
             ("amplitude_scale", &self.amplitude_scale),

@@ -14,6 +14,33 @@ pub const MAX_LINKS: usize = 64;
 /// Smallest number of links a model may have.
 pub const MIN_LINKS: usize = 2;
 
+/// Physical range of a soft segment's arc length `l2`, m: from 1 mm (no
+/// shorter elastomer bellows bends as a segment) to 1 m. Its lower end keeps the
+/// curvature bound `2 pi / l2` (and with it every curvature rate) finite.
+pub const L2_RANGE: (f64, f64) = (1e-3, 1.0);
+/// Physical range of the actuator time constants `tau1` (chamber filling) and
+/// `tau2` (curvature lag), s. No chamber fills faster than a pressure wave
+/// crosses its tubing (0.3 ms per 10 cm at the speed of sound) and no segment
+/// bends faster than its first bending mode (a period of about 0.2 s for the
+/// paper's, docs/model.md section 8.2); 0.1 ms lies far below both and keeps the
+/// curvature rates `kappa / tau2` finite. Above 100 s a snake does not move
+/// within any episode.
+pub const TAU_RANGE: (f64, f64) = (1e-4, 100.0);
+/// Range of the per-segment multipliers of `tau1` and `tau2`: a segment's time
+/// constant is at most a hundred times faster or slower than the nominal one
+/// (domain randomisation draws 1 +- 0.9 at most, a fit about 0.04 to 25).
+pub const TAU_SCALE_RANGE: (f64, f64) = (1e-2, 100.0);
+/// Physical range of the saturation pressure `p_sat`, psi: from 0.001 psi
+/// (7 Pa, below any regulator's resolution, where the curvature is a step) to
+/// 1000 psi (the largest supply `p_max` a model accepts; a larger scale leaves
+/// every segment straight).
+pub const P_SAT_RANGE: (f64, f64) = (1e-3, 1e3);
+/// Range of the tanh law's velocity scale `friction_eps`, m/s: below 1 um/s the
+/// regularised law is the exact Coulomb law for any purpose (`friction =
+/// "coulomb"` solves that exactly, and the explicit solvers would need steps
+/// of nanoseconds); above 10 m/s it is no friction law at all.
+pub const FRICTION_EPS_RANGE: (f64, f64) = (1e-6, 10.0);
+
 /// Ground friction law at each link's contact point (paper Eq. 5).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "lowercase")]
@@ -321,8 +348,7 @@ impl SnakeModel {
             ));
         }
         check_range("l1", self.l1, 0.0, 1.0)?;
-        check_positive("l2", self.l2)?;
-        check_range("l2", self.l2, 0.0, 1.0)?;
+        check_range("l2", self.l2, L2_RANGE.0, L2_RANGE.1)?;
         check_positive("mass", self.mass)?;
         check_range("mass", self.mass, 0.0, 1e3)?;
         check_nonneg("inertia", self.inertia)?;
@@ -330,16 +356,18 @@ impl SnakeModel {
         check_range("gravity", self.gravity, 0.0, 100.0)?;
         check_range("mu_t", self.mu_t, 0.0, 10.0)?;
         check_range("mu_n", self.mu_n, 0.0, 10.0)?;
-        check_positive("friction_eps", self.friction_eps)?;
-        check_range("friction_eps", self.friction_eps, 0.0, 10.0)?;
+        check_range(
+            "friction_eps",
+            self.friction_eps,
+            FRICTION_EPS_RANGE.0,
+            FRICTION_EPS_RANGE.1,
+        )?;
         let a = &self.actuator;
-        check_positive("actuator.tau1", a.tau1)?;
-        check_range("actuator.tau1", a.tau1, 0.0, 100.0)?;
-        check_positive("actuator.tau2", a.tau2)?;
-        check_range("actuator.tau2", a.tau2, 0.0, 100.0)?;
+        check_range("actuator.tau1", a.tau1, TAU_RANGE.0, TAU_RANGE.1)?;
+        check_range("actuator.tau2", a.tau2, TAU_RANGE.0, TAU_RANGE.1)?;
         check_positive("actuator.kappa_max", a.kappa_max)?;
         check_range("actuator.kappa_max", a.kappa_max, 0.0, self.kappa_limit())?;
-        check_positive("actuator.p_sat", a.p_sat)?;
+        check_range("actuator.p_sat", a.p_sat, P_SAT_RANGE.0, P_SAT_RANGE.1)?;
         check_positive("actuator.p_max", a.p_max)?;
         check_range("actuator.p_max", a.p_max, 0.0, 1e3)?;
         check_positive("actuator.bending_stiffness", a.bending_stiffness)?;
@@ -384,13 +412,12 @@ impl SnakeModel {
         for (i, &b) in s.offset.iter().enumerate() {
             check_indexed("segments.offset", i, |f| check_range(f, b, -lim, lim))?;
         }
+        let (lo, hi) = TAU_SCALE_RANGE;
         for (i, &k) in s.tau1_scale.iter().enumerate() {
-            check_indexed("segments.tau1_scale", i, |f| check_positive(f, k))?;
-            check_indexed("segments.tau1_scale", i, |f| check_range(f, k, 0.0, 100.0))?;
+            check_indexed("segments.tau1_scale", i, |f| check_range(f, k, lo, hi))?;
         }
         for (i, &k) in s.tau2_scale.iter().enumerate() {
-            check_indexed("segments.tau2_scale", i, |f| check_positive(f, k))?;
-            check_indexed("segments.tau2_scale", i, |f| check_range(f, k, 0.0, 100.0))?;
+            check_indexed("segments.tau2_scale", i, |f| check_range(f, k, lo, hi))?;
         }
         for (i, &k) in s.asymmetry.iter().enumerate() {
             check_indexed("segments.asymmetry", i, |f| check_range(f, k, -0.99, 0.99))?;
@@ -419,10 +446,7 @@ impl SnakeModel {
 
     /// Parses a JSON document and validates it.
     pub fn from_json(s: &str) -> Result<Self> {
-        let m: SnakeModel = serde_json::from_str(s).map_err(|e| SnakeError::Parse {
-            format: "JSON".into(),
-            message: e.to_string(),
-        })?;
+        let m: SnakeModel = serde_json::from_str(s).map_err(|e| crate::error::json_error(s, &e))?;
         m.validate()?;
         Ok(m)
     }
