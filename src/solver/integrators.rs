@@ -29,20 +29,20 @@ pub enum Solver {
 }
 
 impl Solver {
-    /// Parses a solver name (`euler`, `rk4`, `dopri5`, `implicit`).
+    /// Parses a solver name (`euler`, `rk4`, `dopri5`, `implicit`). The
+    /// tolerances are checked for every solver (only dopri5 reads them), so
+    /// that a bad one is never silently ignored.
     pub fn parse(name: &str, rtol: f64, atol: f64) -> Result<Self> {
+        if !(rtol.is_finite() && rtol > 0.0 && rtol < 1.0) {
+            return Err(SnakeError::invalid("rtol", rtol, "a number in (0, 1)"));
+        }
+        if !(atol.is_finite() && atol > 0.0) {
+            return Err(SnakeError::invalid("atol", atol, "a finite number > 0"));
+        }
         match name {
             "euler" => Ok(Solver::Euler),
             "rk4" => Ok(Solver::Rk4),
-            "dopri5" => {
-                if !(rtol.is_finite() && rtol > 0.0 && rtol < 1.0) {
-                    return Err(SnakeError::invalid("rtol", rtol, "a number in (0, 1)"));
-                }
-                if !(atol.is_finite() && atol > 0.0) {
-                    return Err(SnakeError::invalid("atol", atol, "a finite number > 0"));
-                }
-                Ok(Solver::Dopri5 { rtol, atol })
-            }
+            "dopri5" => Ok(Solver::Dopri5 { rtol, atol }),
             "implicit" => Ok(Solver::Implicit),
             other => Err(SnakeError::invalid(
                 "solver",
