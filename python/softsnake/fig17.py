@@ -23,6 +23,7 @@ the lateral wiggle of the CoM cancels exactly). Two ways to compute it:
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 
@@ -131,7 +132,8 @@ def sweep(
         trajs = rollout_many(
             model,
             _gaits(np.array([f]), pressures),
-            duration=duration,
+            # whole periods (a rollout ends at its duration, after a shorter last record)
+            duration=math.floor(duration / period + 1e-9) * period,
             dt=dt,
             solver="implicit",
             record_dt=period,

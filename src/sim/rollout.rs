@@ -57,7 +57,37 @@ pub struct Trajectory {
 }
 
 impl Trajectory {
-    fn record(&mut self, sim: &mut Simulator) {
+    /// Appends the simulator's current record; a record that is not finite
+    /// everywhere (a state that is, with rates or an energy that overflow) is
+    /// a [`SnakeError::NonFinite`] failure, never a silent infinity.
+    fn record(&mut self, sim: &mut Simulator) -> Result<()> {
+        let (n_theta, n_kappa, n_links) = (self.theta.len(), self.kappa.len(), self.links.len());
+        self.push(sim);
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        let last = self.t.len() - 1;
+        let ok = finite(&[
+            self.com[last][0],
+            self.com[last][1],
+            self.com_vel[last][0],
+            self.com_vel[last][1],
+            self.heading[last],
+            self.heading_rate[last],
+            self.kinetic_energy[last],
+            self.angular_momentum[last],
+        ]) && finite(&self.theta[n_theta..])
+            && finite(&self.kappa[n_kappa..])
+            && self.links[n_links..].iter().all(|p| finite(p));
+        if ok {
+            Ok(())
+        } else {
+            Err(SnakeError::NonFinite {
+                t: sim.t(),
+                step: sim.steps(),
+            })
+        }
+    }
+
+    fn push(&mut self, sim: &mut Simulator) {
         let t = sim.t();
         let o = sim.observe();
         self.t.push(t);
@@ -81,7 +111,8 @@ pub fn validate_options(o: &RolloutOptions) -> Result<usize> {
     check_positive("dt", o.dt)?;
     check_range("dt", o.dt, 0.0, 1.0)?;
     check_positive("record_dt", o.record_dt)?;
-    let n_rec = (o.duration / o.record_dt + 1e-9).floor() + 1.0;
+    let (whole, tail) = record_intervals(o);
+    let n_rec = whole as f64 + 1.0 + f64::from(u8::from(tail));
     if n_rec > 1e7 {
         return Err(SnakeError::invalid(
             "record_dt",
@@ -96,6 +127,16 @@ pub fn validate_options(o: &RolloutOptions) -> Result<usize> {
         return Err(SnakeError::invalid("dt", o.dt, "at most 1e10 steps per rollout"));
     }
     Ok(n_rec as usize)
+}
+
+/// The whole record intervals of a rollout (records at `k record_dt`, from
+/// k = 0), and whether a last, shorter interval ends at `duration` (when the
+/// duration is no whole number of intervals, to 1e-9 of one): a rollout always
+/// ends exactly at its duration.
+fn record_intervals(o: &RolloutOptions) -> (usize, bool) {
+    let whole = (o.duration / o.record_dt + 1e-9).floor();
+    let tail = o.duration - whole * o.record_dt > 1e-9 * o.record_dt;
+    (whole as usize, tail)
 }
 
 /// Most memory a trajectory's records may take, bytes.
@@ -120,7 +161,8 @@ fn check_record_memory(n_rec: usize, n_links: usize, o: &RolloutOptions) -> Resu
     Ok(())
 }
 
-/// Simulates one snake from rest and records every `record_dt` (from t = 0).
+/// Simulates one snake from rest and records every `record_dt` (from t = 0),
+/// and at `duration` when that is no whole number of record intervals.
 pub fn rollout(model: &Model, drive: Drive, opts: &RolloutOptions) -> Result<Trajectory> {
     rollout_until(model, drive, opts, None)
 }
@@ -141,11 +183,16 @@ pub fn rollout_until(
         n_links: model.n_links(),
         ..Default::default()
     };
-    traj.record(&mut sim);
-    for r in 1..n_rec {
+    traj.record(&mut sim)?;
+    let (whole, tail) = record_intervals(opts);
+    for r in 1..=whole {
         let t_r = r as f64 * opts.record_dt;
         sim.advance(t_r, opts.dt)?;
-        traj.record(&mut sim);
+        traj.record(&mut sim)?;
+    }
+    if tail {
+        sim.advance(opts.duration, opts.dt)?;
+        traj.record(&mut sim)?;
     }
     traj.steps = sim.steps();
     traj.rhs_evals = sim.rhs_evals();
@@ -217,4 +264,23 @@ pub fn rollout_models_until(
             .map(|m| rollout_until(m, drive.clone(), opts, stop.clone()))
             .collect()
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::params::SnakeModel;
+    use crate::Serpentine;
+
+    #[test]
+    fn a_record_that_overflows_is_a_failure_never_a_silent_infinity() {
+        // a finite state whose kinetic energy m v^2 / 2 overflows
+        let model = Model::new(SnakeModel::paper_simulation()).unwrap();
+        let mut sim = Simulator::new(model, Drive::Curvature(Serpentine::paper()), Solver::Implicit).unwrap();
+        let mut traj = Trajectory::default();
+        traj.record(&mut sim).unwrap();
+        sim.set_velocity([1e160, 0.0], 0.0).unwrap();
+        let e = traj.record(&mut sim).unwrap_err();
+        assert!(matches!(e, SnakeError::NonFinite { .. }), "{e:?}");
+    }
 }
