@@ -17,6 +17,7 @@ marker recordings, measures them as the paper does and fits a model to them
 
 from . import envs  # registers the Gymnasium ids SoftSnake-v0, ...
 from ._core import (
+    InternalError,
     Serpentine,
     SimulationError,
     SnakeModel,
@@ -33,6 +34,7 @@ from ._core import (
 )
 
 __all__ = [
+    "InternalError",
     "Serpentine",
     "SimulationError",
     "SnakeModel",

@@ -20,6 +20,8 @@ __all__ = [
     "body_outline",
     "rollout_models",
     "segment_curvatures",
+    "InternalError",
+    "_panic",
     "SimulationError",
     "__version__",
     "scene_presets",
@@ -31,6 +33,13 @@ _PerSegment = float | Sequence[float] | npt.NDArray[np.float64] | None
 
 class SimulationError(RuntimeError):
     """The simulation failed numerically (a non-finite state or a step-size underflow)."""
+
+class InternalError(RuntimeError):
+    """A bug in softsnake: the core panicked. The message says where; please report it."""
+
+def _panic(message: str, on_thread: bool = False) -> None:
+    """Test hook: panics with `message` (in the core's own thread when
+    `on_thread`), as a bug would; the call raises `InternalError`."""
 
 @final
 class SnakeModel:

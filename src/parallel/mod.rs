@@ -69,6 +69,19 @@ pub fn resolve_threads(num_threads: Option<usize>) -> Result<usize> {
     Ok(num_threads.or(env.count).unwrap_or(env.cpus).min(env.cpus))
 }
 
+/// The warning for a requested thread count above the CPUs this process may
+/// use (the count is capped at them, [`resolve_threads`]); None otherwise.
+#[cfg_attr(not(feature = "python"), allow(dead_code))]
+pub fn capped_warning(num_threads: Option<usize>) -> Option<String> {
+    let cpus = env_threads().cpus;
+    match num_threads {
+        Some(n) if n > cpus => Some(format!(
+            "num_threads={n} is more than the {cpus} CPUs this process may use; running on {cpus} threads"
+        )),
+        _ => None,
+    }
+}
+
 /// A fresh thread pool for a batch of rollouts (a new pool per call, so it is
 /// safe after `fork`).
 pub(crate) fn rollout_pool(num_threads: Option<usize>) -> Result<rayon::ThreadPool> {

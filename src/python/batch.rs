@@ -11,7 +11,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyDict, PyFloat, PyInt, PyList, PyString, PyTuple};
 
 use super::lock::{ForkLock, Guard};
-use super::{interruptible, to_py, type_name};
+use super::{count_arg, interruptible, to_py, type_name};
 use crate::env::actions::{ActionBuffer, ActionSource};
 use crate::env::batch::{check_seed, Autoreset, Batch, ResetSeeds, SeedArg, StepBuffers, N_TERMS};
 use crate::env::observe::ObsGroup;
@@ -123,27 +123,6 @@ fn mask_arg(mask: Option<&Bound<'_, PyAny>>) -> PyResult<Option<Vec<bool>>> {
         out.push(item.extract()?);
     }
     Ok(Some(out))
-}
-
-/// A count argument (`num_envs`, `num_threads`): an int, refused by name when
-/// it is a bool, negative or not an int (its range is the core's).
-fn count_arg(name: &str, v: Option<&Bound<'_, PyAny>>) -> PyResult<Option<usize>> {
-    let Some(v) = v else { return Ok(None) };
-    if v.is_none() {
-        return Ok(None);
-    }
-    if v.is_instance_of::<PyBool>() || !(v.is_instance_of::<PyInt>() || v.hasattr("__index__")?) {
-        return Err(to_py(SnakeError::wrong_type(name, "an int", type_name(v))));
-    }
-    match v.extract::<i128>() {
-        Ok(n) if n >= 0 => Ok(Some(usize::try_from(n).unwrap_or(usize::MAX))),
-        Ok(n) => Err(to_py(SnakeError::invalid(name, n, "an integer >= 1"))),
-        Err(_) => Err(to_py(SnakeError::invalid(
-            name,
-            "an int beyond 128 bits",
-            "an integer >= 1",
-        ))),
-    }
 }
 
 /// Actions as the core's loader sees them: the array (kept alive) and its shape.
@@ -350,7 +329,7 @@ fn rows_f32<'py>(py: Python<'py>, v: &[f32], rows: usize, cols: usize) -> Bound<
     a
 }
 
-#[pymethods]
+py_methods! {
 impl BatchEnv {
     #[new]
     #[allow(clippy::too_many_arguments)]
@@ -366,7 +345,7 @@ impl BatchEnv {
         max_episode_steps: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let num_envs = count_arg("num_envs", Some(num_envs))?.unwrap_or(0);
-        let num_threads = count_arg("num_threads", num_threads)?;
+        let num_threads = super::threads_arg(py, num_threads)?;
         let max_episode_steps = count_arg("max_episode_steps", max_episode_steps)?;
         let autoreset = autoreset_mode
             .map_or(Ok(Autoreset::default()), Autoreset::from_name)
@@ -431,110 +410,110 @@ impl BatchEnv {
 
     /// Number of environments.
     #[getter]
-    fn num_envs(&self) -> usize {
-        self.meta.num_envs
+    fn num_envs(&self) -> PyResult<usize> {
+        Ok(self.meta.num_envs)
     }
     /// Length of one observation.
     #[getter]
-    fn obs_dim(&self) -> usize {
-        self.meta.obs_dim
+    fn obs_dim(&self) -> PyResult<usize> {
+        Ok(self.meta.obs_dim)
     }
     /// Length of one action.
     #[getter]
-    fn action_dim(&self) -> usize {
-        self.meta.action_dim
+    fn action_dim(&self) -> PyResult<usize> {
+        Ok(self.meta.action_dim)
     }
     /// "valves" or "gait".
     #[getter]
-    fn action_mode(&self) -> &'static str {
-        self.meta.action_mode
+    fn action_mode(&self) -> PyResult<&'static str> {
+        Ok(self.meta.action_mode)
     }
     /// The task: "straight", "goal" or "speed".
     #[getter]
-    fn task(&self) -> &'static str {
-        self.meta.task
+    fn task(&self) -> PyResult<&'static str> {
+        Ok(self.meta.task)
     }
     /// Number of links N.
     #[getter]
-    fn n_links(&self) -> usize {
-        self.meta.n_links
+    fn n_links(&self) -> PyResult<usize> {
+        Ok(self.meta.n_links)
     }
     /// Names of the observation entries, in order.
     #[getter]
-    fn obs_names(&self) -> Vec<String> {
-        self.meta.obs_names.clone()
+    fn obs_names(&self) -> PyResult<Vec<String>> {
+        Ok(self.meta.obs_names.clone())
     }
     /// The observation's groups in order, each with its entries `[start, stop)`.
     #[getter]
-    fn obs_slices(&self) -> Vec<(&'static str, usize, usize)> {
-        self.meta.obs_slices.clone()
+    fn obs_slices(&self) -> PyResult<Vec<(&'static str, usize, usize)>> {
+        Ok(self.meta.obs_slices.clone())
     }
     /// All observation groups the scene may select, in their order.
     #[staticmethod]
-    fn obs_groups() -> Vec<&'static str> {
-        ObsGroup::names()
+    fn obs_groups() -> PyResult<Vec<&'static str>> {
+        Ok(ObsGroup::names())
     }
     /// Names of the reward terms, in the order of the `terms` array.
     #[staticmethod]
-    fn reward_terms() -> Vec<&'static str> {
-        REWARD_TERMS.to_vec()
+    fn reward_terms() -> PyResult<Vec<&'static str>> {
+        Ok(REWARD_TERMS.to_vec())
     }
     /// Control steps per episode.
     #[getter]
-    fn episode_steps(&self) -> u32 {
-        self.meta.episode_steps
+    fn episode_steps(&self) -> PyResult<u32> {
+        Ok(self.meta.episode_steps)
     }
     /// Control period, s.
     #[getter]
-    fn control_period(&self) -> f64 {
-        self.meta.control_period
+    fn control_period(&self) -> PyResult<f64> {
+        Ok(self.meta.control_period)
     }
     /// Body length of the nominal snake, m.
     #[getter]
-    fn body_length(&self) -> f64 {
-        self.meta.body_length
+    fn body_length(&self) -> PyResult<f64> {
+        Ok(self.meta.body_length)
     }
     /// Radius of a goal (goal task), in body lengths.
     #[getter]
-    fn goal_radius(&self) -> f64 {
-        self.meta.goal_radius
+    fn goal_radius(&self) -> PyResult<f64> {
+        Ok(self.meta.goal_radius)
     }
     /// The arena radius (m), or None.
     #[getter]
-    fn arena_radius(&self) -> Option<f64> {
-        self.meta.arena_radius
+    fn arena_radius(&self) -> PyResult<Option<f64>> {
+        Ok(self.meta.arena_radius)
     }
     /// The effective scene (with the overrides applied) as TOML.
     #[getter]
-    fn scene_toml(&self) -> &str {
-        &self.meta.scene_toml
+    fn scene_toml(&self) -> PyResult<&str> {
+        Ok(self.meta.scene_toml.as_str())
     }
     /// The seed the batch was built with.
     #[getter]
-    fn seed(&self) -> u64 {
-        self.meta.seed
+    fn seed(&self) -> PyResult<u64> {
+        Ok(self.meta.seed)
     }
     /// The thread count asked for (None: decided by the thread policy).
     #[getter]
-    fn num_threads(&self) -> Option<usize> {
-        self.meta.num_threads
+    fn num_threads(&self) -> PyResult<Option<usize>> {
+        Ok(self.meta.num_threads)
     }
     /// The thread count the step uses: the one asked for (or
     /// `SOFTSNAKE_NUM_THREADS`, or every CPU), at most the CPUs this process may use.
     #[getter]
-    fn threads(&self) -> usize {
-        self.meta.threads
+    fn threads(&self) -> PyResult<usize> {
+        Ok(self.meta.threads)
     }
     /// The autoreset mode: "SameStep", "NextStep" or "Disabled" (Gymnasium's
     /// `AutoresetMode` values).
     #[getter]
-    fn autoreset_mode(&self) -> &'static str {
-        self.meta.autoreset_mode
+    fn autoreset_mode(&self) -> PyResult<&'static str> {
+        Ok(self.meta.autoreset_mode)
     }
     /// The TimeLimit on top of the scene's episode length, in steps (None: none).
     #[getter]
-    fn max_episode_steps(&self) -> Option<u32> {
-        self.meta.max_episode_steps
+    fn max_episode_steps(&self) -> PyResult<Option<u32>> {
+        Ok(self.meta.max_episode_steps)
     }
     /// Numerical failures so far (each one reset its environment).
     #[getter]
@@ -751,6 +730,7 @@ impl BatchEnv {
     fn _poison(&self, py: Python<'_>, index: usize) -> PyResult<()> {
         self.lock(py)?.batch.poison(index).map_err(to_py)
     }
+}
 }
 
 fn render_dict<'py>(py: Python<'py>, r: &crate::env::batch::RenderState) -> PyResult<Bound<'py, PyDict>> {

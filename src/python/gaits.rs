@@ -54,49 +54,41 @@ pub struct Serpentine {
     phase: PerSegment,
 }
 
-#[pymethods]
+py_methods! {
 impl Serpentine {
     #[new]
-    #[pyo3(signature = (amplitude=21.0, omega=2.0*std::f64::consts::PI/3.0, *, delta=None, bias=None, amplitude_scale=None, phase=None))]
+    #[pyo3(signature = (amplitude=None, omega=None, *, delta=None, bias=None, amplitude_scale=None, phase=None), text_signature = "(amplitude=21.0, omega=2.0943951023931953, *, delta=None, bias=None, amplitude_scale=None, phase=None)")]
     fn new(
-        amplitude: f64,
-        omega: f64,
-        delta: Option<f64>,
+        amplitude: Option<&Bound<'_, PyAny>>,
+        omega: Option<&Bound<'_, PyAny>>,
+        delta: Option<&Bound<'_, PyAny>>,
         bias: Option<&Bound<'_, PyAny>>,
         amplitude_scale: Option<&Bound<'_, PyAny>>,
         phase: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
-        for (k, v) in [
-            ("amplitude", amplitude),
-            ("omega", omega),
-            ("delta", delta.unwrap_or(0.0)),
-        ] {
-            if !v.is_finite() {
-                return Err(PyValueError::new_err(format!(
-                    "invalid value for `{k}`: {v} (allowed: a finite number)"
-                )));
-            }
-        }
-        Ok(Serpentine {
-            amplitude,
-            omega,
-            delta,
+        let paper = CoreSerpentine::paper();
+        let g = Serpentine {
+            amplitude: real_or("amplitude", amplitude, paper.amplitude)?,
+            omega: real_or("omega", omega, paper.omega)?,
+            delta: delta.filter(|d| !d.is_none()).map(|d| get_f64("delta", d)).transpose()?,
             bias: PerSegment::parse("bias", bias)?,
             amplitude_scale: PerSegment::parse("amplitude_scale", amplitude_scale)?,
             phase: PerSegment::parse("phase", phase)?,
-        })
+        };
+        g.to_core(1).check().map_err(to_py)?;
+        Ok(g)
     }
     #[getter]
-    fn amplitude(&self) -> f64 {
-        self.amplitude
+    fn amplitude(&self) -> PyResult<f64> {
+        Ok(self.amplitude)
     }
     #[getter]
-    fn omega(&self) -> f64 {
-        self.omega
+    fn omega(&self) -> PyResult<f64> {
+        Ok(self.omega)
     }
     #[getter]
-    fn delta(&self) -> Option<f64> {
-        self.delta
+    fn delta(&self) -> PyResult<Option<f64>> {
+        Ok(self.delta)
     }
     #[getter]
     fn bias<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
@@ -110,12 +102,13 @@ impl Serpentine {
     fn phase<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         self.phase.to_object(py)
     }
-    fn __repr__(&self) -> String {
-        format!(
+    fn __repr__(&self) -> PyResult<String> {
+        Ok(format!(
             "Serpentine(amplitude={}, omega={}, delta={:?})",
             self.amplitude, self.omega, self.delta
-        )
+        ))
     }
+}
 }
 
 impl Serpentine {
@@ -150,18 +143,21 @@ pub struct SquareWaveValves {
     duty: PerSegment,
 }
 
-#[pymethods]
+py_methods! {
 impl SquareWaveValves {
     #[new]
-    #[pyo3(signature = (frequency=1.0/3.0, pressure=3.75, *, delta=None, phase=None, bias=None, duty=None))]
+    #[pyo3(signature = (frequency=None, pressure=None, *, delta=None, phase=None, bias=None, duty=None), text_signature = "(frequency=0.3333333333333333, pressure=3.75, *, delta=None, phase=None, bias=None, duty=None)")]
     fn new(
-        frequency: f64,
-        pressure: f64,
-        delta: Option<f64>,
+        frequency: Option<&Bound<'_, PyAny>>,
+        pressure: Option<&Bound<'_, PyAny>>,
+        delta: Option<&Bound<'_, PyAny>>,
         phase: Option<&Bound<'_, PyAny>>,
         bias: Option<&Bound<'_, PyAny>>,
         duty: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
+        let frequency = real_or("frequency", frequency, 1.0 / 3.0)?;
+        let pressure = real_or("pressure", pressure, 3.75)?;
+        let delta = delta.filter(|d| !d.is_none()).map(|d| get_f64("delta", d)).transpose()?;
         let g = SquareWaveValves {
             frequency,
             pressure,
@@ -175,7 +171,14 @@ impl SquareWaveValves {
     }
     /// Valve states (2 (N-1) values, 0 closed or 1 open; chamber 2 j is segment j's
     /// left one) of a snake of `n_links` links at time `t` (s).
-    fn valves_at<'py>(&self, py: Python<'py>, t: f64, n_links: usize) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn valves_at<'py>(
+        &self,
+        py: Python<'py>,
+        t: &Bound<'py, PyAny>,
+        n_links: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let t = get_f64("t", t)?;
+        let n_links = count_arg("n_links", Some(n_links))?.unwrap_or(0);
         let v = self
             .to_core(n_links.saturating_sub(1))
             .valves_for(n_links, t)
@@ -183,16 +186,16 @@ impl SquareWaveValves {
         Ok(PyArray1::from_vec(py, v))
     }
     #[getter]
-    fn frequency(&self) -> f64 {
-        self.frequency
+    fn frequency(&self) -> PyResult<f64> {
+        Ok(self.frequency)
     }
     #[getter]
-    fn pressure(&self) -> f64 {
-        self.pressure
+    fn pressure(&self) -> PyResult<f64> {
+        Ok(self.pressure)
     }
     #[getter]
-    fn delta(&self) -> Option<f64> {
-        self.delta
+    fn delta(&self) -> PyResult<Option<f64>> {
+        Ok(self.delta)
     }
     #[getter]
     fn phase<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
@@ -206,12 +209,13 @@ impl SquareWaveValves {
     fn duty<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         self.duty.to_object(py)
     }
-    fn __repr__(&self) -> String {
-        format!(
+    fn __repr__(&self) -> PyResult<String> {
+        Ok(format!(
             "SquareWaveValves(frequency={}, pressure={})",
             self.frequency, self.pressure
-        )
+        ))
     }
+}
 }
 
 impl SquareWaveValves {
@@ -240,7 +244,7 @@ pub struct ValveSchedule {
     n_valves: usize,
 }
 
-#[pymethods]
+py_methods! {
 impl ValveSchedule {
     #[new]
     #[pyo3(signature = (times, valves, pressure=None))]
@@ -291,18 +295,19 @@ impl ValveSchedule {
     fn pressure<'py>(&self, py: Python<'py>) -> PyResult<Py<PyAny>> {
         arr(py, self.core.pressure.clone(), &[self.core.times.len()])
     }
-    fn __len__(&self) -> usize {
-        self.core.times.len()
+    fn __len__(&self) -> PyResult<usize> {
+        Ok(self.core.times.len())
     }
-    fn __repr__(&self) -> String {
-        format!(
+    fn __repr__(&self) -> PyResult<String> {
+        Ok(format!(
             "ValveSchedule({} rows, {} valves, t = {} .. {} s)",
             self.core.times.len(),
             self.n_valves,
             self.core.times.first().copied().unwrap_or(0.0),
             self.core.times.last().copied().unwrap_or(0.0)
-        )
+        ))
     }
+}
 }
 
 pub(crate) fn to_drive(model: &SnakeModel, name: &str, gait: &Bound<'_, PyAny>) -> PyResult<Drive> {

@@ -1,6 +1,36 @@
 //! The thin pyo3 shell: check arguments once, release the GIL, call the core,
 //! convert back. No physics here.
 
+/// The Python functions of the binding: each returns `PyResult` and runs under
+/// [`guard`], so that a panic that escapes the core is an [`InternalError`],
+/// never pyo3's `PanicException` (which `except Exception` does not catch).
+macro_rules! py_functions {
+    ($($(#[$attr:meta])* $vis:vis fn $name:ident $(<$($lt:lifetime),+>)? ($($args:tt)*) -> $ret:ty $body:block)*) => {
+        $(
+            #[pyo3::pyfunction]
+            $(#[$attr])*
+            $vis fn $name $(<$($lt),+>)? ($($args)*) -> $ret {
+                $crate::python::guard(|| $body)
+            }
+        )*
+    };
+}
+
+/// The Python methods of a class, each under [`guard`] like [`py_functions`].
+macro_rules! py_methods {
+    (impl $ty:ident {$($(#[$attr:meta])* $vis:vis fn $name:ident $(<$($lt:lifetime),+>)? ($($args:tt)*) -> $ret:ty $body:block)*}) => {
+        #[pyo3::pymethods]
+        impl $ty {
+            $(
+                $(#[$attr])*
+                $vis fn $name $(<$($lt),+>)? ($($args)*) -> $ret {
+                    $crate::python::guard(|| $body)
+                }
+            )*
+        }
+    };
+}
+
 mod batch;
 mod gaits;
 mod lock;
@@ -29,8 +59,31 @@ create_exception!(
     "The simulation failed numerically (a non-finite state or a step-size underflow)."
 );
 
+create_exception!(
+    softsnake,
+    InternalError,
+    PyRuntimeError,
+    "A bug in softsnake: the core panicked. The message says where; please report it."
+);
+
+/// Runs one entry of the binding; a panic is returned as an [`InternalError`].
+pub(crate) fn guard<T>(f: impl FnOnce() -> PyResult<T>) -> PyResult<T> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).unwrap_or_else(|payload| Err(panic_err(payload)))
+}
+
+/// The [`InternalError`] of a panic's payload.
+pub(crate) fn panic_err(payload: Box<dyn std::any::Any + Send>) -> PyErr {
+    let message = payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "a panic without a message".into());
+    to_py(SnakeError::Internal(message))
+}
+
 pub(crate) fn to_py(e: SnakeError) -> PyErr {
     match e {
+        SnakeError::Internal(_) => InternalError::new_err(e.to_string()),
         SnakeError::NonFinite { .. } | SnakeError::StepUnderflow { .. } => SimulationError::new_err(e.to_string()),
         SnakeError::WrongType { .. } | SnakeError::UnknownField { .. } => PyTypeError::new_err(e.to_string()),
         _ => PyValueError::new_err(e.to_string()),
@@ -69,10 +122,7 @@ pub(crate) fn interruptible<T: Send>(
                     }
                 }
             }
-            let out = worker
-                .join()
-                .map_err(|_| PyRuntimeError::new_err("the call's thread ended unexpectedly"))?
-                .map_err(|_| PyRuntimeError::new_err("internal error: the core panicked (a bug; please report it)"))?;
+            let out = worker.join().map_err(panic_err)?.map_err(panic_err)?;
             match signal {
                 Some(e) => Err(e),
                 None => Ok(out),
@@ -98,50 +148,67 @@ pub(crate) fn type_name(v: &Bound<'_, PyAny>) -> String {
         .unwrap_or_else(|_| "?".into())
 }
 
-/// A real-number argument: an int or a float (or a numpy scalar), never a bool
-/// or a string (pyo3 prefixes the error with the argument's name).
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct Real(f64);
-
-impl<'a, 'py> FromPyObject<'a, 'py> for Real {
-    type Error = PyErr;
-    fn extract(obj: pyo3::Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
-        let v = obj.to_owned();
-        if v.is_instance_of::<pyo3::types::PyBool>() {
-            return Err(PyTypeError::new_err("must be a number, got bool"));
-        }
-        v.extract::<f64>()
-            .map(Real)
-            .map_err(|_| PyTypeError::new_err(format!("must be a number, got {}", type_name(&v))))
+/// A real-number argument `key` (an int, a float or a numpy scalar; never a
+/// bool or a string); None takes `default`.
+pub(crate) fn real_or(key: &str, v: Option<&Bound<'_, PyAny>>, default: f64) -> PyResult<f64> {
+    match v {
+        Some(v) if !v.is_none() => get_f64(key, v),
+        _ => Ok(default),
     }
 }
 
-/// A count argument (threads, samples): a non-negative int, never a bool; a
-/// negative one is a ValueError naming the argument (its range is the core's).
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct Count(usize);
+/// A thread count argument: checked by the core, with its warning (a
+/// `UserWarning`) when it is capped at the CPUs.
+pub(crate) fn threads_arg(py: Python<'_>, v: Option<&Bound<'_, PyAny>>) -> PyResult<Option<usize>> {
+    let n = count_arg("num_threads", v)?;
+    crate::parallel::check_threads(n).map_err(to_py)?;
+    if let Some(msg) = crate::parallel::capped_warning(n) {
+        let category = py.get_type::<pyo3::exceptions::PyUserWarning>();
+        PyErr::warn(py, &category, &std::ffi::CString::new(msg).unwrap_or_default(), 1)?;
+    }
+    Ok(n)
+}
 
-impl<'a, 'py> FromPyObject<'a, 'py> for Count {
-    type Error = PyErr;
-    fn extract(obj: pyo3::Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
-        let v = obj.to_owned();
-        if v.is_instance_of::<pyo3::types::PyBool>() || !v.is_instance_of::<pyo3::types::PyInt>() {
-            return Err(PyTypeError::new_err(format!("must be an int, got {}", type_name(&v))));
-        }
-        match v.extract::<i128>() {
-            Ok(n) if n >= 0 => Ok(Count(usize::try_from(n).unwrap_or(usize::MAX))),
-            Ok(n) => Err(PyValueError::new_err(format!("must be an int >= 0, got {n}"))),
-            Err(_) => Err(PyValueError::new_err("must be an int, got one beyond 128 bits")),
-        }
+/// A string argument `key`; None takes `default`.
+pub(crate) fn text_or(key: &str, v: Option<&Bound<'_, PyAny>>, default: &str) -> PyResult<String> {
+    match v {
+        Some(v) if !v.is_none() => v
+            .extract()
+            .map_err(|_| to_py(SnakeError::wrong_type(key, "a str", type_name(v)))),
+        _ => Ok(default.to_string()),
+    }
+}
+
+/// A count argument `key` (`num_envs`, `num_threads`, `samples`): an int,
+/// refused by name when it is a bool, negative or not an int (its range is
+/// the core's); None stays None.
+pub(crate) fn count_arg(key: &str, v: Option<&Bound<'_, PyAny>>) -> PyResult<Option<usize>> {
+    let Some(v) = v else { return Ok(None) };
+    if v.is_none() {
+        return Ok(None);
+    }
+    if v.is_instance_of::<pyo3::types::PyBool>()
+        || !(v.is_instance_of::<pyo3::types::PyInt>() || v.hasattr("__index__")?)
+    {
+        return Err(to_py(SnakeError::wrong_type(key, "an int", type_name(v))));
+    }
+    match v.extract::<i128>() {
+        Ok(n) if n >= 0 => Ok(Some(usize::try_from(n).unwrap_or(usize::MAX))),
+        Ok(n) => Err(to_py(SnakeError::invalid(key, n, "a non-negative integer"))),
+        Err(_) => Err(to_py(SnakeError::invalid(
+            key,
+            "an int beyond 128 bits",
+            "a non-negative integer",
+        ))),
     }
 }
 
 pub(crate) fn get_f64(key: &str, v: &Bound<'_, PyAny>) -> PyResult<f64> {
-    if v.is_instance_of::<pyo3::types::PyBool>() {
-        return Err(PyTypeError::new_err(format!("{key} must be a number, got bool")));
+    if v.is_instance_of::<pyo3::types::PyBool>() || v.is_instance_of::<pyo3::types::PyString>() {
+        return Err(to_py(SnakeError::wrong_type(key, "a number", type_name(v))));
     }
     v.extract::<f64>()
-        .map_err(|_| PyTypeError::new_err(format!("{key} must be a number, got {}", type_name(v))))
+        .map_err(|_| to_py(SnakeError::wrong_type(key, "a number", type_name(v))))
 }
 
 pub(crate) fn get_list(key: &str, v: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
@@ -228,24 +295,39 @@ pub(crate) fn float_rows(key: &str, v: &Bound<'_, PyAny>, cols: usize) -> PyResu
     Ok(flat)
 }
 
+py_functions! {
 /// The names of the scene presets (the registered environments' scenes).
-#[pyfunction]
-fn scene_presets() -> Vec<&'static str> {
-    crate::env::presets::scene_preset_names()
+fn scene_presets() -> PyResult<Vec<&'static str>> {
+    Ok(crate::env::presets::scene_preset_names())
+}
 }
 
+py_functions! {
 /// The TOML text of scene preset `name`.
-#[pyfunction]
 fn scene_preset(name: &str) -> PyResult<&'static str> {
     Ok(crate::env::presets::scene_preset(name).map_err(to_py)?.toml)
 }
+}
 
+py_functions! {
 /// The card of scene preset `name`: the Markdown page documenting its
 /// environment (actions, observations, rewards, start state, episode end,
 /// arguments, version history).
-#[pyfunction]
 fn env_card(name: &str) -> PyResult<&'static str> {
     Ok(crate::env::presets::scene_preset(name).map_err(to_py)?.card)
+}
+}
+
+py_functions! {
+/// Test hook: panics with `message` (in the core's own thread when
+/// `on_thread`), as a bug would; the call raises `InternalError`.
+#[pyo3(signature = (message, on_thread=false))]
+fn _panic(py: Python<'_>, message: String, on_thread: bool) -> PyResult<()> {
+    if on_thread {
+        return interruptible(py, move |_| panic!("{message}"));
+    }
+    panic!("{message}")
+}
 }
 
 #[pymodule]
@@ -266,6 +348,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(scene_preset, m)?)?;
     m.add_function(wrap_pyfunction!(env_card, m)?)?;
     m.add("SimulationError", m.py().get_type::<SimulationError>())?;
+    m.add("InternalError", m.py().get_type::<InternalError>())?;
+    m.add_function(wrap_pyfunction!(_panic, m)?)?;
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     Ok(())
 }

@@ -40,7 +40,7 @@ impl SnakeModel {
     }
 }
 
-#[pymethods]
+py_methods! {
 impl SnakeModel {
     #[new]
     #[pyo3(signature = (**kwargs))]
@@ -73,8 +73,8 @@ impl SnakeModel {
     }
 
     /// The model as TOML.
-    fn to_toml(&self) -> String {
-        self.spec.to_toml()
+    fn to_toml(&self) -> PyResult<String> {
+        Ok(self.spec.to_toml())
     }
 
     /// Parses a JSON document.
@@ -84,8 +84,8 @@ impl SnakeModel {
     }
 
     /// The model as JSON.
-    fn to_json(&self) -> String {
-        self.spec.to_json()
+    fn to_json(&self) -> PyResult<String> {
+        Ok(self.spec.to_json())
     }
 
     /// The fields as a dict of keyword arguments (`SnakeModel(**m.to_dict())`
@@ -108,62 +108,62 @@ impl SnakeModel {
     }
 
     #[getter]
-    fn n_links(&self) -> usize {
-        self.spec.n_links
+    fn n_links(&self) -> PyResult<usize> {
+        Ok(self.spec.n_links)
     }
     #[getter]
-    fn l1(&self) -> f64 {
-        self.spec.l1
+    fn l1(&self) -> PyResult<f64> {
+        Ok(self.spec.l1)
     }
     #[getter]
-    fn l2(&self) -> f64 {
-        self.spec.l2
+    fn l2(&self) -> PyResult<f64> {
+        Ok(self.spec.l2)
     }
     #[getter]
-    fn mass(&self) -> f64 {
-        self.spec.mass
+    fn mass(&self) -> PyResult<f64> {
+        Ok(self.spec.mass)
     }
     #[getter]
-    fn inertia(&self) -> f64 {
-        self.spec.inertia
+    fn inertia(&self) -> PyResult<f64> {
+        Ok(self.spec.inertia)
     }
     #[getter]
-    fn gravity(&self) -> f64 {
-        self.spec.gravity
+    fn gravity(&self) -> PyResult<f64> {
+        Ok(self.spec.gravity)
     }
     #[getter]
-    fn mu_t(&self) -> f64 {
-        self.spec.mu_t
+    fn mu_t(&self) -> PyResult<f64> {
+        Ok(self.spec.mu_t)
     }
     #[getter]
-    fn mu_n(&self) -> f64 {
-        self.spec.mu_n
+    fn mu_n(&self) -> PyResult<f64> {
+        Ok(self.spec.mu_n)
     }
     #[getter]
-    fn friction(&self) -> &'static str {
-        self.spec.friction.name()
+    fn friction(&self) -> PyResult<&'static str> {
+        Ok(self.spec.friction.name())
     }
     #[getter]
-    fn friction_eps(&self) -> f64 {
-        self.spec.friction_eps
+    fn friction_eps(&self) -> PyResult<f64> {
+        Ok(self.spec.friction_eps)
     }
     #[getter]
-    fn actuator(&self) -> &'static str {
-        self.spec.actuator.kind.name()
+    fn actuator(&self) -> PyResult<&'static str> {
+        Ok(self.spec.actuator.kind.name())
     }
     #[getter]
-    fn bending_stiffness(&self) -> f64 {
-        self.spec.actuator.bending_stiffness
+    fn bending_stiffness(&self) -> PyResult<f64> {
+        Ok(self.spec.actuator.bending_stiffness)
     }
     /// Body length 2 l1 N + l2 (N - 1), m.
     #[getter]
-    fn body_length(&self) -> f64 {
-        self.spec.body_length()
+    fn body_length(&self) -> PyResult<f64> {
+        Ok(self.spec.body_length())
     }
 
-    fn __repr__(&self) -> String {
+    fn __repr__(&self) -> PyResult<String> {
         let s = &self.spec;
-        format!(
+        Ok(format!(
             "SnakeModel(n_links={}, l1={}, l2={}, mass={}, inertia={:e}, mu_t={}, mu_n={}, friction='{}', friction_eps={})",
             s.n_links,
             s.l1,
@@ -174,7 +174,7 @@ impl SnakeModel {
             s.mu_n,
             s.friction.name(),
             s.friction_eps
-        )
+        ))
     }
 
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
@@ -183,4 +183,5 @@ impl SnakeModel {
         let args = PyTuple::new(py, [slf.get().spec.to_json()])?;
         Ok((ctor, args))
     }
+}
 }

@@ -44,7 +44,7 @@ pub struct Trajectory {
     rhs_evals: u64,
 }
 
-#[pymethods]
+py_methods! {
 impl Trajectory {
     fn __len__(&self, py: Python<'_>) -> PyResult<usize> {
         self.t.bind(py).len()
@@ -56,6 +56,7 @@ impl Trajectory {
             self.steps
         ))
     }
+}
 }
 
 pub(crate) fn traj_to_py(py: Python<'_>, tr: CoreTrajectory) -> PyResult<Trajectory> {
@@ -78,28 +79,28 @@ pub(crate) fn traj_to_py(py: Python<'_>, tr: CoreTrajectory) -> PyResult<Traject
     })
 }
 
+py_functions! {
 /// Many rollouts of one model, one per gait, in parallel (a thread pool of
 /// `num_threads`, None: all cores; GIL released). Same arguments as `rollout`;
 /// returns a list of `Trajectory`, bit-identical to one-at-a-time rollouts.
 /// A rollout that fails numerically raises `SimulationError` naming its index.
-#[pyfunction]
-#[pyo3(signature = (model, gaits, duration, dt=Real(1e-3), solver="implicit", record_dt=None, rtol=Real(1e-6), atol=Real(1e-9), num_threads=None), text_signature = "(model, gaits, duration, dt=1e-3, solver='implicit', record_dt=None, rtol=1e-6, atol=1e-9, num_threads=None)")]
+#[pyo3(signature = (model, gaits, duration, dt=None, solver=None, record_dt=None, rtol=None, atol=None, num_threads=None), text_signature = "(model, gaits, duration, dt=1e-3, solver='implicit', record_dt=None, rtol=1e-6, atol=1e-9, num_threads=None)")]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn rollout_many(
     py: Python<'_>,
     model: &Bound<'_, PyAny>,
     gaits: &Bound<'_, PyAny>,
-    duration: Real,
-    dt: Real,
-    solver: &str,
-    record_dt: Option<Real>,
-    rtol: Real,
-    atol: Real,
-    num_threads: Option<Count>,
+    duration: &Bound<'_, PyAny>,
+    dt: Option<&Bound<'_, PyAny>>,
+    solver: Option<&Bound<'_, PyAny>>,
+    record_dt: Option<&Bound<'_, PyAny>>,
+    rtol: Option<&Bound<'_, PyAny>>,
+    atol: Option<&Bound<'_, PyAny>>,
+    num_threads: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Vec<Trajectory>> {
     let (core_model, drives) = model_and_drives(model, gaits)?;
     let opts = options(duration, dt, solver, record_dt, rtol, atol)?;
-    let threads = num_threads.map(|c| c.0);
+    let threads = threads_arg(py, num_threads)?;
     let results = interruptible(py, move |stop| {
         crate::sim::rollout_many_until(&core_model, drives, &opts, threads, stop)
     })?
@@ -112,6 +113,7 @@ pub(crate) fn rollout_many(
             Err(e) => Err(item_err(py, &format!("gaits[{i}]"), e)),
         })
         .collect()
+}
 }
 
 /// The core model and one drive per gait of a batch call (`model`, `gaits`).
@@ -131,6 +133,7 @@ pub(crate) fn model_and_drives(model: &Bound<'_, PyAny>, gaits: &Bound<'_, PyAny
     Ok((model.model.clone(), drives))
 }
 
+py_functions! {
 /// The periodic steady state of many periodic gaits of one model, in parallel
 /// (a thread pool of `num_threads`, None: all cores; GIL released): each gait is
 /// simulated from rest period by period until its state in the body frame (CoM
@@ -141,29 +144,28 @@ pub(crate) fn model_and_drives(model: &Bound<'_, PyAny>, gaits: &Bound<'_, PyAny
 /// the body frame at the period's start), `rotation` (rad per period),
 /// `duration` (s simulated), `converged` (bool), `residual` (the last period's
 /// relative state change), `steps`. Bit-identical to one gait at a time.
-#[pyfunction]
-#[pyo3(signature = (model, gaits, dt=Real(5e-3), solver="implicit", tol=Real(1e-7), max_duration=Real(60.0), rtol=Real(1e-6), atol=Real(1e-9), num_threads=None), text_signature = "(model, gaits, dt=5e-3, solver='implicit', tol=1e-7, max_duration=60.0, rtol=1e-6, atol=1e-9, num_threads=None)")]
+#[pyo3(signature = (model, gaits, dt=None, solver=None, tol=None, max_duration=None, rtol=None, atol=None, num_threads=None), text_signature = "(model, gaits, dt=5e-3, solver='implicit', tol=1e-7, max_duration=60.0, rtol=1e-6, atol=1e-9, num_threads=None)")]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn periodic_many<'py>(
     py: Python<'py>,
     model: &Bound<'py, PyAny>,
     gaits: &Bound<'py, PyAny>,
-    dt: Real,
-    solver: &str,
-    tol: Real,
-    max_duration: Real,
-    rtol: Real,
-    atol: Real,
-    num_threads: Option<Count>,
+    dt: Option<&Bound<'_, PyAny>>,
+    solver: Option<&Bound<'_, PyAny>>,
+    tol: Option<&Bound<'_, PyAny>>,
+    max_duration: Option<&Bound<'_, PyAny>>,
+    rtol: Option<&Bound<'_, PyAny>>,
+    atol: Option<&Bound<'_, PyAny>>,
+    num_threads: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let (core_model, drives) = model_and_drives(model, gaits)?;
     let opts = crate::sim::periodic::PeriodicOptions {
-        dt: dt.0,
-        solver: Solver::parse(solver, rtol.0, atol.0).map_err(to_py)?,
-        tol: tol.0,
-        max_duration: max_duration.0,
+        dt: real_or("dt", dt, 5e-3)?,
+        solver: solver_arg(solver, rtol, atol)?,
+        tol: real_or("tol", tol, 1e-7)?,
+        max_duration: real_or("max_duration", max_duration, 60.0)?,
     };
-    let num_threads = num_threads.map(|c| c.0);
+    let num_threads = threads_arg(py, num_threads)?;
     let results = interruptible(py, move |stop| {
         crate::sim::periodic::periodic_many_until(&core_model, drives, &opts, num_threads, stop)
     })?
@@ -194,7 +196,9 @@ pub(crate) fn periodic_many<'py>(
     )?;
     Ok(d)
 }
+}
 
+py_functions! {
 /// Simulates one snake from rest (the gait's shape at t = 0, CoM at the origin,
 /// heading 0, zero CoM velocity and heading rate) and records it every
 /// `record_dt` seconds.
@@ -204,19 +208,18 @@ pub(crate) fn periodic_many<'py>(
 /// `dt` is its largest step, with `rtol`, `atol`) or "implicit" (stable at any
 /// step, the default; required by friction="coulomb"). The GIL is released
 /// while it runs.
-#[pyfunction]
-#[pyo3(signature = (model, gait, duration, dt=Real(1e-3), solver="implicit", record_dt=None, rtol=Real(1e-6), atol=Real(1e-9)), text_signature = "(model, gait, duration, dt=1e-3, solver='implicit', record_dt=None, rtol=1e-6, atol=1e-9)")]
+#[pyo3(signature = (model, gait, duration, dt=None, solver=None, record_dt=None, rtol=None, atol=None), text_signature = "(model, gait, duration, dt=1e-3, solver='implicit', record_dt=None, rtol=1e-6, atol=1e-9)")]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn rollout(
     py: Python<'_>,
     model: &Bound<'_, PyAny>,
     gait: &Bound<'_, PyAny>,
-    duration: Real,
-    dt: Real,
-    solver: &str,
-    record_dt: Option<Real>,
-    rtol: Real,
-    atol: Real,
+    duration: &Bound<'_, PyAny>,
+    dt: Option<&Bound<'_, PyAny>>,
+    solver: Option<&Bound<'_, PyAny>>,
+    record_dt: Option<&Bound<'_, PyAny>>,
+    rtol: Option<&Bound<'_, PyAny>>,
+    atol: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Trajectory> {
     let model: PyRef<'_, SnakeModel> = model
         .extract()
@@ -231,23 +234,24 @@ pub(crate) fn rollout(
     .map_err(to_py)?;
     traj_to_py(py, tr)
 }
+}
 
+py_functions! {
 /// The body of one record as a polyline from head to tail, for drawing: rigid
 /// links as straight pieces and each soft segment as its constant-curvature arc
 /// (the paper's Algorithm 2, in a form without the 1/kappa singularity).
 /// `theta` (N,), `links` (N, 2), `kappa` (N-1,) as in a `Trajectory` record;
 /// returns an array of shape (M, 2).
-#[pyfunction]
-#[pyo3(signature = (model, theta, links, kappa, samples=Count(12)), text_signature = "(model, theta, links, kappa, samples=12)")]
+#[pyo3(signature = (model, theta, links, kappa, samples=None), text_signature = "(model, theta, links, kappa, samples=12)")]
 pub(crate) fn body_outline<'py>(
     py: Python<'py>,
     model: PyRef<'_, SnakeModel>,
     theta: &Bound<'_, PyAny>,
     links: &Bound<'_, PyAny>,
     kappa: &Bound<'_, PyAny>,
-    samples: Count,
+    samples: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Py<PyAny>> {
-    let samples = samples.0;
+    let samples = count_arg("samples", samples)?.unwrap_or(12);
     crate::model::geometry::check_outline_samples(samples).map_err(to_py)?;
     let n = model.spec.n_links;
     let theta = float_rows("theta", theta, 1)?;
@@ -272,49 +276,61 @@ pub(crate) fn body_outline<'py>(
     let m = out.len();
     arr(py, out.into_iter().flatten().collect(), &[m, 2])
 }
+}
 
 pub(crate) fn options(
-    duration: Real,
-    dt: Real,
-    solver: &str,
-    record_dt: Option<Real>,
-    rtol: Real,
-    atol: Real,
+    duration: &Bound<'_, PyAny>,
+    dt: Option<&Bound<'_, PyAny>>,
+    solver: Option<&Bound<'_, PyAny>>,
+    record_dt: Option<&Bound<'_, PyAny>>,
+    rtol: Option<&Bound<'_, PyAny>>,
+    atol: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<RolloutOptions> {
-    let (duration, dt, record_dt) = (duration.0, dt.0, record_dt.map(|r| r.0));
-    let solver = Solver::parse(solver, rtol.0, atol.0).map_err(to_py)?;
+    let duration = get_f64("duration", duration)?;
+    let dt = real_or("dt", dt, 1e-3)?;
+    let record_dt = real_or("record_dt", record_dt, dt.max(1e-2))?;
     Ok(RolloutOptions {
         duration,
         dt,
-        solver,
-        record_dt: record_dt.unwrap_or(dt.max(1e-2)),
+        solver: solver_arg(solver, rtol, atol)?,
+        record_dt,
     })
 }
 
+/// The solver of a call from its `solver`, `rtol` and `atol` arguments.
+fn solver_arg(
+    solver: Option<&Bound<'_, PyAny>>,
+    rtol: Option<&Bound<'_, PyAny>>,
+    atol: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Solver> {
+    let name = text_or("solver", solver, "implicit")?;
+    Solver::parse(&name, real_or("rtol", rtol, 1e-6)?, real_or("atol", atol, 1e-9)?).map_err(to_py)
+}
+
+py_functions! {
 /// Many rollouts of one gait with different models (the candidates of a
 /// parameter fit), in parallel (a thread pool of `num_threads`, None: all cores;
 /// GIL released). All models must have the same number of links. Same
 /// arguments as `rollout`; returns a list of `Trajectory`, bit-identical to
-/// one-at-a-time rollouts. With `errors="raise"` a rollout that fails raises
+/// one-at-a-time rollouts. With `errors=None` a rollout that fails raises
 /// `SimulationError` naming its index; with `errors="none"` its place in the list
 /// holds None (a fit scores such a candidate as the worst).
-#[pyfunction]
-#[pyo3(signature = (models, gait, duration, dt=Real(1e-3), solver="implicit", record_dt=None, rtol=Real(1e-6), atol=Real(1e-9), num_threads=None, errors="raise"), text_signature = "(models, gait, duration, dt=1e-3, solver='implicit', record_dt=None, rtol=1e-6, atol=1e-9, num_threads=None, errors='raise')")]
+#[pyo3(signature = (models, gait, duration, dt=None, solver=None, record_dt=None, rtol=None, atol=None, num_threads=None, errors=None), text_signature = "(models, gait, duration, dt=1e-3, solver='implicit', record_dt=None, rtol=1e-6, atol=1e-9, num_threads=None, errors='raise')")]
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn rollout_models(
     py: Python<'_>,
     models: &Bound<'_, PyAny>,
     gait: &Bound<'_, PyAny>,
-    duration: Real,
-    dt: Real,
-    solver: &str,
-    record_dt: Option<Real>,
-    rtol: Real,
-    atol: Real,
-    num_threads: Option<Count>,
-    errors: &str,
+    duration: &Bound<'_, PyAny>,
+    dt: Option<&Bound<'_, PyAny>>,
+    solver: Option<&Bound<'_, PyAny>>,
+    record_dt: Option<&Bound<'_, PyAny>>,
+    rtol: Option<&Bound<'_, PyAny>>,
+    atol: Option<&Bound<'_, PyAny>>,
+    num_threads: Option<&Bound<'_, PyAny>>,
+    errors: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Vec<Option<Trajectory>>> {
-    let keep_going = match errors {
+    let keep_going = match text_or("errors", errors, "raise")?.as_str() {
         "raise" => false,
         "none" => true,
         other => {
@@ -350,7 +366,7 @@ pub(crate) fn rollout_models(
     let drive = to_drive(&first, "gait", gait)?;
     drop(first);
     let opts = options(duration, dt, solver, record_dt, rtol, atol)?;
-    let threads = num_threads.map(|c| c.0);
+    let threads = threads_arg(py, num_threads)?;
     let results = interruptible(py, move |stop| {
         crate::sim::rollout_models_until(&core_models, &drive, &opts, threads, stop)
     })?
@@ -365,7 +381,9 @@ pub(crate) fn rollout_models(
         })
         .collect()
 }
+}
 
+py_functions! {
 /// The paper's Algorithm 1 on every frame of a recording: the curvature (1/m)
 /// of each soft segment from the two markers on the rigid link at either end.
 /// `markers` has shape (T, 2 N, 2) (or (2 N, 2) for one frame): per frame the
@@ -374,7 +392,6 @@ pub(crate) fn rollout_models(
 /// segment j's curvature `wrap(theta_j - theta_{j+1}) / l`, positive when the
 /// head-side link is turned counter-clockwise. Non-finite markers raise
 /// ValueError naming the frame.
-#[pyfunction]
 pub(crate) fn segment_curvatures<'py>(
     py: Python<'py>,
     markers: PyReadonlyArrayDyn<'py, f64>,
@@ -427,4 +444,5 @@ pub(crate) fn segment_curvatures<'py>(
     } else {
         arr(py, out, &[frames, n_seg])
     }
+}
 }
