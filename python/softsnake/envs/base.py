@@ -97,6 +97,14 @@ def available_presets() -> list[str]:
     return sorted(scene_presets())
 
 
+def _read_scene_file(path: Path, shown: str) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        byte = f"byte {e.start} is {e.object[e.start]:#04x}"
+        raise ValueError(f"scene file {shown!r} is not UTF-8 text (a TOML file): {byte}") from None
+
+
 def resolve_scene(scene: str | os.PathLike[str] | None, task: str | None = None) -> tuple[str, str]:
     """Turns a ``scene`` argument into ``(toml_text, description)``.
 
@@ -114,7 +122,7 @@ def resolve_scene(scene: str | os.PathLike[str] | None, task: str | None = None)
         path = Path(scene)
         if not path.is_file():
             raise FileNotFoundError(f"scene file {str(path)!r} does not exist")
-        return path.read_text(), f"scene file {str(path)!r}"
+        return _read_scene_file(path, str(path)), f"scene file {str(path)!r}"
     if not isinstance(scene, str):
         raise TypeError(f"scene must be a preset name, a path or TOML text, got {type(scene).__name__}")
     stripped = scene.strip()
@@ -129,7 +137,7 @@ def resolve_scene(scene: str | os.PathLike[str] | None, task: str | None = None)
         except (OSError, ValueError):  # e.g. a long line of TOML is no file name
             is_file = False
         if is_file:
-            return path.read_text(), f"scene file {stripped!r}"
+            return _read_scene_file(path, stripped), f"scene file {stripped!r}"
         # one line without '=' or a table header is a name or a path
         if "=" not in stripped and "[" not in stripped:
             raise ValueError(
@@ -363,12 +371,6 @@ def make_batch(
         if any(f"`{name}`" in str(e) for name in batch_kwargs):
             raise  # a batch argument, not the scene
         raise ValueError(f"{source}: {e}") from None
-    if num_threads is not None and batch.threads < num_threads:
-        warnings.warn(
-            f"num_threads={num_threads} is more than the {batch.threads} CPUs this process may use; "
-            f"stepping on {batch.threads} threads",
-            stacklevel=3,
-        )
     return batch, text, overrides
 
 
@@ -430,6 +432,11 @@ class BatchViews:
     episode_steps = _view("episode_steps", "Steps per episode (the environment truncates itself there).")
     body_length = _view("body_length", "Body length of the nominal snake, m.")
     scene_toml = _view("scene_toml", "The effective scene (with every override applied) as TOML.")
+    failures = _view(
+        "failures",
+        "Numerical failures so far (a non-finite state or output; each one was flagged in its step's "
+        "``numerical_failure`` and reset its environment).",
+    )
 
     @property
     def obs_names(self) -> list[str]:
