@@ -88,31 +88,27 @@ impl Trajectory {
         Ok(tr)
     }
 
-    /// Appends the simulator's state as a record; a record with a non-finite value
-    /// (an output that overflows while the state stays finite: a near-zero time
-    /// constant, a huge gait frequency) is a [`SnakeError::NonFinite`], never a silent
-    /// infinity in the trajectory.
+    /// Appends the simulator's current record; a record that is not finite
+    /// everywhere (a state that is, with rates or an energy that overflow) is
+    /// a [`SnakeError::NonFinite`] failure, never a silent infinity.
     fn record(&mut self, sim: &mut Simulator) -> Result<()> {
-        let (theta0, kappa0, links0) = (self.theta.len(), self.kappa.len(), self.links.len());
+        let (n_theta, n_kappa, n_links) = (self.theta.len(), self.kappa.len(), self.links.len());
         self.push(sim);
-        let scalars = [
-            self.t.last(),
-            self.heading.last(),
-            self.heading_rate.last(),
-            self.kinetic_energy.last(),
-            self.angular_momentum.last(),
-        ];
-        let finite = scalars.iter().flatten().all(|x| x.is_finite())
-            && self.theta[theta0..]
-                .iter()
-                .chain(&self.kappa[kappa0..])
-                .all(|x| x.is_finite())
-            && [self.com.last(), self.com_vel.last()]
-                .into_iter()
-                .flatten()
-                .chain(&self.links[links0..])
-                .all(|v| v[0].is_finite() && v[1].is_finite());
-        if finite {
+        let finite = |v: &[f64]| v.iter().all(|x| x.is_finite());
+        let last = self.t.len() - 1;
+        let ok = finite(&[
+            self.com[last][0],
+            self.com[last][1],
+            self.com_vel[last][0],
+            self.com_vel[last][1],
+            self.heading[last],
+            self.heading_rate[last],
+            self.kinetic_energy[last],
+            self.angular_momentum[last],
+        ]) && finite(&self.theta[n_theta..])
+            && finite(&self.kappa[n_kappa..])
+            && self.links[n_links..].iter().all(|p| finite(p));
+        if ok {
             Ok(())
         } else {
             Err(SnakeError::NonFinite {
@@ -146,7 +142,8 @@ pub fn validate_options(o: &RolloutOptions) -> Result<usize> {
     check_positive("dt", o.dt)?;
     check_range("dt", o.dt, 0.0, 1.0)?;
     check_positive("record_dt", o.record_dt)?;
-    let n_rec = (o.duration / o.record_dt + 1e-9).floor() + 1.0;
+    let (whole, tail) = record_intervals(o);
+    let n_rec = whole as f64 + 1.0 + f64::from(u8::from(tail));
     if n_rec > 1e7 {
         return Err(SnakeError::invalid(
             "record_dt",
@@ -161,6 +158,16 @@ pub fn validate_options(o: &RolloutOptions) -> Result<usize> {
         return Err(SnakeError::invalid("dt", o.dt, "at most 1e10 steps per rollout"));
     }
     Ok(n_rec as usize)
+}
+
+/// The whole record intervals of a rollout (records at `k record_dt`, from
+/// k = 0), and whether a last, shorter interval ends at `duration` (when the
+/// duration is no whole number of intervals, to 1e-9 of one): a rollout always
+/// ends exactly at its duration.
+fn record_intervals(o: &RolloutOptions) -> (usize, bool) {
+    let whole = (o.duration / o.record_dt + 1e-9).floor();
+    let tail = o.duration - whole * o.record_dt > 1e-9 * o.record_dt;
+    (whole as usize, tail)
 }
 
 /// Most memory a trajectory's records may take, bytes.
@@ -185,7 +192,8 @@ fn check_record_memory(n_rec: usize, n_links: usize, o: &RolloutOptions) -> Resu
     Ok(())
 }
 
-/// Simulates one snake from rest and records every `record_dt` (from t = 0).
+/// Simulates one snake from rest and records every `record_dt` (from t = 0),
+/// and at `duration` when that is no whole number of record intervals.
 pub fn rollout(model: &Model, drive: Drive, opts: &RolloutOptions) -> Result<Trajectory> {
     rollout_until(model, drive, opts, None)
 }
@@ -204,9 +212,14 @@ pub fn rollout_until(
     sim.set_stop(stop);
     let mut traj = Trajectory::reserved(model.n_links(), n_rec, opts.record_dt)?;
     traj.record(&mut sim)?;
-    for r in 1..n_rec {
+    let (whole, tail) = record_intervals(opts);
+    for r in 1..=whole {
         let t_r = r as f64 * opts.record_dt;
         sim.advance(t_r, opts.dt)?;
+        traj.record(&mut sim)?;
+    }
+    if tail {
+        sim.advance(opts.duration, opts.dt)?;
         traj.record(&mut sim)?;
     }
     traj.steps = sim.steps();
@@ -279,4 +292,23 @@ pub fn rollout_models_until(
             .map(|m| rollout_until(m, drive.clone(), opts, stop.clone()))
             .collect()
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::params::SnakeModel;
+    use crate::Serpentine;
+
+    #[test]
+    fn a_record_that_overflows_is_a_failure_never_a_silent_infinity() {
+        // a finite state whose kinetic energy m v^2 / 2 overflows
+        let model = Model::new(SnakeModel::paper_simulation()).unwrap();
+        let mut sim = Simulator::new(model, Drive::Curvature(Serpentine::paper()), Solver::Implicit).unwrap();
+        let mut traj = Trajectory::default();
+        traj.record(&mut sim).unwrap();
+        sim.set_velocity([1e160, 0.0], 0.0).unwrap();
+        let e = traj.record(&mut sim).unwrap_err();
+        assert!(matches!(e, SnakeError::NonFinite { .. }), "{e:?}");
+    }
 }

@@ -540,7 +540,6 @@ def test_mutated_scene_files_load_or_are_refused_naming_the_file(tmp_path_factor
         env.close()
 
 
-@pytest.mark.xfail(strict=True, reason="JSON parse errors give the line and column, not the field")
 def test_json_errors_name_the_field():
     text = MODEL.to_json().replace('"mass": 0.1', '"mass": "x"')
     assert '"x"' in text
