@@ -54,8 +54,9 @@ KINDS = ("test", "source", "timings", "setting", "derived", "citation", "histori
 #: a number: 12, 0.71, 1,736, 4e-13, 2.5e-5; not part of a word (l1, v0, x2) nor of
 #: a version (3.9.1) and not after a letter and a hyphen (N-1, Eq.-22)
 NUMBER = re.compile(r"(?<![\w.])(?<![A-Za-z]-)\d+(?:,\d{3})*(?:\.\d+)?(?:[eE][-+]?\d+)?(?![\w.]*\d)")
-#: any number in a test or an output, words and versions included
-LOOSE_NUMBER = r"\d+(?:,\d{3})*(?:\.\d+)?(?:[eE][-+]?\d+)?"
+#: any number in a test or an output, words and versions included; Rust's and Python's
+#: digit groups (100_000) are the number they group
+LOOSE_NUMBER = r"\d+(?:[,_]\d{3})*(?:\.\d+)?(?:[eE][-+]?\d+)?"
 #: what multiplies a figure: "480k", "11.8 million", the first of "0.46-0.54 million"
 MULTIPLIER = re.compile(r"(?:-[\d.]+)?(k|M|\s+million)\b")
 #: spans whose numbers are not figures: replaced by spaces before numbers are found
@@ -170,7 +171,7 @@ def _numbers_of(text: str, is_json: bool) -> list[float]:
         return sorted(out)
     # 0.80M, 144k: millions and thousands as the outputs abbreviate them
     return sorted(
-        float(m[0].replace(",", "")) * {"M": 1e6, "k": 1e3}.get(m[1], 1.0)
+        float(re.sub("[,_]", "", m[0])) * {"M": 1e6, "k": 1e3}.get(m[1], 1.0)
         for m in re.findall(rf"({LOOSE_NUMBER})([kM]?\b)?", text)
     )
 
@@ -218,7 +219,7 @@ def check_claim(claim: dict, figures: list[Number]) -> list[str]:
         tests = claim["test"] if isinstance(claim["test"], list) else [claim["test"]]
         errors += [e for e in map(test_exists, tests) if e]
         quoted = " ".join(read(t.partition("::")[0]) for t in tests if not test_exists(t))
-        quoted_numbers = {m.replace(",", "") for m in re.findall(LOOSE_NUMBER, quoted)}
+        quoted_numbers = {re.sub("[,_]", "", m) for m in re.findall(LOOSE_NUMBER, quoted)}
         for f in figures:
             if f.text.replace(",", "") not in quoted_numbers:
                 errors.append(f"{f}: not quoted by the test file(s) {', '.join(tests)}")
