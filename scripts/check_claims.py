@@ -61,7 +61,7 @@ LOOSE_NUMBER = r"\d+(?:[,_]\d{3})*(?:\.\d+)?(?:[eE][-+]?\d+)?"
 MULTIPLIER = re.compile(r"(?:-[\d.]+)?(k|M|\s+million)\b")
 #: spans whose numbers are not figures: replaced by spaces before numbers are found
 SKIP = [
-    re.compile(r"^(```|~~~).*?^\1[^\n]*$", re.S | re.M),  # fenced code
+    re.compile(r"^([ \t]*)(```|~~~).*?^\1\2[^\n]*$", re.S | re.M),  # fenced code (in a list item too)
     re.compile(r"`[^`\n]+(?:\n[^`\n]+)?`"),  # inline code (may wrap once)
     re.compile(r"<!--.*?-->", re.S),  # HTML comments (the generated-block markers)
     re.compile(r"\]\([^)]*\)"),  # link targets

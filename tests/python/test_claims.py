@@ -19,7 +19,15 @@ _spec.loader.exec_module(claims)
 
 def test_every_published_figure_has_its_source():
     checked = claims.tomllib.loads(claims.REGISTRY.read_text())["checked"]
-    assert {"README.md", "docs/benchmarks.md", "docs/training.md", "docs/ray.md"} <= set(checked)
+    assert {
+        "README.md",
+        "docs/benchmarks.md",
+        "docs/training.md",
+        "docs/ray.md",
+        "docs/reliability.md",
+        "docs/system_identification.md",
+        "docs/model.md",
+    } <= set(checked)
     t0 = time.perf_counter()
     errors = claims.check()
     assert not errors, "\n".join(errors)
@@ -48,6 +56,10 @@ def line_of(path: str, old: str) -> int:
         ("README.md", "takes 0.86 s on", "takes 0.81 s on"),
         # a figure of the main job's summary (docs/timings/main.txt)
         ("README.md", "took 12.4 min", "took 11.4 min"),
+        # a figure of a committed benchmark table (benchmarks/sysid_coverage.md)
+        ("docs/system_identification.md", "| noise | 10 | 180 | 78 % |", "| noise | 10 | 180 | 76 % |"),
+        # a default the core defines (src/env/scene.rs)
+        ("docs/model.md", "`bias_max` = 0.6", "`bias_max` = 0.5"),
     ],
 )
 def test_a_hand_edited_figure_fails_with_its_file_and_line(path, old, new):
@@ -70,6 +82,9 @@ def test_a_changed_source_fails_the_figure_that_quotes_it():
     # a test no longer quotes the figure it is registered to hold
     errors = claims.check(overrides=edited("tests/testvectors.rs", "4e-13", "5e-13"))
     assert any("4e-13" in e and "tests/testvectors.rs" in e for e in errors), errors
+    # a test's Rust digit group (100_000) is the number it groups, and a change to it fails
+    errors = claims.check(overrides=edited("tests/fuzz.rs", "5_000, 100_000]", "5_000, 200_000]"))
+    assert any("docs/reliability.md:" in e and "100,000" in e and "tests/fuzz.rs" in e for e in errors), errors
 
 
 def test_numbers_that_are_not_figures_are_skipped():
@@ -77,6 +92,7 @@ def test_numbers_that_are_not_figures_are_skipped():
         "Eq. 22 and Figs. 6, 7, 11 of Table 2 (section 8, Algorithms 1-2), Python 3.11.2, "
         "2026-12-17, N-1 links, l1 and v0, `dt = 5e-3`, [a](docs/x2.md), kappa = 0, 1/m,\n"
         "```\nrollout(dt=0.001)\n```\n"
+        "- a list item's code:\n\n  ```\n  kappa = 2 / l2\n  ```\n"
         "but 0.71 +- 0.56, 1,736 speeds, 4e-13 and 480k steps are figures"
     )
     found = [(n.text, n.multiplier) for n in claims.numbers_in(text)]
