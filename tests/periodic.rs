@@ -13,8 +13,10 @@ fn nominal() -> Model {
 
 /// CoM displacements over each period of a rollout recorded once per period.
 fn period_displacements(model: &Model, drive: Drive, period: f64, duration: f64, dt: f64) -> Vec<[f64; 2]> {
+    // whole periods only: a rollout ends exactly at its duration, with a shorter last
+    // record interval when the duration is no whole number of periods
     let opts = RolloutOptions {
-        duration,
+        duration: (duration / period).floor() * period,
         dt,
         solver: Solver::Implicit,
         record_dt: period,

@@ -107,12 +107,15 @@ def synthesize(
     for name, value in (("duration", duration), ("fps", fps), ("noise", noise), ("dropped", dropped), ("seed", seed)):
         RANGES[name].check(name, value)
     d = marker_offset_of(model, marker_offset)
-    traj = rollout(model, schedule, duration, dt=dt, record_dt=1.0 / fps)
-    if len(traj.t) < 2:
+    # a camera's frames fall at whole multiples of 1 / fps: the last one at or before
+    # `duration` (a rollout would add a shorter last interval ending at `duration`)
+    intervals = math.floor(duration * fps * (1.0 + 1e-12))
+    if intervals < 1:
         raise ValueError(
             f"invalid value for `fps`: {fps!r} (allowed: two frames or more in the {duration} s, "
             f"i.e. >= {1 / duration:g})"
         )
+    traj = rollout(model, schedule, intervals / fps, dt=dt, record_dt=1.0 / fps)
     if dropped > len(traj.t) - 2:
         raise ValueError(
             f"invalid value for `dropped`: {dropped} (allowed: at most the {len(traj.t) - 2} frames between "
