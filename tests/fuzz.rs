@@ -19,7 +19,7 @@ use std::collections::BTreeSet;
 use std::path::Path;
 
 use proptest::prelude::*;
-use proptest::test_runner::TestCaseError;
+use proptest::test_runner::{FileFailurePersistence, TestCaseError};
 use softsnake::env::batch::{Actions, Batch, StepBuffers};
 use softsnake::env::presets::SCENE_PRESETS;
 use softsnake::env::scene::{ActionMode, Arena, Scene, SensorNoise};
@@ -498,7 +498,11 @@ fn scene_documents() -> Vec<(String, String)> {
 }
 
 proptest! {
-    #![proptest_config(ProptestConfig { cases: cases(), ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig {
+        cases: cases(),
+        failure_persistence: Some(Box::new(FileFailurePersistence::WithSource("proptest-regressions"))),
+        ..ProptestConfig::default()
+    })]
 
     #[test]
     fn mutated_scenes_load_and_run_finitely_or_are_refused_by_name(
