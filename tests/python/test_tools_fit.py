@@ -17,9 +17,12 @@ import pytest
 import softsnake as ss
 from softsnake.tools import calibrated_scene, fit_model, write_recording, write_schedule
 from softsnake.tools.experiments import (
+    bend_curvature,
     pull_force,
+    read_bend_test,
     read_pull_test,
     read_step_test,
+    write_bend_test,
     write_pull_test,
     write_step_test,
 )
@@ -30,6 +33,7 @@ from softsnake.tools.synthetic import (
     identification_schedule,
     richer_truth,
     synthesize,
+    synthesize_bend_test,
     synthesize_pull_test,
     synthesize_step_test,
 )
@@ -238,6 +242,105 @@ def test_tau1_against_tau2_is_named_weak_and_a_step_test_pins_them(one_gait):
 
 
 WEAK = 0.05
+
+
+# --- the stiffness of a compliant snake -----------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def compliant():
+    """A 12 s recording (two gaits) of a compliant snake whose segments are 0.6 times
+    as stiff as the default, fitted from the default (popsize 8, 6 generations, the
+    default groups and stiffness), without and with a bend test of every segment."""
+    base = ss.SnakeModel.paper_robot_compliant()
+    truth = base.replace(bending_stiffness=0.6 * base.bending_stiffness)
+    sched = identification_schedule(5, duration=12.0, blocks=((2.0, 0.5, 3.75), (7.0, 0.8, 5.0)))
+    rec = synthesize(truth, sched, duration=12.0, seed=0)
+    kw = dict(seed=1, popsize=8, max_generations=6)
+    plain = fit_model(rec, sched, base, **kw)
+    bends = [synthesize_bend_test(truth, segment=j, seed=j) for j in range(1, 5)]
+    bent = fit_model(rec, sched, base, bends=bends, **kw)
+    return truth, plain, bent
+
+
+def test_the_stiffness_is_fitted_and_a_bend_test_pins_it(compliant):
+    truth, plain, bent = compliant
+    ei = truth.bending_stiffness
+    err = {k: r.values["bending_stiffness"] / ei - 1 for k, r in (("plain", plain), ("bend", bent))}
+    rel_sd = {k: r.stiffness_identifiability()[0] for k, r in (("plain", plain), ("bend", bent))}
+    print(err, rel_sd, plain.identifiability(), bent.identifiability(), bent.residuals, sep="\n")
+    # a compliant model fits its stiffness by default; the start is the default, 1 / 0.6 of the truth
+    assert "bending_stiffness" in plain.names and abs(plain.start["bending_stiffness"] / ei - 1) > 0.6
+    # the gait alone (docs/system_identification.md, "Measured: the stiffness of a
+    # compliant snake"): "+4.3 %, 1 sd 17.5 %", the error within its 2 sd and within
+    # 10 % of the stated figure, the sd to 0.5 %; the stiffness trades against the
+    # gain and tau2 ("correlation -0.91 with kappa_max, -0.82 with tau2"), and the
+    # fit says so
+    assert abs(err["plain"]) <= 2 * rel_sd["plain"] and abs(err["plain"]) <= 1.1 * 0.043, err
+    assert abs(rel_sd["plain"] - 0.175) < 0.005, rel_sd
+    corr = plain.stiffness_identifiability()[1]
+    assert corr["kappa_max"] < -0.85 and corr["tau2"] < -0.75, corr
+    assert "stiffness: 1 sd = 17" in plain.identifiability()
+    # with a bend test of each segment: "-1.5 %, 1 sd 1.0 %", the correlations gone
+    # (below 0.35 in size), each figure within 10 % of the stated one
+    assert abs(err["bend"]) <= 2 * rel_sd["bend"] and abs(err["bend"]) <= 1.1 * 0.0154, err
+    assert rel_sd["bend"] <= 1.1 * 0.010, rel_sd
+    assert max(abs(c) for c in bent.stiffness_identifiability()[1].values()) < 0.35, bent.identifiability()
+    # the bend readings are fitted to their noise (0.5 1/m): within 20 % (24 readings)
+    assert abs(bent.residuals["bend_rms"] / 0.5 - 1) < 0.2, bent.residuals
+
+
+def test_stiffness_groups_only_for_a_compliant_model():
+    kin = ss.SnakeModel.paper_robot()
+    comp = ss.SnakeModel.paper_robot_compliant()
+    assert "bending_stiffness" not in Parametrisation(kin).names
+    assert Parametrisation(comp).names[-1] == "bending_stiffness"
+    with pytest.raises(ValueError, match=r"`params`.*segment_stiffness.*a compliant model only"):
+        Parametrisation(kin, ["tau", "segment_stiffness"])
+    # the per-segment scales are relative: their geometric mean stays, the overall EI carries it
+    par = Parametrisation(comp, ["stiffness", "segment_stiffness"])
+    x = np.array([0.5, 1.0, -2.0, 0.3, 0.7])
+    scales = np.array(par.fields(x)["segment_stiffness_scale"])
+    assert abs(np.prod(scales) - 1) < 1e-12
+    assert abs(par.fields(x)["bending_stiffness"] / comp.bending_stiffness - np.exp(0.1)) < 1e-12
+    # a kinematic model's curvatures do not feel a moment: a bend test is refused, naming it
+    with pytest.raises(ValueError, match=r"`bends`.*kinematic model"):
+        fit_model(None, None, kin, bends=[synthesize_bend_test(comp)])
+    # a true snake's scales are folded the same way: [2, 1, 1, 1] is EI 2^(1/4) times as stiff
+    truth = comp.replace(bending_stiffness=2e-3, segment_stiffness_scale=[2.0, 1.0, 1.0, 1.0])
+    tv = par.truth_values(truth)
+    assert abs(tv["bending_stiffness"] / (2e-3 * 2**0.25) - 1) < 1e-12, tv
+    assert abs(tv["segment_stiffness_scale[0]"] - 2**0.75) < 1e-12
+    assert abs(tv["segment_stiffness_scale[1]"] - 2**-0.25) < 1e-12
+
+
+def test_bend_files_round_trip_and_bad_ones_name_file_and_line(tmp_path):
+    truth = ss.SnakeModel.paper_robot_compliant().replace(segment_offset=[0.5, 0, 0, 0])
+    bend = synthesize_bend_test(truth, segment=1, noise=0.0)
+    # EI (kappa - b) = M (docs/model.md section 8.2): 0.01 N m bends 1.18e-3 N m^2 by 8.47 1/m
+    assert abs(bend.kappa[2] - (0.5 + 0.01 / 1.18e-3)) < 1e-12
+    np.testing.assert_array_equal(bend_curvature(truth, 1, bend.moment), bend.kappa)
+    # a segment twice as stiff (its scale) bends half as far from its offset
+    stiff = truth.replace(segment_stiffness_scale=[2.0, 1.0, 1.0, 1.0])
+    np.testing.assert_allclose(bend_curvature(stiff, 1, bend.moment) - 0.5, (bend.kappa - 0.5) / 2, rtol=1e-12)
+    write_bend_test(tmp_path / "bend.csv", bend)
+    back = read_bend_test(tmp_path / "bend.csv")
+    assert back.segment == 1
+    np.testing.assert_array_equal(back.moment, bend.moment)
+    np.testing.assert_array_equal(back.kappa, bend.kappa)
+    for text, where in (
+        ("# segment: 2\nmoment,kappa\n0,1\n0.01,x\n", ":4:"),
+        ("# segment: 2\nmoment,kappa\n0,1\n0.01,nan\n", ":4:"),
+        ("# segment: 2.5\nmoment,kappa\n0,1\n0.01,2\n", ":1:"),
+        ("# segment: 2\nmoment,kappa\n0.01,1\n0.01,2\n", "2 different moments"),
+        ("moment,kappa\n0,1\n0.01,2\n", "segment"),
+        ("# segment: 2\nkappa,moment\n1,0\n", ":2:"),
+    ):
+        path = tmp_path / "bad.csv"
+        path.write_text(text)
+        with pytest.raises(RecordingError) as e:
+            read_bend_test(path)
+        assert str(path) in str(e.value) and where in str(e.value), (text, e.value)
 
 
 # --- coverage of the reported uncertainties -------------------------------------------

@@ -120,7 +120,7 @@ def measure_main(argv: list[str] | None = None) -> int:
 
 def build_fit_parser() -> argparse.ArgumentParser:
     """The parser of ``python -m softsnake.tools.fit``."""
-    from .fit import DEFAULT_GROUPS, PARAM_GROUPS
+    from .fit import COMPLIANT_GROUPS, DEFAULT_GROUPS
 
     ap = parser(
         "softsnake.tools.fit",
@@ -133,8 +133,8 @@ def build_fit_parser() -> argparse.ArgumentParser:
     ap.add_argument("--out", type=output_file, required=True, help="calibrated model TOML to write")
     ap.add_argument(
         "--params",
-        default=",".join(DEFAULT_GROUPS),
-        help=f"comma-separated groups to fit (default: all of {','.join(PARAM_GROUPS)})",
+        help=f"comma-separated groups to fit (default: all of {','.join(DEFAULT_GROUPS)}, and for a compliant "
+        f"model stiffness; a compliant model can also fit {','.join(COMPLIANT_GROUPS)})",
     )
     r = FIT_RANGES
     ap.add_argument("--popsize", type=r["popsize"], default=16, help="CMA-ES candidates per batch (default 16)")
@@ -167,6 +167,12 @@ def build_fit_parser() -> argparse.ArgumentParser:
         help="a step test CSV of one held segment (docs/system_identification.md); repeat for several",
     )
     ap.add_argument("--pull", help="a pull test CSV: forces that start the snake sliding along and across its axis")
+    ap.add_argument(
+        "--bend",
+        action="append",
+        default=[],
+        help="a bend test CSV of one clamped segment under known moments (a compliant model); repeat for several",
+    )
     ap.add_argument("--truth", help="the true model TOML of a synthetic recording: print the errors")
     ap.add_argument(
         "--plots", type=output_folder, help="directory for the plots of the recording beside the fitted model"
@@ -179,7 +185,7 @@ def build_fit_parser() -> argparse.ArgumentParser:
 
 @guarded("softsnake.tools.fit")
 def fit_main(argv: list[str] | None = None) -> int:
-    from .experiments import read_pull_test, read_step_test
+    from .experiments import read_bend_test, read_pull_test, read_step_test
     from .fit import fit_model
 
     args = build_fit_parser().parse_args(argv)
@@ -189,11 +195,12 @@ def fit_main(argv: list[str] | None = None) -> int:
     truth = _load_model(args.truth) if args.truth else None
     steps = [read_step_test(p) for p in args.step]
     pull = read_pull_test(args.pull) if args.pull else None
+    bends = [read_bend_test(p) for p in args.bend]
     res = fit_model(
         rec,
         sched,
         model,
-        [p.strip() for p in args.params.split(",") if p.strip()],
+        None if args.params is None else [p.strip() for p in args.params.split(",") if p.strip()],
         **keywords_from(
             args,
             "marker_offset", "dt", "popsize", "polish", "refine_dt", "refine", "seed", "verbose",
@@ -202,6 +209,7 @@ def fit_main(argv: list[str] | None = None) -> int:
         show_progress=not args.no_progress,
         steps=steps,
         pull=pull,
+        bends=bends,
     )
     write_output(args.out, res.toml())
     print(res.table(truth))

@@ -43,8 +43,30 @@ needs at least two rows (their scatter is the measurement's noise). A weight
 alone does not fix the friction scale: friction and inertia are both
 proportional to the mass, so the motion depends on it only through J / m.
 
-``read_step_test`` and ``read_pull_test`` raise ``RecordingError`` naming the
-file and line; ``write_step_test`` and ``write_pull_test`` write the layouts.
+**Bend test** (a ``compliant`` model's stiffness, docs/model.md section 8.2): one
+segment clamped at its head-side link, every valve vented, a known moment applied
+to the link at its other end (a weight on a lever arm, a torque gauge), the
+segment's static curvature read. Its elastic moment balances the load,
+``EI s_j (kappa - b_j) = M``: the slope of the curvature against the moment is
+the segment's compliance ``1 / (EI s_j)``, the curvature at no moment its offset
+``b_j``. The gait alone sees the stiffness only through the load the floor puts on
+the segments, where it trades against the friction, the gain and ``tau2``. CSV::
+
+    # softsnake bend test
+    # segment: 2          (1 = the segment behind the head link ... N-1)
+    moment,kappa
+    0.0,0.52
+    0.005,4.77
+    0.01,9.03
+    ...
+
+``moment`` in N m (counter-clockwise on the free link, seen from above),
+``kappa`` in 1/m; at least two different moments (their spread is what
+separates the compliance from the offset).
+
+``read_step_test``, ``read_pull_test`` and ``read_bend_test`` raise
+``RecordingError`` naming the file and line; ``write_step_test``,
+``write_pull_test`` and ``write_bend_test`` write the layouts.
 """
 
 from __future__ import annotations
@@ -60,6 +82,14 @@ from .recording import RecordingError, _parse_float, _split, read_text
 
 CHAMBERS = ("right", "left")
 DIRECTIONS = ("along", "across")
+
+
+def check_segment(source: str, segment: int, n_links: int) -> None:
+    """Refuses a test's segment that a snake of ``n_links`` links does not have."""
+    if not 1 <= segment <= n_links - 1:
+        raise RecordingError(
+            f"{source}: segment {segment} does not exist on a snake of {n_links} links (allowed: 1 to {n_links - 1})"
+        )
 
 
 @dataclass
@@ -102,11 +132,7 @@ class StepTest:
 
     def schedule(self, n_links: int) -> ValveSchedule:
         """The test's valves as a schedule of the whole snake (the other valves closed)."""
-        if not 1 <= self.segment <= n_links - 1:
-            raise RecordingError(
-                f"{self.source}: segment {self.segment} does not exist on a snake of {n_links} links "
-                f"(allowed: 1 to {n_links - 1})"
-            )
+        check_segment(self.source, self.segment, n_links)
         n_valves = 2 * (n_links - 1)
         open_row = [0.0] * n_valves
         open_row[2 * (self.segment - 1) + (1 if self.chamber == "right" else 0)] = 1.0
@@ -159,6 +185,36 @@ def pull_force(model: SnakeModel, direction: str, weight: float | None = None) -
     return float(mu * w_link * k.sum() + d["tail_drag"])
 
 
+@dataclass
+class BendTest:
+    """A bend test of segment ``segment`` (1-based): the static curvatures
+    ``kappa`` (1/m) under the moments ``moment`` (N m), valves vented."""
+
+    segment: int
+    moment: np.ndarray
+    kappa: np.ndarray
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        self.moment = np.asarray(self.moment, dtype=float)
+        self.kappa = np.asarray(self.kappa, dtype=float)
+
+    def check(self, n_links: int) -> None:
+        """Refuses a segment the snake does not have."""
+        check_segment(self.source, self.segment, n_links)
+
+
+def bend_curvature(model: SnakeModel, segment: int, moment: np.ndarray) -> np.ndarray:
+    """The static curvature (1/m) of ``model``'s segment ``segment`` (1-based),
+    vented and clamped at one end, under ``moment`` (N m) on the other: its
+    offset plus ``moment / (EI s_j)`` (docs/model.md section 8.2)."""
+    d = model.to_dict()
+    j = segment - 1
+    scale = d["segment_stiffness_scale"][j] if d["segment_stiffness_scale"] else 1.0
+    offset = d["segment_offset"][j] if d["segment_offset"] else 0.0
+    return offset + np.asarray(moment, dtype=float) / (d["bending_stiffness"] * scale)
+
+
 def _meta_and_rows(path: Path, first: str) -> tuple[dict[str, tuple[int, str]], list[str], list[tuple[int, list[str]]]]:
     """Comment keys (with their line), the header row (its first name ``first``) and the data rows."""
     meta: dict[str, tuple[int, str]] = {}
@@ -206,9 +262,7 @@ def read_step_test(path: str | Path) -> StepTest:
     meta, header, rows = _meta_and_rows(path, "t")
     if header != ["t", "kappa"]:
         raise RecordingError(f"{path}: the header is {','.join(header)}; expected t,kappa")
-    seg = _meta_number(path, meta, "segment", 1, 63, "(an integer)")
-    if seg != int(seg):
-        raise RecordingError(f"{path}:{meta['segment'][0]}: segment = {meta['segment'][1]!r}; expected an integer")
+    seg = _meta_segment(path, meta)
     if "chamber" not in meta:
         raise RecordingError(f"{path}: the comment line '# chamber: right' (or left) is missing")
     chamber = meta["chamber"][1].lower()
@@ -238,6 +292,47 @@ def read_step_test(path: str | Path) -> StepTest:
         return StepTest(int(seg), chamber, pressure, t_open, t_close, np.array(t), np.array(kappa), str(path))
     except RecordingError as e:
         raise RecordingError(f"{path}:{meta['open'][0]}: {str(e).split(': ', 1)[1]}") from None
+
+
+def _meta_segment(path: Path, meta) -> int:
+    seg = _meta_number(path, meta, "segment", 1, 63, "(an integer)")
+    if seg != int(seg):
+        raise RecordingError(f"{path}:{meta['segment'][0]}: segment = {meta['segment'][1]!r}; expected an integer")
+    return int(seg)
+
+
+def read_bend_test(path: str | Path) -> BendTest:
+    """Reads a bend test CSV (see the module docstring)."""
+    path = Path(path)
+    meta, header, rows = _meta_and_rows(path, "moment")
+    if header != ["moment", "kappa"]:
+        raise RecordingError(f"{path}: the header is {','.join(header)}; expected moment,kappa")
+    seg = _meta_segment(path, meta)
+    moment, kappa = [], []
+    for no, fields in rows:
+        if len(fields) != 2:
+            raise RecordingError(f"{path}:{no}: {len(fields)} columns, expected 2 (moment,kappa)")
+        m, k = (_parse_float(f, f"{path}:{no}") for f in fields)
+        if not (math.isfinite(m) and math.isfinite(k) and abs(m) <= 10.0 and abs(k) <= 1e3):
+            raise RecordingError(
+                f"{path}:{no}: moment and kappa must be finite, |moment| <= 10 N m and |kappa| <= 1000 1/m, "
+                f"got {fields}"
+            )
+        moment.append(m)
+        kappa.append(k)
+    if len(set(moment)) < 2:
+        raise RecordingError(
+            f"{path}: every reading at one moment; a bend test needs at least 2 different moments "
+            "(their spread separates the compliance from the offset)"
+        )
+    return BendTest(seg, np.array(moment), np.array(kappa), str(path))
+
+
+def write_bend_test(path: str | Path, test: BendTest) -> None:
+    """Writes a bend test in the layout of ``read_bend_test``."""
+    lines = ["# softsnake bend test", f"# segment: {test.segment}", "moment,kappa"]
+    lines += [f"{float(m)!r},{float(k)!r}" for m, k in zip(test.moment, test.kappa)]
+    Path(path).write_text("\n".join(lines) + "\n")
 
 
 def _meta_times(path: Path, meta, key: str, unit: str = "s") -> list[float]:

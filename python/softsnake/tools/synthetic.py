@@ -28,7 +28,17 @@ import numpy as np
 
 from .._core import SnakeModel, ValveSchedule, rollout
 from ..cli_args import Range, guarded, output_folder, parser, write_output
-from .experiments import CHAMBERS, DIRECTIONS, PullTest, StepTest, pull_force, write_pull_test, write_step_test
+from .experiments import (
+    CHAMBERS,
+    DIRECTIONS,
+    BendTest,
+    PullTest,
+    StepTest,
+    bend_curvature,
+    pull_force,
+    write_pull_test,
+    write_step_test,
+)
 from .measure import marker_offset_of, markers_of
 from .recording import Recording, read_text, write_recording, write_schedule
 
@@ -219,6 +229,20 @@ def synthesize_step_test(
     test.t = traj.t
     test.kappa = traj.kappa[:, segment - 1] + rng.normal(0.0, noise, len(traj.t))
     return test
+
+
+def synthesize_bend_test(
+    model: SnakeModel,
+    segment: int = 2,
+    moments: Sequence[float] = (0.0, 0.005, 0.01, 0.0, 0.005, 0.01),
+    noise: float = 0.5,
+    seed: int = 0,
+) -> BendTest:
+    """A bend test of ``model``'s segment ``segment``: its static curvature at
+    each of ``moments`` (N m), with Gaussian noise of ``noise`` 1/m."""
+    rng = np.random.default_rng(seed)
+    kappa = bend_curvature(model, segment, np.asarray(moments)) + rng.normal(0.0, noise, len(moments))
+    return BendTest(segment, np.asarray(moments, dtype=float), kappa, "synthetic")
 
 
 def synthesize_pull_test(

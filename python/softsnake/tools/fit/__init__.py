@@ -13,7 +13,12 @@ The fitted parameters (groups, ``PARAM_GROUPS``):
   response, which in this model is its own chamber filling time
   (``segment_tau1_scale``: a longer tube lags). Gains and phase scales are
   relative: their geometric mean is held at its starting value, so they do not
-  trade against ``kappa_max`` and ``tau1``.
+  trade against ``kappa_max`` and ``tau1``;
+- ``stiffness`` and ``segment_stiffness`` (a ``compliant`` model only): the
+  bending stiffness ``EI`` (``bending_stiffness``, docs/model.md section 8) and
+  the per-segment ``segment_stiffness_scale``, relative like the gains. A
+  compliant starting model fits ``stiffness`` by default; the per-segment
+  scales only when asked for.
 
 Each candidate parameter set is one model; a whole CMA-ES population (the ``cma``
 package) is simulated in one ``softsnake.rollout_models`` call (parallel, GIL
@@ -46,14 +51,25 @@ import numpy as np
 from ..._core import SnakeModel, Trajectory, ValveSchedule, rollout_models, scene_preset
 from ...extras import require
 from ...progress import progress
-from ..experiments import PullTest, StepTest, pull_force
+from ..experiments import BendTest, PullTest, StepTest, bend_curvature, pull_force
 from ..measure import Measurements, align_path, compare, measure_recording, measure_trajectory
 from ..recording import Recording
 
 #: Parameter groups and the model fields they set.
-PARAM_GROUPS = ("friction", "tau", "saturation", "segment_gain", "segment_offset", "segment_phase")
-#: Groups fitted by default.
-DEFAULT_GROUPS = PARAM_GROUPS
+PARAM_GROUPS = (
+    "friction",
+    "tau",
+    "saturation",
+    "segment_gain",
+    "segment_offset",
+    "segment_phase",
+    "stiffness",
+    "segment_stiffness",
+)
+#: The groups only a ``compliant`` model has (its curvatures feel the load).
+COMPLIANT_GROUPS = ("stiffness", "segment_stiffness")
+#: Groups fitted by default (a compliant model adds ``stiffness``: ``default_groups``).
+DEFAULT_GROUPS = tuple(g for g in PARAM_GROUPS if g not in COMPLIANT_GROUPS)
 #: One sd along a direction above which the fit warns that it is weakly identified (relative units).
 WEAK_THRESHOLD = 0.05
 #: The pairs whose scale and ratio ``FitResult.weak_directions`` names: the motion
@@ -66,20 +82,55 @@ OFFSET_UNIT = 2.0
 
 # step of one unit of the normalised search coordinate: relative (log) for the
 # positive constants, 1/m for the offsets
-_LOG_SCALE = {"mu_t": 0.2, "mu_n": 0.2, "tau1": 0.2, "tau2": 0.2, "kappa_max": 0.1, "p_sat": 0.2}
+_LOG_SCALE = {
+    "mu_t": 0.2,
+    "mu_n": 0.2,
+    "tau1": 0.2,
+    "tau2": 0.2,
+    "kappa_max": 0.1,
+    "p_sat": 0.2,
+    "bending_stiffness": 0.2,
+}
 _GAIN_SCALE = 0.1
 _PHASE_SCALE = 0.2
 _OFFSET_SCALE = 0.5
+_STIFFNESS_SCALE = 0.2
+#: the relative per-segment fields: (field, its constant, step of one unit)
+_RELATIVE = {
+    "segment_gain": ("segment_gain", "kappa_max", _GAIN_SCALE),
+    "segment_phase": ("segment_tau1_scale", "tau1", _PHASE_SCALE),
+    "segment_stiffness": ("segment_stiffness_scale", "bending_stiffness", _STIFFNESS_SCALE),
+}
+_CONSTANTS = {
+    "friction": ("mu_t", "mu_n"),
+    "tau": ("tau1", "tau2"),
+    "saturation": ("kappa_max", "p_sat"),
+    "stiffness": ("bending_stiffness",),
+}
+
+
+def applicable_groups(model: SnakeModel) -> tuple[str, ...]:
+    """The groups a model can fit: the stiffness ones only for a compliant model."""
+    return PARAM_GROUPS if model.actuator == "compliant" else DEFAULT_GROUPS
+
+
+def default_groups(model: SnakeModel) -> tuple[str, ...]:
+    """The groups fitted by default: ``DEFAULT_GROUPS``, and ``stiffness`` for a compliant model."""
+    return DEFAULT_GROUPS + (("stiffness",) if model.actuator == "compliant" else ())
 
 
 class Parametrisation:
     """Maps a normalised vector x (0 = the starting model) to model fields."""
 
-    def __init__(self, base: SnakeModel, groups: Sequence[str] = DEFAULT_GROUPS):
-        bad = [g for g in groups if g not in PARAM_GROUPS]
+    def __init__(self, base: SnakeModel, groups: Sequence[str] | None = None):
+        groups = default_groups(base) if groups is None else groups
+        allowed = applicable_groups(base)
+        bad = [g for g in groups if g not in allowed]
         if bad or not groups:
+            extra = "" if base.actuator == "compliant" else f" ({', '.join(COMPLIANT_GROUPS)}: a compliant model only)"
             raise ValueError(
-                f"invalid value for `params`: {bad or groups} (allowed: a non-empty list of {', '.join(PARAM_GROUPS)})"
+                f"invalid value for `params`: {bad or groups} "
+                f"(allowed: a non-empty list of {', '.join(allowed)}){extra}"
             )
         self.base = base
         self.groups = tuple(g for g in PARAM_GROUPS if g in groups)
@@ -90,19 +141,16 @@ class Parametrisation:
             "segment_gain": np.array(d["segment_gain"] or [1.0] * n_seg),
             "segment_offset": np.array(d["segment_offset"] or [0.0] * n_seg),
             "segment_tau1_scale": np.array(d["segment_tau1_scale"] or [1.0] * n_seg),
+            "segment_stiffness_scale": np.array(d["segment_stiffness_scale"] or [1.0] * n_seg),
         }
         self.names: list[str] = []
         self.slices: dict[str, slice] = {}
         for g in self.groups:
             start = len(self.names)
-            if g == "friction":
-                self.names += ["mu_t", "mu_n"]
-            elif g == "tau":
-                self.names += ["tau1", "tau2"]
-            elif g == "saturation":
-                self.names += ["kappa_max", "p_sat"]
+            if g in _CONSTANTS:
+                self.names += list(_CONSTANTS[g])
             else:
-                field_name = "segment_tau1_scale" if g == "segment_phase" else g
+                field_name = _RELATIVE[g][0] if g in _RELATIVE else g
                 self.names += [f"{field_name}[{j}]" for j in range(n_seg)]
             self.slices[g] = slice(start, len(self.names))
 
@@ -115,13 +163,13 @@ class Parametrisation:
         out: dict[str, object] = {}
         for g, sl in self.slices.items():
             xs = np.asarray(x[sl], dtype=float)
-            if g in ("friction", "tau", "saturation"):
+            if g in _CONSTANTS:
                 for name, xi in zip(self.names[sl], xs):
                     out[name] = float(self.d0[name] * math.exp(_LOG_SCALE[name] * xi))
             elif g == "segment_offset":
                 out[g] = list(self.seg0[g] + _OFFSET_SCALE * xs)
             else:
-                key, sc = ("segment_gain", _GAIN_SCALE) if g == "segment_gain" else ("segment_tau1_scale", _PHASE_SCALE)
+                key, _, sc = _RELATIVE[g]
                 z = sc * xs
                 out[key] = list(self.seg0[key] * np.exp(z - z.mean()))
         return out
@@ -145,12 +193,14 @@ class Parametrisation:
     def truth_values(self, truth: SnakeModel) -> dict[str, float]:
         """A true model's values in these coordinates: its gains and phase scales
         relative, at the starting model's geometric mean, their own geometric
-        mean folded into ``kappa_max`` and ``tau1`` (the same snake: the
-        curvature is ``g_j kappa_max tanh(...)``, the chamber lag ``tau1 s_j``)."""
+        mean folded into ``kappa_max``, ``tau1`` and ``bending_stiffness`` (the
+        same snake: the curvature is ``g_j kappa_max tanh(...)``, the chamber
+        lag ``tau1 s_j``, the stiffness ``EI s_j``)."""
         d = truth.to_dict()
         n_seg = truth.n_links - 1
         fields: dict[str, object] = {}
-        for key, const in (("segment_gain", "kappa_max"), ("segment_tau1_scale", "tau1")):
+        relative = [v for g, v in _RELATIVE.items() if g != "segment_stiffness" or truth.actuator == "compliant"]
+        for key, const, _ in relative:
             v = np.array(d[key] or [1.0] * n_seg)
             ratio = float(np.exp(np.mean(np.log(v)) - np.mean(np.log(self.seg0[key]))))
             fields[key] = list(v / ratio)
@@ -189,10 +239,10 @@ def rest_offsets(rec_m: Measurements, schedule: ValveSchedule, settle: float = 1
 
 
 #: Residual groups, in their order in a residual vector.
-GROUPS = ("kappa", "com", "step", "pull")
+GROUPS = ("kappa", "com", "step", "pull", "bend")
 #: The groups each stage part fits against: the actuator does not depend on the
 #: friction, the friction hardly on the actuator constants beyond the curvatures.
-PARTS = {"actuator": ("kappa", "step"), "friction": ("com", "pull"), "all": GROUPS}
+PARTS = {"actuator": ("kappa", "step", "bend"), "friction": ("com", "pull"), "all": GROUPS}
 
 
 @dataclass
@@ -216,6 +266,8 @@ class Problem:
     steps: Sequence[StepTest] = ()
     pull: PullTest | None = None
     sigma_step: float = 1.0
+    bends: Sequence[BendTest] = ()
+    sigma_bend: float = 0.5
 
     def __post_init__(self) -> None:
         self.duration = float(self.rec.t[-1])
@@ -230,7 +282,10 @@ class Problem:
             "com": 2 * len(self.rec.t),
             "step": sum(len(s.t) for s in self.steps),
             "pull": len(self.pull_rows),
+            "bend": sum(len(b.moment) for b in self.bends),
         }
+        for b in self.bends:
+            b.check(n_links)
         self.slices: dict[str, slice] = {}
         start = 0
         for g in GROUPS:
@@ -276,6 +331,9 @@ class Problem:
             assert model is not None and self.pull is not None
             pred = {d: pull_force(model, d, self.pull.weight) for d in self.pull.forces}
             parts.append(np.array([(pred[d] - f) / s for d, f, s in self.pull_rows]))
+        for b in self.bends:
+            assert model is not None
+            parts.append((bend_curvature(model, b.segment, b.moment) - b.kappa) / self.sigma_bend)
         return np.concatenate(parts)
 
     def residuals(self, xs: Sequence[np.ndarray]) -> list[np.ndarray | None]:
@@ -317,7 +375,7 @@ class Problem:
         """For each residual, the (stream, frame) it belongs to as one integer
         label: residuals of one frame of one time series share a label (the
         recording's curvatures and CoM of a frame; a step test's sample); each
-        pull measurement is its own."""
+        pull and bend measurement is its own."""
         n_seg = self.rec.kappa.shape[1]
         n_frames = len(self.rec.t)
         labels = [np.arange(n_frames).repeat(n_seg), np.arange(n_frames).repeat(2)]
@@ -325,19 +383,21 @@ class Problem:
         for test in self.steps:
             labels.append(base + np.arange(len(test.t)))
             base += len(test.t)
-        labels.append(base + np.arange(len(self.pull_rows)))
+        n_single = len(self.pull_rows) + self.slices["bend"].stop - self.slices["bend"].start
+        labels.append(base + np.arange(n_single))
         return np.concatenate(labels)
 
     def series(self) -> list[np.ndarray]:
         """The labels of each time series, in time order: the recording's frames,
-        each step test's samples; each pull measurement a series of one."""
+        each step test's samples; each pull and bend measurement a series of one."""
         n_frames = len(self.rec.t)
         out = [np.arange(n_frames)]
         base = n_frames
         for test in self.steps:
             out.append(base + np.arange(len(test.t)))
             base += len(test.t)
-        out += [np.array([base + i]) for i in range(len(self.pull_rows))]
+        n_single = len(self.pull_rows) + self.slices["bend"].stop - self.slices["bend"].start
+        out += [np.array([base + i]) for i in range(n_single)]
         return out
 
     @property
@@ -472,11 +532,28 @@ class FitResult:
                 lines.append(f"correlated: {self.names[a]} and {self.names[b]}: {c[a, b]:+.3f}")
         if not lines:
             lines.append(f"every direction determined to within {100 * threshold:.0f} % (1 sd)")
+        stiffness = self.stiffness_identifiability()
+        if stiffness is not None:
+            sd, corr = stiffness
+            with_ = ", ".join(f"{n} {c:+.2f}" for n, c in corr.items())
+            head = f"stiffness: 1 sd = {100 * sd:.1f} % of bending_stiffness"
+            lines.append(head + (f"; correlation with {with_}" if corr else ""))
         return "\n".join(lines)
+
+    def stiffness_identifiability(self) -> tuple[float, dict[str, float]] | None:
+        """The relative sd of the fitted ``bending_stiffness`` and its correlations
+        with the parameters it can trade against under load (the friction, the
+        curvature lag ``tau2``, the gain ``kappa_max``); None if it was not fitted."""
+        if "bending_stiffness" not in self.names or self.covariance is None:
+            return None
+        i = self.names.index("bending_stiffness")
+        c = self.correlation
+        corr = {n: float(c[i, self.names.index(n)]) for n in ("mu_t", "mu_n", "tau2", "kappa_max") if n in self.names}
+        return self.sd["bending_stiffness"] / abs(self.values["bending_stiffness"]), corr
 
     def table(self, truth: SnakeModel | None = None) -> str:
         """A text table of the fitted values (and their errors against ``truth``)."""
-        tv = Parametrisation(self.model, PARAM_GROUPS).truth_values(truth) if truth is not None else {}
+        tv = Parametrisation(self.model, applicable_groups(self.model)).truth_values(truth) if truth is not None else {}
         lines = [
             f"{'parameter':24s} {'start':>10s} {'fitted':>10s} {'+- sd':>9s}" + ("  true      error" if tv else "")
         ]
@@ -684,7 +761,7 @@ def fit_model(
     rec: Recording,
     schedule: ValveSchedule,
     base: SnakeModel,
-    params: Sequence[str] = DEFAULT_GROUPS,
+    params: Sequence[str] | None = None,
     *,
     marker_offset: float | None = None,
     dt: float = 0.01,
@@ -701,11 +778,14 @@ def fit_model(
     show_progress: bool = False,
     steps: Sequence[StepTest] = (),
     pull: PullTest | None = None,
+    bends: Sequence[BendTest] = (),
 ) -> FitResult:
-    """Fits ``params`` of ``base`` to the recording ``rec`` of ``schedule``.
+    """Fits ``params`` of ``base`` to the recording ``rec`` of ``schedule``
+    (None: ``default_groups(base)``, with the stiffness for a compliant model).
 
-    The curvatures do not depend on the friction, so the fit goes in stages:
-    (1) the actuator groups against the curvature residuals, (2) the friction
+    The curvatures do not depend on the friction (a compliant model's only
+    through the load, which the stiffness sets), so the fit goes in stages:
+    (1) the actuator groups and the stiffness against the curvature residuals, (2) the friction
     against the CoM path residuals, each by CMA-ES (``popsize`` candidates per
     batch, at most ``max_generations`` batches, initial step ``sigma0`` in
     normalised units, seeded with ``seed``) and then at most ``polish``
@@ -719,15 +799,29 @@ def fit_model(
     ``show_progress``: a progress bar of the simulations run, on stderr.
     ``steps`` (``StepTest``s) and ``pull`` (a ``PullTest``) are extra
     experiments: their residuals join the actuator's and the friction's stage
-    and the refinement.
+    and the refinement; so do those of ``bends`` (``BendTest``s, a compliant
+    model's static bending), the actuator's.
     """
     require("cma", "tools", "softsnake.tools.fit")
     require("scipy", "tools", "softsnake.tools.fit")
+    if bends and base.actuator != "compliant":
+        raise ValueError(
+            f"invalid value for `bends`: {len(bends)} bend test(s) for a {base.actuator} model "
+            "(allowed: a compliant model, whose curvatures feel a moment)"
+        )
     t_start = time.perf_counter()
     rec_m = measure_recording(rec, base, marker_offset)
     par = Parametrisation(base, params)
     prob = Problem(
-        rec_m, schedule, par, dt=dt, num_threads=num_threads, one_at_a_time=one_at_a_time, steps=steps, pull=pull
+        rec_m,
+        schedule,
+        par,
+        dt=dt,
+        num_threads=num_threads,
+        one_at_a_time=one_at_a_time,
+        steps=steps,
+        pull=pull,
+        bends=bends,
     )
     # the bar counts simulations (closed at the end; an error leaves it where it stopped)
     prob.bar = progress(desc="fit", unit="simulations", enabled=show_progress)
@@ -750,6 +844,7 @@ def fit_model(
     prob.sigma_kappa *= _rms(r[prob.slices["kappa"]])
     prob.sigma_com *= _rms(r[prob.slices["com"]])
     prob.sigma_step *= _rms(r[prob.slices["step"]])
+    prob.sigma_bend *= _rms(r[prob.slices["bend"]])
     if refine_dt:
         prob.dt = refine_dt
     stage = _Stage(prob, x, np.arange(par.dim), "all")
@@ -758,7 +853,7 @@ def fit_model(
     r = stage.fun(x)
     # each group weighted by its noise at the optimum, then the covariance
     w = np.ones(len(r))
-    for g in ("kappa", "com", "step"):
+    for g in ("kappa", "com", "step", "bend"):
         w[prob.slices[g]] = 1.0 / _rms(r[prob.slices[g]])
     j = stage.jac(x, r) * w[:, None]
     unc = uncertainty(j, r * w, prob.streams(), prob.series())
@@ -776,6 +871,8 @@ def fit_model(
     resid = compare(base, rec_m, measure_trajectory(traj, rec_m.t))
     if steps:
         resid["step_rms"] = float(np.sqrt(np.mean((r[prob.slices["step"]] * prob.sigma_step) ** 2)))
+    if bends:
+        resid["bend_rms"] = float(np.sqrt(np.mean((r[prob.slices["bend"]] * prob.sigma_bend) ** 2)))
     if pull is not None:
         for d in pull.forces:
             resid[f"pull_{d}"] = pull_force(model, d, pull.weight) - pull.mean(d)
@@ -795,7 +892,7 @@ def fit_model(
         sd_white=dict(zip(par.names, map(float, sd_white))),
         covariance=cov,
         lags=unc.lags,
-        experiments=[s.source for s in steps] + ([pull.source] if pull is not None else []),
+        experiments=[s.source for s in steps] + ([pull.source] if pull is not None else []) + [b.source for b in bends],
         pending_step=dict(zip(par.names, map(float, pending))),
     )
 
