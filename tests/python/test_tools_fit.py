@@ -250,44 +250,52 @@ WEAK = 0.05
 @pytest.fixture(scope="module")
 def compliant():
     """A 12 s recording (two gaits) of a compliant snake whose segments are 0.6 times
-    as stiff as the default, fitted from the default (popsize 8, 6 generations, the
-    default groups and stiffness), without and with a bend test of every segment."""
+    as stiff as the default and whose friction is 1.25 times the default's, fitted
+    from the default (popsize 8, 6 generations, the default groups and stiffness):
+    the gait alone, with a pull test, with a bend test of every segment."""
     base = ss.SnakeModel.paper_robot_compliant()
-    truth = base.replace(bending_stiffness=0.6 * base.bending_stiffness)
+    truth = base.replace(bending_stiffness=0.6 * base.bending_stiffness, mu_t=1.25 * base.mu_t, mu_n=1.25 * base.mu_n)
     sched = identification_schedule(5, duration=12.0, blocks=((2.0, 0.5, 3.75), (7.0, 0.8, 5.0)))
     rec = synthesize(truth, sched, duration=12.0, seed=0)
     kw = dict(seed=1, popsize=8, max_generations=6)
     plain = fit_model(rec, sched, base, **kw)
+    pulled = fit_model(rec, sched, base, pull=synthesize_pull_test(truth), **kw)
     bends = [synthesize_bend_test(truth, segment=j, seed=j) for j in range(1, 5)]
     bent = fit_model(rec, sched, base, bends=bends, **kw)
-    return truth, plain, bent
+    return truth, {"plain": plain, "pull": pulled, "bend": bent}
 
 
 def test_the_stiffness_is_fitted_and_a_bend_test_pins_it(compliant):
-    truth, plain, bent = compliant
+    truth, fits = compliant
     ei = truth.bending_stiffness
-    err = {k: r.values["bending_stiffness"] / ei - 1 for k, r in (("plain", plain), ("bend", bent))}
-    rel_sd = {k: r.stiffness_identifiability()[0] for k, r in (("plain", plain), ("bend", bent))}
-    print(err, rel_sd, plain.identifiability(), bent.identifiability(), bent.residuals, sep="\n")
+    err = {k: r.values["bending_stiffness"] / ei - 1 for k, r in fits.items()}
+    rel_sd = {k: r.stiffness_identifiability()[0] for k, r in fits.items()}
+    corr = {k: r.stiffness_identifiability()[1] for k, r in fits.items()}
+    print(err, rel_sd, corr, *(r.identifiability() for r in fits.values()), fits["bend"].residuals, sep="\n")
+    plain = fits["plain"]
     # a compliant model fits its stiffness by default; the start is the default, 1 / 0.6 of the truth
     assert "bending_stiffness" in plain.names and abs(plain.start["bending_stiffness"] / ei - 1) > 0.6
-    # the gait alone (docs/system_identification.md, "Measured: the stiffness of a
-    # compliant snake"): "+4.3 %, 1 sd 17.5 %", the error within its 2 sd and within
-    # 10 % of the stated figure, the sd to 0.5 %; the stiffness trades against the
-    # gain and tau2 ("correlation -0.91 with kappa_max, -0.82 with tau2"), and the
-    # fit says so
-    assert abs(err["plain"]) <= 2 * rel_sd["plain"] and abs(err["plain"]) <= 1.1 * 0.043, err
-    assert abs(rel_sd["plain"] - 0.175) < 0.005, rel_sd
-    corr = plain.stiffness_identifiability()[1]
-    assert corr["kappa_max"] < -0.85 and corr["tau2"] < -0.75, corr
-    assert "stiffness: 1 sd = 17" in plain.identifiability()
-    # with a bend test of each segment: "-1.5 %, 1 sd 1.0 %", the correlations gone
-    # (below 0.35 in size), each figure within 10 % of the stated one
-    assert abs(err["bend"]) <= 2 * rel_sd["bend"] and abs(err["bend"]) <= 1.1 * 0.0154, err
-    assert rel_sd["bend"] <= 1.1 * 0.010, rel_sd
-    assert max(abs(c) for c in bent.stiffness_identifiability()[1].values()) < 0.35, bent.identifiability()
+    # docs/system_identification.md, "Measured: the stiffness of a compliant snake",
+    # each figure asserted within 10 % of its stated value (correlations to 0.05, sds
+    # to 0.5 %). The gait alone: "-13.8 %, 1 sd 12.2 %", within its 2 sd; the stiffness
+    # trades against the friction, tau2 and the gain ("+0.64, +0.67, -0.72, -0.60"),
+    # and the fit says so
+    assert abs(err["plain"]) <= 2 * rel_sd["plain"] and abs(err["plain"] + 0.138) <= 0.1 * 0.138, err
+    assert abs(rel_sd["plain"] - 0.122) < 0.005, rel_sd
+    stated = {"mu_t": 0.64, "mu_n": 0.67, "tau2": -0.72, "kappa_max": -0.60}
+    assert all(abs(corr["plain"][n] - c) < 0.05 for n, c in stated.items()), corr
+    assert "stiffness: 1 sd = 12" in plain.identifiability()
+    # a pull test fixes the friction ("within 1.5 %") but leaves the stiffness where
+    # the gait put it ("-13.8 %", "1 sd 9.2 %")
+    assert abs(fits["pull"].values["mu_n"] / truth.mu_n - 1) <= 1.1 * 0.015
+    assert abs(err["pull"] - err["plain"]) < 0.01 and abs(rel_sd["pull"] - 0.092) < 0.005, (err, rel_sd)
+    # with a bend test of each segment: "-1.4 %, 1 sd 1.2 %", the correlations gone
+    # (below 0.35 in size)
+    assert abs(err["bend"]) <= 2 * rel_sd["bend"] and abs(err["bend"]) <= 1.1 * 0.014, err
+    assert rel_sd["bend"] <= 1.1 * 0.012, rel_sd
+    assert max(abs(c) for c in corr["bend"].values()) < 0.35, corr
     # the bend readings are fitted to their noise (0.5 1/m): within 20 % (24 readings)
-    assert abs(bent.residuals["bend_rms"] / 0.5 - 1) < 0.2, bent.residuals
+    assert abs(fits["bend"].residuals["bend_rms"] / 0.5 - 1) < 0.2, fits["bend"].residuals
 
 
 def test_stiffness_groups_only_for_a_compliant_model():
