@@ -195,10 +195,10 @@ def test_values_that_make_the_model_meaningless_are_refused_with_the_physical_ra
 
 
 def test_the_presets_the_fit_bounds_and_the_randomisation_lie_inside_the_physical_ranges():
-    from softsnake.tools.fit import Parametrisation  # noqa: PLC0415
+    from softsnake.tools.fit import Parametrisation, applicable_groups  # noqa: PLC0415
 
-    for base in (ss.SnakeModel.paper_simulation(), ss.SnakeModel.paper_robot()):
-        p = Parametrisation(base)
+    for base in (ss.SnakeModel.paper_simulation(), ss.SnakeModel.paper_robot(), ss.SnakeModel.paper_robot_compliant()):
+        p = Parametrisation(base, applicable_groups(base))
         for corner in (-8.0, 8.0):  # the fit's search bounds
             p.model(np.full(p.dim, corner))
             # a segment time scale far off the others (the mean-free phase group)

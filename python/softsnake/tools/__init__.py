@@ -6,7 +6,8 @@ schedule (system identification). Needs the ``tools`` extra
 
 - :mod:`softsnake.tools.recording`: the CSV layouts, ``read_recording``, ``read_schedule``;
 - :mod:`softsnake.tools.measure`: the measurements (``python -m softsnake.tools.measure``);
-- :mod:`softsnake.tools.experiments`: the step test and the pull test (``read_step_test``, ``read_pull_test``);
+- :mod:`softsnake.tools.experiments`: the step test, the pull test and the bend test (``read_step_test``,
+  ``read_pull_test``, ``read_bend_test``);
 - :mod:`softsnake.tools.synthetic`: synthetic recordings (``python -m softsnake.tools.synthetic``);
 - :mod:`softsnake.tools.fit`: the fit (``python -m softsnake.tools.fit``);
 - :mod:`softsnake.tools.cli`: the command lines of the fit and the measurements
@@ -34,10 +35,13 @@ _WHERE = {
     "read_schedule": "recording",
     "write_recording": "recording",
     "write_schedule": "recording",
+    "BendTest": "experiments",
     "PullTest": "experiments",
     "StepTest": "experiments",
+    "read_bend_test": "experiments",
     "read_pull_test": "experiments",
     "read_step_test": "experiments",
+    "write_bend_test": "experiments",
     "write_pull_test": "experiments",
     "write_step_test": "experiments",
     "identification_schedule": "synthetic",
@@ -52,6 +56,7 @@ def __getattr__(name: str) -> Any:
 
 
 __all__ = [
+    "BendTest",
     "FitResult",
     "Measurements",
     "PullTest",
@@ -64,12 +69,14 @@ __all__ = [
     "identification_schedule",
     "measure_recording",
     "measure_trajectory",
+    "read_bend_test",
     "read_pull_test",
     "read_recording",
     "read_schedule",
     "read_step_test",
     "shape_rms",
     "synthesize",
+    "write_bend_test",
     "write_pull_test",
     "write_recording",
     "write_schedule",
