@@ -467,6 +467,32 @@ def test_command_line_fits_with_the_experiments(tmp_path):
     assert bad.returncode == 2 and f"{tmp_path / 'pull.csv'}:3:" in bad.stderr, bad.stderr
 
 
+def test_command_line_fits_the_stiffness_with_a_bend_test(tmp_path):
+    base = ss.SnakeModel.paper_robot_compliant()
+    truth = base.replace(bending_stiffness=0.6 * base.bending_stiffness)
+    sched = identification_schedule(5, duration=4.0, blocks=((1.0, 0.6, 4.0),))
+    write_recording(tmp_path / "rec.csv", synthesize(truth, sched, duration=4.0, seed=2))
+    write_schedule(tmp_path / "sched.csv", sched)
+    (tmp_path / "model.toml").write_text(base.to_toml())
+    write_bend_test(tmp_path / "bend.csv", synthesize_bend_test(truth, segment=2, seed=1))
+    args = ["--valves", tmp_path / "sched.csv", "--out", tmp_path / "cal.toml", "--model", tmp_path / "model.toml"]
+    args += ["--params", "stiffness", "--polish", 3, "--refine", 1, "--report", tmp_path / "fit.json"]
+    run = _tool("fit", tmp_path / "rec.csv", *args, "--bend", tmp_path / "bend.csv")
+    assert run.returncode == 0, run.stderr
+    assert "stiffness: 1 sd = " in run.stdout
+    report = json.loads((tmp_path / "fit.json").read_text())
+    assert report["experiments"] == [str(tmp_path / "bend.csv")] and report["correlation"]["names"] == [
+        "bending_stiffness"
+    ]
+    # one bend test of one segment (6 readings, 0.5 1/m) and a 4 s gait, three Gauss-Newton
+    # evaluations from 1 / 0.6 of the truth: measured -0.32 %, asserted within 1 %
+    assert abs(report["values"]["bending_stiffness"] / truth.bending_stiffness - 1) < 0.01, report["values"]
+    assert ss.SnakeModel.from_toml((tmp_path / "cal.toml").read_text()).actuator == "compliant"
+    # a kinematic model refuses the stiffness, naming the argument, in one line
+    bad = _tool("fit", tmp_path / "rec.csv", *args[:4], "--params", "stiffness")
+    assert bad.returncode == 2 and "`params`" in bad.stderr and "a compliant model only" in bad.stderr, bad.stderr
+
+
 def test_a_fit_stopped_short_of_its_optimum_says_so():
     from softsnake.tools.fit import FitResult
 
