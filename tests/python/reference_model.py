@@ -25,6 +25,12 @@ cross-check the fast core. It shares no code with the core and deliberately uses
   The core solves it with its own active-set method and certificate.
 * **Observations** of the learning environment (section 9.3), from the reference
   state with the definitions of the observation table.
+* **The compliant actuator** (section 8, :class:`CompliantODE`): Lagrange's equations
+  for the momenta conjugate to ``q = (p, psi, kappa)``, the mass matrix from
+  complex-step Jacobians of the link positions, the velocity products from their second
+  derivatives (complex steps along ``exp(i pi / 4)``), the moments and the friction as
+  generalised forces by virtual work. The core integrates the rates of ``q`` with its
+  own analytic Jacobian columns.
 
 Units: SI throughout (m, kg, kg m^2, s, rad, 1/m for curvature, m/s^2 for gravity,
 m/s for the friction regularisation ``friction_eps``), except pressures in psi.
@@ -272,10 +278,15 @@ class Actuators:
         self.offset = seg("segment_offset", 0.0)
         self.asym = seg("segment_asymmetry", 0.0)
 
+    def free_bend(self, p_left, p_right):
+        """``g kappa_max tanh(dp / p_sat)`` (1/m) of the chamber pressures (psi):
+        ``kappa_ss - b``, the bend of an unloaded segment."""
+        dp = (1.0 + self.asym) * p_right - (1.0 - self.asym) * p_left
+        return self.gain * self.kappa_max * np.tanh(dp / self.p_sat)
+
     def kappa_ss(self, p_left, p_right):
         """Steady curvature (1/m) of the chamber pressures (psi)."""
-        dp = (1.0 + self.asym) * p_right - (1.0 - self.asym) * p_left
-        return self.gain * self.kappa_max * np.tanh(dp / self.p_sat) + self.offset
+        return self.free_bend(p_left, p_right) + self.offset
 
     def rates(self, valves, supply, p_left, p_right, kappa):
         """``(p_left', p_right', kappa')`` with the valves held."""
@@ -297,36 +308,38 @@ def kinematics(model: dict[str, Any], psi, p, kappa):
     ----------
     model : dict with at least ``n_links``, ``l1`` (half link length, m) and
         ``l2`` (segment arc length, m).
-    psi : heading (mean link angle), rad.
-    p : CoM position (2,), m.
-    kappa : curvatures (N-1,), 1/m. May be complex (complex-step).
+    psi : heading (mean link angle), rad; scalar or a batch of shape ``B``.
+    p : CoM position (2,) or ``B + (2,)``, m.
+    kappa : curvatures (N-1,) or ``B + (N-1,)``, 1/m. May be complex (complex-step).
 
     Returns
     -------
-    theta : (N,) link angles, rad (``theta[0]`` is the head).
-    links : (N, 2) link centres, m; their mean equals ``p``.
+    theta : (N,) link angles, rad (``theta[0]`` is the head); ``B + (N,)`` for a batch.
+    links : (N, 2) link centres, m, whose mean equals ``p``; ``B + (N, 2)`` for a batch.
     """
     n = int(model["n_links"])
     l1 = float(model["l1"])
     l2 = float(model["l2"])
     kappa = np.asarray(kappa)
-    if kappa.shape != (n - 1,):
+    if kappa.shape[-1:] != (n - 1,):
         raise ValueError(f"kappa must have {n - 1} entries, got {kappa.shape}")
+    psi = np.asarray(psi)[..., None]
+    batch = kappa.shape[:-1]
     # s_i = l2 * sum_{j >= i} kappa_j, with s_N = 0.
-    s = np.zeros(n, dtype=np.result_type(kappa, psi, float))
-    s[:-1] = l2 * np.cumsum(kappa[::-1])[::-1]
-    theta = psi + s - s.sum() / n
-    mid = 0.5 * (theta[:-1] + theta[1:])
+    s = np.zeros(batch + (n,), dtype=np.result_type(kappa, psi, float))
+    s[..., :-1] = l2 * np.cumsum(kappa[..., ::-1], axis=-1)[..., ::-1]
+    theta = psi + s - s.sum(axis=-1, keepdims=True) / n
+    mid = 0.5 * (theta[..., :-1] + theta[..., 1:])
     chord_len = l2 * sinc(0.5 * l2 * kappa)
     c, sn = np.cos(theta), np.sin(theta)
     # r_{i+1} - r_i = -l1 u(theta_i) - c_i - l1 u(theta_{i+1})
-    dx = -l1 * (c[:-1] + c[1:]) - chord_len * np.cos(mid)
-    dy = -l1 * (sn[:-1] + sn[1:]) - chord_len * np.sin(mid)
-    links = np.zeros((n, 2), dtype=dx.dtype)
-    links[1:, 0] = np.cumsum(dx)
-    links[1:, 1] = np.cumsum(dy)
-    links -= links.sum(axis=0) / n  # CoM at the origin ...
-    links += np.asarray(p)  # ... then at p
+    dx = -l1 * (c[..., :-1] + c[..., 1:]) - chord_len * np.cos(mid)
+    dy = -l1 * (sn[..., :-1] + sn[..., 1:]) - chord_len * np.sin(mid)
+    links = np.zeros(batch + (n, 2), dtype=dx.dtype)
+    links[..., 1:, 0] = np.cumsum(dx, axis=-1)
+    links[..., 1:, 1] = np.cumsum(dy, axis=-1)
+    links -= links.sum(axis=-2, keepdims=True) / n  # CoM at the origin ...
+    links += np.asarray(p)[..., None, :]  # ... then at p
     return theta, links
 
 
@@ -514,6 +527,176 @@ class SnakeODE:
         return np.array([0.0, 0.0, 0.0, 0.0, 0.0, L0])
 
 
+#: Step of the second directional derivatives of the link positions (the compliant
+#: model's velocity products), as a turning angle in rad along a direction scaled to 1
+#: rad: truncation ~ step^4, round-off ~ 1e-16 / step, both ~ 1e-12 relative.
+SECOND_STEP = 1e-3
+
+#: exp(i pi / 4): f(x + s w) + f(x - s w) = 2 f(x) + i s^2 f''(x) + O(s^4) (real) + O(s^6),
+#: so the second derivative is an imaginary part, with no O(s^2) truncation error.
+_OMEGA = np.exp(0.25j * np.pi)
+
+
+class CompliantODE(SnakeODE):
+    """The compliant actuator (docs/model.md section 8) in Hamilton's form.
+
+    The generalised coordinates are ``q = (p, psi, kappa)`` (N + 2) and the state holds
+    their conjugate momenta ``pi = dT/dq_dot`` in place of the rates:
+    ``y = (px, py, psi, Px, Py, L, p_left, p_right, kappa, pi_kappa)``, where
+    ``(Px, Py) = N m p_dot`` and ``L`` (the momentum of ``psi``) is the angular momentum
+    about the CoM, as in :class:`SnakeODE`; ``pi_kappa`` (N-1) are the momenta of the
+    curvatures. Its rates are Lagrange's equations written for the momenta:
+
+    * ``q_dot = M(q)^-1 pi``, ``M = sum_i m A_i^T A_i + J B^T B`` with ``A_i = d r_i / d q``
+      and ``B = d theta / d q``, every column by the complex step on
+      :func:`kinematics` (no hand-derived chain rule);
+    * ``pi_dot = dT/dq + Q``: ``dT/dq_k = sum_i m v_i . d^2 r_i / (dq_k dq) q_dot``, the
+      mixed second derivatives by polarisation of second directional derivatives, each
+      from two evaluations of :func:`kinematics` at ``q +- s exp(i pi / 4) d``. ``T``
+      does not depend on ``p`` and ``psi`` (a rigid motion of the whole body) and
+      ``theta`` is linear in ``q``, so only the ``kappa`` entries are non-zero;
+    * ``Q`` by virtual work: ``Q = sum_i A_i^T f_i + D^T (M_act - M_el - M_d)`` with
+      ``D = d (theta_j - theta_{j+1}) / d q`` (from ``B``) the relative rotation across
+      segment j, ``M_act = EI_j g_j kappa_max tanh(dp_j / p_sat)``,
+      ``M_el = EI_j (kappa_j - b_j)``, ``M_d = damping_sign c_j kappa_dot_j``,
+      ``c_j = EI_j tau2_j``, ``EI_j = bending_stiffness * segment_stiffness_scale_j``;
+      the chamber pressures follow section 4.3.
+
+    ``damping_sign`` (default 1) exists to show that a comparison sees a wrong damping.
+    """
+
+    def __init__(self, model: dict[str, Any], gait: dict[str, Any], damping_sign: float = 1.0):
+        n_seg = int(model["n_links"]) - 1
+        scale = model.get("segment_stiffness_scale")
+        scale = 1.0 if scale is None or len(scale) == 0 else scale
+        self.EI = float(model["bending_stiffness"]) * _per_segment(
+            scale, n_seg, "segment_stiffness_scale"
+        )
+        self.damping_sign = float(damping_sign)
+        super().__init__(model, gait)
+        if not self.valve_driven:
+            raise ValueError("the compliant actuator needs a valve drive")
+        if self.law != "tanh":
+            raise ValueError("the compliant ODE needs the 'tanh' law")
+        self.damping = self.EI * self.act.tau2
+
+    def _split(self, y):
+        m = self.n - 1
+        q = np.concatenate([y[0:3], y[6 + 2 * m : 6 + 3 * m]])
+        pi = np.concatenate([y[3:6], y[6 + 3 * m : 6 + 4 * m]])
+        return q, pi, y[6 : 6 + m], y[6 + m : 6 + 2 * m]
+
+    def state(self, y, hessian: bool = False):
+        """Everything the rates and the records need, from the state y.
+
+        One batched evaluation of :func:`kinematics`: at ``q + i h e_a`` for every
+        coordinate (the complex step: ``A = d r / d q``, ``B = d theta / d q``) and, with
+        ``hessian``, at ``q +- s w d`` (``w = exp(i pi / 4)``) along the directions
+        ``d = E_k + E_l`` of the shape coordinates ``(psi, kappa)``, ``E_k`` the k-th one
+        scaled to turn the links by about 1 rad (``1`` for psi, ``1 / l2`` for kappa):
+        ``d^2 r[d] = Im(r(q + s w d) + r(q - s w d)) / s^2`` and, by polarisation,
+        ``H_kl = d^2 r / (dq_k dq_l) = (d^2 r[E_k + E_l] - d^2 r[2 E_k] / 4 - d^2 r[2 E_l] / 4)
+        / (2 S_k S_l)`` (``S`` the scales).
+        """
+        q, pi, p_left, p_right = self._split(y)
+        n, nq = self.n, q.size
+        points = [q[None, :] + 1j * COMPLEX_STEP * np.eye(nq)]
+        if hessian:
+            scale = np.concatenate([[1.0], np.full(n - 1, 1.0 / float(self.model["l2"]))])
+            E = np.zeros((n, nq))
+            E[:, 2:] = np.diag(scale)
+            rows, cols = np.triu_indices(n)
+            dirs = E[rows] + E[cols]
+            step = SECOND_STEP / np.where(rows == cols, 2.0, np.sqrt(2.0))
+            dq = (_OMEGA * step)[:, None] * dirs
+            points += [q[None, :] + dq, q[None, :] - dq]
+        pts = np.concatenate(points)
+        theta_c, links_c = kinematics(self.model, pts[:, 2], pts[:, 0:2], pts[:, 3:])
+        jac_t, jac_r = theta_c[:nq], links_c[:nq]
+        theta, links = jac_t[0].real, jac_r[0].real
+        A = np.moveaxis(jac_r.imag / COMPLEX_STEP, 0, -1)  # (N, 2, N + 2)
+        B = jac_t.imag.T / COMPLEX_STEP  # (N, N + 2)
+        M = self.m * np.einsum("ica,icb->ab", A, A) + self.J * B.T @ B
+        q_dot = np.linalg.solve(M, pi)
+        st = {"q": q, "pi": pi, "p_left": p_left, "p_right": p_right, "theta": theta,
+              "links": links, "A": A, "B": B, "M": M, "q_dot": q_dot, "v": A @ q_dot}
+        if hessian:
+            nd = dirs.shape[0]
+            second = (links_c[nq : nq + nd] + links_c[nq + nd :]).imag / (step**2)[:, None, None]
+            D2 = np.zeros((n, n) + second.shape[1:])
+            D2[rows, cols] = second
+            diag = np.diagonal(D2, axis1=0, axis2=1).transpose(2, 0, 1) / 4.0  # d^2 r[E_k]
+            H = (D2 - diag[:, None] - diag[None, :]) / 2.0
+            H[np.arange(n), np.arange(n)] = diag
+            upper = np.triu(np.ones((n, n), dtype=bool), 1)
+            H[upper.T] = H.transpose(1, 0, 2, 3)[upper.T]
+            st["H"] = H / np.outer(scale, scale)[:, :, None, None]  # (N, N, links, 2)
+        return st
+
+    def curvatures(self, t: float, y):
+        st = self.state(y)
+        return st["q"][3:].copy(), st["q_dot"][3:].copy()
+
+    def velocities(self, t: float, y) -> dict[str, Any]:
+        st = self.state(y)
+        q_dot = st["q_dot"]
+        rho = st["links"] - st["q"][0:2]
+        return {
+            "theta": st["theta"], "rho": rho, "p_dot": q_dot[0:2], "psi_dot": q_dot[2],
+            "theta_dot": st["B"] @ q_dot, "rho_dot": st["v"] - q_dot[0:2], "v": st["v"],
+            "inertia": st["M"][2, 2],
+        }
+
+    def __call__(self, t: float, y):
+        st = self.state(y, hessian=True)
+        q, q_dot, A, B, v = st["q"], st["q_dot"], st["A"], st["B"], st["v"]
+        # dT/dq_k = m sum_i v_i . H_i[k, l] qdot_l over the shape coordinates; zero for
+        # p and psi, which T does not depend on.
+        dT = np.zeros(q.size)
+        dT[3:] = self.m * np.einsum("ic,klic,l->k", v, st["H"][1:], q_dot[2:])
+        f = self.friction(st["theta"], v)
+        kappa, kappa_dot = q[3:], q_dot[3:]
+        moment = (
+            self.EI * self.act.free_bend(st["p_left"], st["p_right"])
+            - self.EI * (kappa - self.act.offset)
+            - self.damping_sign * self.damping * kappa_dot
+        )
+        relative = B[:-1] - B[1:]  # d (theta_j - theta_{j+1}) / d q
+        Q = np.einsum("ica,ic->a", A, f) + relative.T @ moment
+        pi_dot = dT + Q
+        dpl, dpr, _ = self.act.rates(self.valves, self.supply, st["p_left"], st["p_right"], kappa)
+        return np.concatenate([q_dot[0:3], pi_dot[0:3], dpl, dpr, q_dot[3:], pi_dot[3:]])
+
+    def initial_state(self) -> np.ndarray:
+        """Vented chambers, every curvature at its offset, at rest (all momenta 0)."""
+        m = self.n - 1
+        y = np.zeros(6 + 4 * m)
+        y[6 + 2 * m : 6 + 3 * m] = self.act.offset
+        self.valves, self.supply = self.drive.at(0.0)
+        return y
+
+    def _state_scale(self):
+        # Momenta probed on the scale of link speeds ~ eps: N m eps, and for psi and
+        # each kappa its diagonal mass times the rate that moves the links by eps.
+        y0 = self.initial_state()
+        M = self.state(y0)["M"]
+        m = self.n - 1
+        radius = float(self.model["l2"]) * self.n
+        scale = np.ones_like(y0)
+        scale[3:5] = self.n * self.m * self.eps
+        scale[5] = M[2, 2] * self.eps / radius
+        scale[6 + 3 * m :] = np.diag(M)[3:] * self.eps / (radius * float(self.model["l2"]))
+        return scale
+
+
+def make_ode(model: dict[str, Any], gait: dict[str, Any], damping_sign: float = 1.0) -> SnakeODE:
+    """The ODE of the model's actuator: :class:`CompliantODE` for ``actuator =
+    "compliant"``, else :class:`SnakeODE`."""
+    if model.get("actuator", "kinematic") == "compliant":
+        return CompliantODE(model, gait, damping_sign)
+    return SnakeODE(model, gait)
+
+
 def initial_state(model: dict[str, Any], gait: dict[str, Any]) -> np.ndarray:
     """Initial ODE state (see :meth:`SnakeODE.initial_state`)."""
     return SnakeODE(model, gait).initial_state()
@@ -534,7 +717,8 @@ def _check_records(t_records) -> np.ndarray:
 
 
 def reference_rollout(
-    model: dict, gait: dict, t_records, rtol=1e-10, atol=1e-12, method="Radau"
+    model: dict, gait: dict, t_records, rtol=1e-10, atol=1e-12, method="Radau",
+    damping_sign: float = 1.0,
 ) -> dict:
     """Integrate the body dynamics (and the actuators of a valve drive) and sample
     them at ``t_records``.
@@ -567,7 +751,7 @@ def reference_rollout(
     ``p_left``, ``p_right`` (T, N-1) in psi and ``valves`` (T, 2(N-1)) in force
     just before each record.
     """
-    ode = SnakeODE(model, gait)
+    ode = make_ode(model, gait, damping_sign)
     n = ode.n
     t_rec = _check_records(t_records)
     y0 = ode.initial_state()
@@ -609,6 +793,7 @@ def reference_rollout(
         "psi_dot": np.empty(T),
         "com_vel": np.empty((T, 2)),
         "ang_mom": np.empty(T),
+        "kinetic_energy": np.empty(T),
     }
     if ode.valve_driven:
         out["p_left"] = ys[:, 6 : 6 + m].copy()
@@ -629,6 +814,9 @@ def reference_rollout(
         out["com_vel"][k] = st["p_dot"]
         out["ang_mom"][k] = ode.angular_momentum(
             st["theta_dot"], st["rho"], st["rho_dot"]
+        )
+        out["kinetic_energy"][k] = 0.5 * (
+            ode.m * np.sum(st["v"] * st["v"]) + ode.J * np.sum(st["theta_dot"] ** 2)
         )
     return out
 
@@ -855,3 +1043,27 @@ def observations(
         "valves": ref["valves"][k],
         "clock": np.array([np.sin(phase), np.cos(phase)]),
     }
+
+
+# ---------------------------------------------------------------------------
+# Comparisons with the core
+# ---------------------------------------------------------------------------
+
+
+def max_errors(traj, ref: dict, keys, ref_key: dict | None = None) -> dict[str, float]:
+    """``max |traj.key - ref[ref_key.get(key, key)]|`` per key, for a core ``Trajectory``
+    (or anything with those attributes) against a reference rollout of the same records."""
+    ref_key = ref_key or {}
+    out = {}
+    for key in keys:
+        got = np.asarray(getattr(traj, key))
+        want = np.asarray(ref[ref_key.get(key, key)])
+        if got.shape != want.shape:
+            raise ValueError(f"{key}: core {got.shape} against reference {want.shape}")
+        out[key] = float(np.max(np.abs(got - want)))
+    return out
+
+
+def report(label: str, errs: dict[str, float]) -> None:
+    """Print the errors of :func:`max_errors` on one line (seen with ``pytest -s``)."""
+    print(f"\n[{label}] " + ", ".join(f"{k} {v:.2e}" for k, v in errs.items()))

@@ -94,18 +94,11 @@ def schedule_reference():
     )
 
 
-def _errors(traj, ref) -> dict[str, float]:
-    out = {}
-    for key in KEYS:
-        got = np.asarray(getattr(traj, key))
-        want = np.asarray(ref[REF_KEY.get(key, key)])
-        assert got.shape == want.shape, (key, got.shape, want.shape)
-        out[key] = float(np.max(np.abs(got - want)))
-    return out
+def _errors(traj, ref):
+    return R.max_errors(traj, ref, KEYS, REF_KEY)
 
 
-def _report(label, errs):
-    print(f"\n[{label}] " + ", ".join(f"{k} {v:.2e}" for k, v in errs.items()))
+_report = R.report
 
 
 def test_reference_square_wave_opens_the_valves_of_the_core():
