@@ -43,6 +43,7 @@ CARD_ROWS = {
     "left/right asymmetry": [("asymmetry", rf"^`\+- {NUM}`, per segment$")],
     "tubing drag at the tail": [("tail_drag", rf"^uniform in `\[0, {NUM}\]` times `m g`, N$")],
     "ground friction": [("friction_spread", rf"^scale `1 \+- {NUM}`, per link$")],
+    "bending stiffness scale (compliant actuator only)": [("stiffness", rf"^`1 \+- {NUM}`, per segment$")],
 }
 # the same of docs/model.md's table (quantity, default draw, applied)
 DOC_ROWS = {
@@ -55,6 +56,7 @@ DOC_ROWS = {
     "left/right asymmetry `a_j`": [("asymmetry", rf"^\+-{NUM}, per segment$")],
     "tail drag `D`": [("tail_drag", rf"^\[0, {NUM}\] m g$")],
     "friction scale `k_i`": [("friction_spread", rf"^1 \+- {NUM}, per link$")],
+    "bending stiffness scale (compliant actuator only)": [("stiffness", rf"^1 \+- {NUM}, per segment$")],
 }
 
 
