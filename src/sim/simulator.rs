@@ -1030,6 +1030,7 @@ fn compliant_implicit_step(model: &Model, rhs: &mut Rhs, state: &mut ImplicitSol
             kappa_base: &ci.kappa_base,
             h_eff,
             w0: &ci.w,
+            follows_previous: hist.count > 0,
         };
         let l_end = match &rhs.ground {
             None => compliant_implicit_velocity(model, &NoGround, &rhs.shape, &ci.kappa_pred, ws, &mut ci.step, &input),

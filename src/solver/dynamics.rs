@@ -230,6 +230,9 @@ pub struct CompliantStepInput<'a> {
     pub h_eff: f64,
     /// The start of the iteration, `(v, psi_dot, kappa_dot)` (N + 2 values).
     pub w0: &'a [f64],
+    /// This solve is the next step of the one before it on the same workspace:
+    /// start from the prediction of the last solution's tanh values instead.
+    pub follows_previous: bool,
 }
 
 /// Buffers of the compliant model's implicit step for N links (N + 2 unknowns).
@@ -248,11 +251,20 @@ pub struct CompliantStepWorkspace {
     beta: Vec<f64>,
     x: Vec<f64>,
     th: Vec<f64>,
+    th_trial: Vec<f64>,
     d: Vec<f64>,
     grad: Vec<f64>,
     dirn: Vec<f64>,
+    /// The round-off scales of the gradient's rows: the friction part, then the
+    /// quadratic part.
+    fscale: Vec<f64>,
     /// The solution, `(v, psi_dot, kappa_dot)`.
     pub w: Vec<f64>,
+    /// The tanh arguments and values at the last solution (valid if `has_last`),
+    /// for the next solve's prediction.
+    last_x: Vec<f64>,
+    last_th: Vec<f64>,
+    has_last: bool,
     /// Newton iterations of the last solve.
     pub iterations: u32,
 }
@@ -270,10 +282,15 @@ impl CompliantStepWorkspace {
             beta: vec![0.0; 2 * n],
             x: vec![0.0; 2 * n],
             th: vec![0.0; 2 * n],
+            th_trial: vec![0.0; 2 * n],
             d: vec![0.0; 2 * n],
             grad: vec![0.0; nu],
             dirn: vec![0.0; nu],
+            fscale: vec![0.0; 2 * nu],
             w: vec![0.0; nu],
+            last_x: vec![0.0; 2 * n],
+            last_th: vec![0.0; 2 * n],
+            has_last: false,
             iterations: 0,
         }
     }
@@ -366,20 +383,24 @@ pub fn compliant_implicit_velocity<G: FrictionField>(
         }
     }
     step_ws.w.copy_from_slice(step.w0);
-    smooth_convex_solve(step_ws, sp.friction_eps);
+    smooth_convex_solve(step_ws, sp.friction_eps, step.follows_previous);
     (0..n).map(|c| ws.mat[c] * step_ws.w[2 + c]).sum()
 }
 
 /// Newton's method on `1/2 w^T A w - b^T w + sum_k beta_k eps log cosh(g_k . w / eps)`
-/// (strictly convex; `A` positive definite) from `ws.w`, of any dimension: the
-/// step length from the directional derivative (the root of the decreasing slope
-/// on (0, 1] by safeguarded regula falsi, accepted once the slope is down to
-/// [`LINE_TOL`] of its start, as [`smooth_velocity_solve`]), stopping once a full
-/// step changes no weighted term's argument by more than [`NEWTON_ARG_TOL`] (in
-/// units of eps) or the gradient is at its round-off.
-fn smooth_convex_solve(ws: &mut CompliantStepWorkspace, eps: f64) {
+/// (strictly convex; `A` positive definite) of any dimension, with the rules of
+/// [`smooth_velocity_solve`]: the start from `ws.w`, or, with `follows_previous`
+/// (this problem is the next time step of the last one solved with `ws`), from the
+/// prediction that every term keeps its previous tanh argument to first order
+/// (one linear solve, as [`smooth_velocity_solve`]'s); the step length from the directional
+/// derivative (the root of the decreasing slope on (0, 1] by safeguarded regula
+/// falsi, accepted once the slope is down to [`LINE_TOL`] of its start); and the
+/// stop once quadratic convergence predicts the next step to change no weighted
+/// term's argument by more than [`NEWTON_ARG_TOL`] (in units of eps), or the
+/// gradient is at the round-off of its own terms. Only the lower triangle of the
+/// Hessian is built (the Cholesky factorisation reads no other).
+fn smooth_convex_solve(ws: &mut CompliantStepWorkspace, eps: f64, follows_previous: bool) {
     let nu = ws.nu;
-    let kk = ws.beta.len();
     let inv_eps = 1.0 / eps;
     let CompliantStepWorkspace {
         a,
@@ -389,45 +410,87 @@ fn smooth_convex_solve(ws: &mut CompliantStepWorkspace, eps: f64) {
         beta,
         x,
         th,
+        th_trial,
         d,
         grad,
         dirn,
+        fscale,
         w,
+        last_x,
+        last_th,
+        has_last,
         iterations,
         ..
     } = ws;
+    // the round-off scale of the gradient's friction part does not depend on w
+    fscale.iter_mut().for_each(|v| *v = 0.0);
+    for (gk, &bk) in g.chunks_exact(nu).zip(beta.iter()) {
+        for (f, gr) in fscale.iter_mut().zip(gk) {
+            *f += bk * gr.abs();
+        }
+    }
+    if follows_previous && *has_last {
+        // the linearisation of every term at its last argument: one linear solve
+        hess.copy_from_slice(a);
+        dirn.copy_from_slice(b);
+        for (((gk, &bk), &xk), &tk) in g
+            .chunks_exact(nu)
+            .zip(beta.iter())
+            .zip(last_x.iter())
+            .zip(last_th.iter())
+        {
+            let s2 = 1.0 - tk * tk;
+            add_outer_lower(hess, nu, bk * inv_eps * s2, gk);
+            let f = bk * (tk - s2 * xk);
+            for (r, gr) in dirn.iter_mut().zip(gk) {
+                *r -= f * gr;
+            }
+        }
+        cholesky_solve(hess, dirn, nu);
+        if dirn.iter().all(|v| v.is_finite()) {
+            w.copy_from_slice(dirn);
+        }
+    }
+    let args_at = |w: &[f64], x: &mut [f64], th: &mut [f64]| {
+        for ((xk, tk), gk) in x.iter_mut().zip(th.iter_mut()).zip(g.chunks_exact(nu)) {
+            *xk = gk.iter().zip(w).map(|(p, q)| p * q).sum::<f64>() * inv_eps;
+            *tk = tanh_fast(*xk);
+        }
+    };
+    args_at(w, x, th);
+    let mut prev_step: Option<f64> = None;
     *iterations = 0;
     for _ in 0..60 {
         *iterations += 1;
-        // gradient and Hessian at w
-        for r in 0..nu {
-            grad[r] = (0..nu).map(|c| a[r * nu + c] * w[c]).sum::<f64>() - b[r];
+        // gradient and Hessian (its lower triangle) at w
+        let mut converged = true;
+        for (r, (gr, arow)) in grad.iter_mut().zip(a.chunks_exact(nu)).enumerate() {
+            let (mut s, mut size) = (-b[r], b[r].abs());
+            for (&arc, &wc) in arow.iter().zip(w.iter()) {
+                s += arc * wc;
+                size += (arc * wc).abs();
+            }
+            *gr = s;
+            fscale[r + nu] = size;
         }
         hess.copy_from_slice(a);
-        let mut scale = 0.0f64;
-        for k in 0..kk {
-            let gk = &g[k * nu..(k + 1) * nu];
-            x[k] = gk.iter().zip(w.iter()).map(|(p, q)| p * q).sum::<f64>() * inv_eps;
-            th[k] = tanh_fast(x[k]);
-            let f = beta[k] * th[k];
-            let curv = beta[k] * inv_eps * (1.0 - th[k] * th[k]);
-            for r in 0..nu {
-                grad[r] += f * gk[r];
-                if curv != 0.0 {
-                    for c in 0..=r {
-                        hess[r * nu + c] += curv * gk[r] * gk[c];
-                    }
-                }
+        for ((gk, &bk), &tk) in g.chunks_exact(nu).zip(beta.iter()).zip(th.iter()) {
+            let f = bk * tk;
+            for (gr, &gkr) in grad.iter_mut().zip(gk) {
+                *gr += f * gkr;
             }
-            scale = scale.max(beta[k]);
+            let curv = bk * inv_eps * (1.0 - tk * tk);
+            if curv != 0.0 {
+                add_outer_lower(hess, nu, curv, gk);
+            }
         }
         for r in 0..nu {
-            for c in 0..r {
-                hess[c * nu + r] = hess[r * nu + c];
+            if grad[r].abs() > 1e-14 * (fscale[r] + fscale[r + nu]) + 1e-300 {
+                converged = false;
+                break;
             }
         }
-        let bscale = b.iter().fold(scale, |s, v| s.max(v.abs()));
-        if grad.iter().all(|v| v.abs() <= 1e-15 * bscale + 1e-300) {
+        if converged {
             break;
         }
         // the Newton direction: w - t dirn
@@ -444,26 +507,28 @@ fn smooth_convex_solve(ws: &mut CompliantStepWorkspace, eps: f64) {
         // (q0 = (A w - b) . dirn, q1 = dirn^T A dirn)
         let mut q0 = s0;
         let mut q1 = 0.0;
-        for r in 0..nu {
-            let adw: f64 = (0..nu).map(|c| a[r * nu + c] * dirn[c]).sum();
-            q1 += dirn[r] * adw;
+        for (arow, &dr) in a.chunks_exact(nu).zip(dirn.iter()) {
+            let adw: f64 = arow.iter().zip(dirn.iter()).map(|(p, q)| p * q).sum();
+            q1 += dr * adw;
         }
-        for k in 0..kk {
-            let gk = &g[k * nu..(k + 1) * nu];
-            d[k] = gk.iter().zip(dirn.iter()).map(|(p, q)| p * q).sum::<f64>() * inv_eps;
-            q0 -= beta[k] * eps * d[k] * th[k];
+        for (((dk, gk), &bk), &tk) in d.iter_mut().zip(g.chunks_exact(nu)).zip(beta.iter()).zip(th.iter()) {
+            *dk = gk.iter().zip(dirn.iter()).map(|(p, q)| p * q).sum::<f64>() * inv_eps;
+            q0 -= bk * eps * *dk * tk;
         }
-        let slope = |t: f64| -> f64 {
+        // the slope at t, the tanh values there into th_trial
+        let mut slope = |t: f64| -> f64 {
             let mut s = q0 - t * q1;
-            for k in 0..kk {
-                s += beta[k] * eps * d[k] * tanh_fast(x[k] - t * d[k]);
+            for (((tt, &xk), &dk), &bk) in th_trial.iter_mut().zip(x.iter()).zip(d.iter()).zip(beta.iter()) {
+                *tt = tanh_fast(xk - t * dk);
+                s += bk * eps * dk * *tt;
             }
             s
         };
         let mut t = 1.0;
         let s1 = slope(1.0);
         if s1 < -LINE_TOL * s0 {
-            // regula falsi (Illinois) on the slope in (0, 1)
+            // regula falsi (Illinois) on the slope in (0, 1); the tanh values of
+            // the last evaluation are those of the accepted point
             let (mut lo, mut slo, mut hi, mut shi) = (0.0, s0, 1.0, s1);
             let mut side = 0i32;
             for _ in 0..40 {
@@ -475,17 +540,52 @@ fn smooth_convex_solve(ws: &mut CompliantStepWorkspace, eps: f64) {
                 illinois(t, st, (&mut lo, &mut slo), (&mut hi, &mut shi), &mut side);
             }
         }
-        let mut moved = 0.0f64;
-        for r in 0..nu {
-            w[r] -= t * dirn[r];
+        let mut small = true;
+        for (wr, &dr) in w.iter_mut().zip(dirn.iter()) {
+            let new = *wr - t * dr;
+            small &= (new - *wr).abs() <= 1e-15 * new.abs() + 1e-300;
+            *wr = new;
         }
-        for k in 0..kk {
-            if beta[k] != 0.0 {
-                moved = moved.max((t * d[k]).abs());
+        let mut step = 0.0f64;
+        for ((xk, &dk), &bk) in x.iter_mut().zip(d.iter()).zip(beta.iter()) {
+            *xk -= t * dk;
+            if bk != 0.0 {
+                step = step.max(dk.abs());
             }
         }
-        if t == 1.0 && moved * moved <= NEWTON_ARG_TOL {
+        std::mem::swap(th, th_trial);
+        if small {
             break;
+        }
+        // quadratic convergence, as in smooth_velocity_solve: after full steps of
+        // sizes s_prev, s the next is about s^3 / s_prev^2 once s_prev <= 1, else s^2
+        if t == 1.0 {
+            let next = match prev_step {
+                Some(sp) if sp > 0.0 && sp <= 1.0 => step * (step / sp) * (step / sp),
+                _ => step * step,
+            };
+            if next <= NEWTON_ARG_TOL {
+                break;
+            }
+            prev_step = Some(step);
+        } else {
+            prev_step = None;
+        }
+    }
+    // the solution's arguments and tanh values for the next step's prediction
+    last_x.copy_from_slice(x);
+    last_th.copy_from_slice(th);
+    *has_last = w.iter().all(|v| v.is_finite());
+}
+
+/// `h += curv g g^T` on the lower triangle of a symmetric `nu x nu` matrix
+/// (row-major).
+#[inline(always)]
+fn add_outer_lower(h: &mut [f64], nu: usize, curv: f64, g: &[f64]) {
+    for (r, row) in h.chunks_exact_mut(nu).enumerate() {
+        let cr = curv * g[r];
+        for (hc, &gc) in row[..=r].iter_mut().zip(&g[..=r]) {
+            *hc += cr * gc;
         }
     }
 }
