@@ -2,14 +2,14 @@
 Swimmer-v5, counted by valgrind's callgrind: a figure that, unlike wall time,
 does not depend on what else the machine is doing.
 
-    python benchmarks/instructions.py [--out benchmarks/instructions.md] [--compliant]
+    python benchmarks/instructions.py [--out benchmarks/instructions.md]
 
 Each env runs twice in its own Python process under callgrind, with K1 and K2
 steps (random actions; Swimmer-v5 with frame_skip = 5, one env through its
 Python API; softsnake a BatchEnv of 64 snakes on one thread, default scene);
 the difference of the two totals over the difference of the steps is the cost
-of one step, start-up excluded. `--compliant` adds a row for the default scene
-with `actuator = "compliant"` (and its ratio to the default scene's).
+of one step, start-up excluded. A second table counts the default scene with
+`actuator = "compliant"` and its ratio to the default (kinematic) scene's.
 """
 
 from __future__ import annotations
@@ -79,15 +79,12 @@ def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--run", nargs=2, metavar=("MODE", "K"), help=argparse.SUPPRESS)
     p.add_argument("--out", type=Path, default=None)
-    p.add_argument("--compliant", action="store_true", help="also count the compliant actuator's env-step")
     args = p.parse_args()
     if args.run:
         run_steps(args.run[0], int(args.run[1]))
         return 0
     rows = []
-    modes = [("swimmer", (200, 1200), 1), ("softsnake", (20, 120), N_SNAKES)]
-    if args.compliant:
-        modes.append(("compliant", (20, 120), N_SNAKES))
+    modes = [("swimmer", (200, 1200), 1), ("softsnake", (20, 120), N_SNAKES), ("compliant", (20, 120), N_SNAKES)]
     for mode, (k1, k2), per in modes:
         c1, c2 = count(mode, k1), count(mode, k2)
         rows.append((mode, (c2 - c1) / ((k2 - k1) * per)))
@@ -101,13 +98,13 @@ def main() -> int:
         f"| softsnake (BatchEnv of {N_SNAKES}, one thread, default scene) | {rows[1][1]:,.0f}"
         f" | {swim / rows[1][1]:.1f} |",
     ]
-    if args.compliant:
-        lines += [
-            "",
-            "| scene | instructions per env-step | / default scene |",
-            "| --- | ---: | ---: |",
-            f'| default scene, `actuator = "compliant"` | {rows[2][1]:,.0f} | {rows[2][1] / rows[1][1]:.2f} |',
-        ]
+    lines += [
+        "",
+        "| scene | instructions per env-step | / default scene |",
+        "| --- | ---: | ---: |",
+        f"| default scene (kinematic) | {rows[1][1]:,.0f} | 1.00 |",
+        f'| default scene, `actuator = "compliant"` | {rows[2][1]:,.0f} | {rows[2][1] / rows[1][1]:.2f} |',
+    ]
     return publish("\n".join(lines), args.out)
 
 

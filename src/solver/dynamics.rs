@@ -245,9 +245,15 @@ pub struct CompliantStepWorkspace {
     hess: Vec<f64>,
     /// The linear part of the objective.
     b: Vec<f64>,
-    /// The friction terms: `g_k` (nu values each), weights `beta_k`, arguments,
-    /// tanh values, changes of the arguments along a Newton step.
+    /// The friction terms: `g_k` by rows (entry r of every term at `r * 2N ..`),
+    /// weights `beta_k`, arguments, tanh values, changes of the arguments along a
+    /// Newton step.
     g: Vec<f64>,
+    /// Per term: the Hessian weights, then the gradient weights; and the rows of
+    /// `g` times the Hessian weights.
+    curv: Vec<f64>,
+    fterm: Vec<f64>,
+    gc: Vec<f64>,
     beta: Vec<f64>,
     x: Vec<f64>,
     th: Vec<f64>,
@@ -279,6 +285,9 @@ impl CompliantStepWorkspace {
             hess: vec![0.0; nu * nu],
             b: vec![0.0; nu],
             g: vec![0.0; 2 * n * nu],
+            curv: vec![0.0; 2 * n],
+            fterm: vec![0.0; 2 * n],
+            gc: vec![0.0; 2 * n * nu],
             beta: vec![0.0; 2 * n],
             x: vec![0.0; 2 * n],
             th: vec![0.0; 2 * n],
@@ -365,19 +374,19 @@ pub fn compliant_implicit_velocity<G: FrictionField>(
         b[k] = momentum + h * (l2 * r + link_moment_force(&ws.link_moment, l2, j) - m * inertial);
     }
     // the friction terms: d . v_i = g . w for d = t_i, n_i
+    let kk = 2 * n;
     for i in 0..n {
         let u = shape.tangent[i];
         let nv = [-u[1], u[0]];
         let r = shape.rho[i];
         let s = ground.scale(step.p_pred[0] + r[0], step.p_pred[1] + r[1]);
         for (slot, d, f_max) in [(2 * i, u, s * model.link_ft[i]), (2 * i + 1, nv, s * model.link_fn[i])] {
-            let gk = &mut g[slot * nu..(slot + 1) * nu];
-            gk[0] = d[0];
-            gk[1] = d[1];
-            gk[2] = cross(r, d);
+            g[slot] = d[0];
+            g[kk + slot] = d[1];
+            g[2 * kk + slot] = cross(r, d);
             for j in 0..n_seg {
                 let dr = ws.drho[j * n + i];
-                gk[3 + j] = d[0] * dr[0] + d[1] * dr[1];
+                g[(3 + j) * kk + slot] = d[0] * dr[0] + d[1] * dr[1];
             }
             beta[slot] = h * f_max;
         }
@@ -401,12 +410,16 @@ pub fn compliant_implicit_velocity<G: FrictionField>(
 /// Hessian is built (the Cholesky factorisation reads no other).
 fn smooth_convex_solve(ws: &mut CompliantStepWorkspace, eps: f64, follows_previous: bool) {
     let nu = ws.nu;
+    let kk = ws.beta.len();
     let inv_eps = 1.0 / eps;
     let CompliantStepWorkspace {
         a,
         hess,
         b,
         g,
+        curv,
+        fterm,
+        gc,
         beta,
         x,
         th,
@@ -423,41 +436,34 @@ fn smooth_convex_solve(ws: &mut CompliantStepWorkspace, eps: f64, follows_previo
         ..
     } = ws;
     // the round-off scale of the gradient's friction part does not depend on w
-    fscale.iter_mut().for_each(|v| *v = 0.0);
-    for (gk, &bk) in g.chunks_exact(nu).zip(beta.iter()) {
-        for (f, gr) in fscale.iter_mut().zip(gk) {
-            *f += bk * gr.abs();
-        }
+    for (f, gr) in fscale.iter_mut().zip(g.chunks_exact(kk)) {
+        *f = gr.iter().zip(beta.iter()).map(|(p, q)| (p * q).abs()).sum::<f64>();
     }
     if follows_previous && *has_last {
         // the linearisation of every term at its last argument: one linear solve
-        hess.copy_from_slice(a);
-        dirn.copy_from_slice(b);
-        for (((gk, &bk), &xk), &tk) in g
-            .chunks_exact(nu)
-            .zip(beta.iter())
-            .zip(last_x.iter())
-            .zip(last_th.iter())
+        for ((cv, ft), ((&bk, &xk), &tk)) in curv
+            .iter_mut()
+            .zip(fterm.iter_mut())
+            .zip(beta.iter().zip(last_x.iter()).zip(last_th.iter()))
         {
             let s2 = 1.0 - tk * tk;
-            add_outer_lower(hess, nu, bk * inv_eps * s2, gk);
-            let f = bk * (tk - s2 * xk);
-            for (r, gr) in dirn.iter_mut().zip(gk) {
-                *r -= f * gr;
-            }
+            *cv = bk * inv_eps * s2;
+            *ft = bk * (tk - s2 * xk);
+        }
+        hessian_lower(hess, a, g, curv, gc, nu);
+        for ((r, &br), gr) in dirn.iter_mut().zip(b.iter()).zip(g.chunks_exact(kk)) {
+            *r = br - dot(fterm, gr);
         }
         cholesky_solve(hess, dirn, nu);
         if dirn.iter().all(|v| v.is_finite()) {
             w.copy_from_slice(dirn);
         }
     }
-    let args_at = |w: &[f64], x: &mut [f64], th: &mut [f64]| {
-        for ((xk, tk), gk) in x.iter_mut().zip(th.iter_mut()).zip(g.chunks_exact(nu)) {
-            *xk = gk.iter().zip(w).map(|(p, q)| p * q).sum::<f64>() * inv_eps;
-            *tk = tanh_fast(*xk);
-        }
-    };
-    args_at(w, x, th);
+    // x_k = g_k . w / eps
+    combine_rows(x, g, w, inv_eps);
+    for (tk, &xk) in th.iter_mut().zip(x.iter()) {
+        *tk = tanh_fast(xk);
+    }
     let mut prev_step: Option<f64> = None;
     *iterations = 0;
     for _ in 0..60 {
@@ -473,17 +479,14 @@ fn smooth_convex_solve(ws: &mut CompliantStepWorkspace, eps: f64, follows_previo
             *gr = s;
             fscale[r + nu] = size;
         }
-        hess.copy_from_slice(a);
-        for ((gk, &bk), &tk) in g.chunks_exact(nu).zip(beta.iter()).zip(th.iter()) {
-            let f = bk * tk;
-            for (gr, &gkr) in grad.iter_mut().zip(gk) {
-                *gr += f * gkr;
-            }
-            let curv = bk * inv_eps * (1.0 - tk * tk);
-            if curv != 0.0 {
-                add_outer_lower(hess, nu, curv, gk);
-            }
+        for ((cv, ft), (&bk, &tk)) in curv.iter_mut().zip(fterm.iter_mut()).zip(beta.iter().zip(th.iter())) {
+            *ft = bk * tk;
+            *cv = bk * inv_eps * (1.0 - tk * tk);
         }
+        for (gr, grow) in grad.iter_mut().zip(g.chunks_exact(kk)) {
+            *gr += dot(fterm, grow);
+        }
+        hessian_lower(hess, a, g, curv, gc, nu);
         for r in 0..nu {
             if grad[r].abs() > 1e-14 * (fscale[r] + fscale[r + nu]) + 1e-300 {
                 converged = false;
@@ -511,9 +514,9 @@ fn smooth_convex_solve(ws: &mut CompliantStepWorkspace, eps: f64, follows_previo
             let adw: f64 = arow.iter().zip(dirn.iter()).map(|(p, q)| p * q).sum();
             q1 += dr * adw;
         }
-        for (((dk, gk), &bk), &tk) in d.iter_mut().zip(g.chunks_exact(nu)).zip(beta.iter()).zip(th.iter()) {
-            *dk = gk.iter().zip(dirn.iter()).map(|(p, q)| p * q).sum::<f64>() * inv_eps;
-            q0 -= bk * eps * *dk * tk;
+        combine_rows(d, g, dirn, inv_eps);
+        for ((&dk, &bk), &tk) in d.iter().zip(beta.iter()).zip(th.iter()) {
+            q0 -= bk * eps * dk * tk;
         }
         // the slope at t, the tanh values there into th_trial
         let mut slope = |t: f64| -> f64 {
@@ -578,16 +581,40 @@ fn smooth_convex_solve(ws: &mut CompliantStepWorkspace, eps: f64, follows_previo
     *has_last = w.iter().all(|v| v.is_finite());
 }
 
-/// `h += curv g g^T` on the lower triangle of a symmetric `nu x nu` matrix
-/// (row-major).
+/// The lower triangle of `A + sum_k curv_k g_k g_k^T` (`nu x nu`, row-major)
+/// into `h`, with `g` by rows (entry r of the K terms at `r * K ..`) and `gc` a
+/// buffer of its size.
 #[inline(always)]
-fn add_outer_lower(h: &mut [f64], nu: usize, curv: f64, g: &[f64]) {
-    for (r, row) in h.chunks_exact_mut(nu).enumerate() {
-        let cr = curv * g[r];
-        for (hc, &gc) in row[..=r].iter_mut().zip(&g[..=r]) {
-            *hc += cr * gc;
+fn hessian_lower(h: &mut [f64], a: &[f64], g: &[f64], curv: &[f64], gc: &mut [f64], nu: usize) {
+    let kk = curv.len();
+    for (gcr, gr) in gc.chunks_exact_mut(kk).zip(g.chunks_exact(kk)) {
+        for ((o, &p), &c) in gcr.iter_mut().zip(gr).zip(curv) {
+            *o = p * c;
         }
     }
+    for r in 0..nu {
+        let gcr = &gc[r * kk..(r + 1) * kk];
+        for c in 0..=r {
+            h[r * nu + c] = a[r * nu + c] + dot(gcr, &g[c * kk..(c + 1) * kk]);
+        }
+    }
+}
+
+/// `out = scale sum_r w_r g_r` over the rows `g_r` of `g` (each `out.len()` long).
+#[inline(always)]
+fn combine_rows(out: &mut [f64], g: &[f64], w: &[f64], scale: f64) {
+    out.iter_mut().for_each(|v| *v = 0.0);
+    for (gr, &wr) in g.chunks_exact(out.len()).zip(w) {
+        for (o, &p) in out.iter_mut().zip(gr) {
+            *o += wr * p;
+        }
+    }
+    out.iter_mut().for_each(|v| *v *= scale);
+}
+
+#[inline(always)]
+fn dot(p: &[f64], q: &[f64]) -> f64 {
+    p.iter().zip(q).map(|(x, y)| x * y).sum()
 }
 
 /// The mass matrix of `(psi, kappa)` of a compliant model (docs/model.md section
