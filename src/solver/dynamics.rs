@@ -230,6 +230,9 @@ pub struct CompliantStepInput<'a> {
     pub h_eff: f64,
     /// The start of the iteration, `(v, psi_dot, kappa_dot)` (N + 2 values).
     pub w0: &'a [f64],
+    /// This solve is the next step of the one before it on the same workspace:
+    /// start from the prediction of the last solution's tanh values instead.
+    pub follows_previous: bool,
 }
 
 /// Buffers of the compliant model's implicit step for N links (N + 2 unknowns).
@@ -242,17 +245,32 @@ pub struct CompliantStepWorkspace {
     hess: Vec<f64>,
     /// The linear part of the objective.
     b: Vec<f64>,
-    /// The friction terms: `g_k` (nu values each), weights `beta_k`, arguments,
-    /// tanh values, changes of the arguments along a Newton step.
+    /// The friction terms: `g_k` by rows (entry r of every term at `r * 2N ..`),
+    /// weights `beta_k`, arguments, tanh values, changes of the arguments along a
+    /// Newton step.
     g: Vec<f64>,
+    /// Per term: the Hessian weights, then the gradient weights; and the rows of
+    /// `g` times the Hessian weights.
+    curv: Vec<f64>,
+    fterm: Vec<f64>,
+    gc: Vec<f64>,
     beta: Vec<f64>,
     x: Vec<f64>,
     th: Vec<f64>,
+    th_trial: Vec<f64>,
     d: Vec<f64>,
     grad: Vec<f64>,
     dirn: Vec<f64>,
+    /// The round-off scales of the gradient's rows: the friction part, then the
+    /// quadratic part.
+    fscale: Vec<f64>,
     /// The solution, `(v, psi_dot, kappa_dot)`.
     pub w: Vec<f64>,
+    /// The tanh arguments and values at the last solution (valid if `has_last`),
+    /// for the next solve's prediction.
+    last_x: Vec<f64>,
+    last_th: Vec<f64>,
+    has_last: bool,
     /// Newton iterations of the last solve.
     pub iterations: u32,
 }
@@ -267,13 +285,21 @@ impl CompliantStepWorkspace {
             hess: vec![0.0; nu * nu],
             b: vec![0.0; nu],
             g: vec![0.0; 2 * n * nu],
+            curv: vec![0.0; 2 * n],
+            fterm: vec![0.0; 2 * n],
+            gc: vec![0.0; 2 * n * nu],
             beta: vec![0.0; 2 * n],
             x: vec![0.0; 2 * n],
             th: vec![0.0; 2 * n],
+            th_trial: vec![0.0; 2 * n],
             d: vec![0.0; 2 * n],
             grad: vec![0.0; nu],
             dirn: vec![0.0; nu],
+            fscale: vec![0.0; 2 * nu],
             w: vec![0.0; nu],
+            last_x: vec![0.0; 2 * n],
+            last_th: vec![0.0; 2 * n],
+            has_last: false,
             iterations: 0,
         }
     }
@@ -348,36 +374,41 @@ pub fn compliant_implicit_velocity<G: FrictionField>(
         b[k] = momentum + h * (l2 * r + link_moment_force(&ws.link_moment, l2, j) - m * inertial);
     }
     // the friction terms: d . v_i = g . w for d = t_i, n_i
+    let kk = 2 * n;
     for i in 0..n {
         let u = shape.tangent[i];
         let nv = [-u[1], u[0]];
         let r = shape.rho[i];
         let s = ground.scale(step.p_pred[0] + r[0], step.p_pred[1] + r[1]);
         for (slot, d, f_max) in [(2 * i, u, s * model.link_ft[i]), (2 * i + 1, nv, s * model.link_fn[i])] {
-            let gk = &mut g[slot * nu..(slot + 1) * nu];
-            gk[0] = d[0];
-            gk[1] = d[1];
-            gk[2] = cross(r, d);
+            g[slot] = d[0];
+            g[kk + slot] = d[1];
+            g[2 * kk + slot] = cross(r, d);
             for j in 0..n_seg {
                 let dr = ws.drho[j * n + i];
-                gk[3 + j] = d[0] * dr[0] + d[1] * dr[1];
+                g[(3 + j) * kk + slot] = d[0] * dr[0] + d[1] * dr[1];
             }
             beta[slot] = h * f_max;
         }
     }
     step_ws.w.copy_from_slice(step.w0);
-    smooth_convex_solve(step_ws, sp.friction_eps);
+    smooth_convex_solve(step_ws, sp.friction_eps, step.follows_previous);
     (0..n).map(|c| ws.mat[c] * step_ws.w[2 + c]).sum()
 }
 
 /// Newton's method on `1/2 w^T A w - b^T w + sum_k beta_k eps log cosh(g_k . w / eps)`
-/// (strictly convex; `A` positive definite) from `ws.w`, of any dimension: the
-/// step length from the directional derivative (the root of the decreasing slope
-/// on (0, 1] by safeguarded regula falsi, accepted once the slope is down to
-/// [`LINE_TOL`] of its start, as [`smooth_velocity_solve`]), stopping once a full
-/// step changes no weighted term's argument by more than [`NEWTON_ARG_TOL`] (in
-/// units of eps) or the gradient is at its round-off.
-fn smooth_convex_solve(ws: &mut CompliantStepWorkspace, eps: f64) {
+/// (strictly convex; `A` positive definite) of any dimension, with the rules of
+/// [`smooth_velocity_solve`]: the start from `ws.w`, or, with `follows_previous`
+/// (this problem is the next time step of the last one solved with `ws`), from the
+/// prediction that every term keeps its previous tanh argument to first order
+/// (one linear solve, as [`smooth_velocity_solve`]'s); the step length from the directional
+/// derivative (the root of the decreasing slope on (0, 1] by safeguarded regula
+/// falsi, accepted once the slope is down to [`LINE_TOL`] of its start); and the
+/// stop once quadratic convergence predicts the next step to change no weighted
+/// term's argument by more than [`NEWTON_ARG_TOL`] (in units of eps), or the
+/// gradient is at the round-off of its own terms. Only the lower triangle of the
+/// Hessian is built (the Cholesky factorisation reads no other).
+fn smooth_convex_solve(ws: &mut CompliantStepWorkspace, eps: f64, follows_previous: bool) {
     let nu = ws.nu;
     let kk = ws.beta.len();
     let inv_eps = 1.0 / eps;
@@ -386,48 +417,83 @@ fn smooth_convex_solve(ws: &mut CompliantStepWorkspace, eps: f64) {
         hess,
         b,
         g,
+        curv,
+        fterm,
+        gc,
         beta,
         x,
         th,
+        th_trial,
         d,
         grad,
         dirn,
+        fscale,
         w,
+        last_x,
+        last_th,
+        has_last,
         iterations,
         ..
     } = ws;
+    // the round-off scale of the gradient's friction part does not depend on w
+    for (f, gr) in fscale.iter_mut().zip(g.chunks_exact(kk)) {
+        *f = gr.iter().zip(beta.iter()).map(|(p, q)| (p * q).abs()).sum::<f64>();
+    }
+    if follows_previous && *has_last {
+        // the linearisation of every term at its last argument: one linear solve
+        for ((cv, ft), ((&bk, &xk), &tk)) in curv
+            .iter_mut()
+            .zip(fterm.iter_mut())
+            .zip(beta.iter().zip(last_x.iter()).zip(last_th.iter()))
+        {
+            let s2 = 1.0 - tk * tk;
+            *cv = bk * inv_eps * s2;
+            *ft = bk * (tk - s2 * xk);
+        }
+        hessian_lower(hess, a, g, curv, gc, nu);
+        for ((r, &br), gr) in dirn.iter_mut().zip(b.iter()).zip(g.chunks_exact(kk)) {
+            *r = br - dot(fterm, gr);
+        }
+        cholesky_solve(hess, dirn, nu);
+        if dirn.iter().all(|v| v.is_finite()) {
+            w.copy_from_slice(dirn);
+        }
+    }
+    // x_k = g_k . w / eps
+    combine_rows(x, g, w, inv_eps);
+    for (tk, &xk) in th.iter_mut().zip(x.iter()) {
+        *tk = tanh_fast(xk);
+    }
+    let mut prev_step: Option<f64> = None;
     *iterations = 0;
     for _ in 0..60 {
         *iterations += 1;
-        // gradient and Hessian at w
-        for r in 0..nu {
-            grad[r] = (0..nu).map(|c| a[r * nu + c] * w[c]).sum::<f64>() - b[r];
-        }
-        hess.copy_from_slice(a);
-        let mut scale = 0.0f64;
-        for k in 0..kk {
-            let gk = &g[k * nu..(k + 1) * nu];
-            x[k] = gk.iter().zip(w.iter()).map(|(p, q)| p * q).sum::<f64>() * inv_eps;
-            th[k] = tanh_fast(x[k]);
-            let f = beta[k] * th[k];
-            let curv = beta[k] * inv_eps * (1.0 - th[k] * th[k]);
-            for r in 0..nu {
-                grad[r] += f * gk[r];
-                if curv != 0.0 {
-                    for c in 0..=r {
-                        hess[r * nu + c] += curv * gk[r] * gk[c];
-                    }
-                }
+        // gradient and Hessian (its lower triangle) at w
+        let mut converged = true;
+        for (r, (gr, arow)) in grad.iter_mut().zip(a.chunks_exact(nu)).enumerate() {
+            let (mut s, mut size) = (-b[r], b[r].abs());
+            for (&arc, &wc) in arow.iter().zip(w.iter()) {
+                s += arc * wc;
+                size += (arc * wc).abs();
             }
-            scale = scale.max(beta[k]);
+            *gr = s;
+            fscale[r + nu] = size;
         }
+        for ((cv, ft), (&bk, &tk)) in curv.iter_mut().zip(fterm.iter_mut()).zip(beta.iter().zip(th.iter())) {
+            *ft = bk * tk;
+            *cv = bk * inv_eps * (1.0 - tk * tk);
+        }
+        for (gr, grow) in grad.iter_mut().zip(g.chunks_exact(kk)) {
+            *gr += dot(fterm, grow);
+        }
+        hessian_lower(hess, a, g, curv, gc, nu);
         for r in 0..nu {
-            for c in 0..r {
-                hess[c * nu + r] = hess[r * nu + c];
+            if grad[r].abs() > 1e-14 * (fscale[r] + fscale[r + nu]) + 1e-300 {
+                converged = false;
+                break;
             }
         }
-        let bscale = b.iter().fold(scale, |s, v| s.max(v.abs()));
-        if grad.iter().all(|v| v.abs() <= 1e-15 * bscale + 1e-300) {
+        if converged {
             break;
         }
         // the Newton direction: w - t dirn
@@ -444,26 +510,28 @@ fn smooth_convex_solve(ws: &mut CompliantStepWorkspace, eps: f64) {
         // (q0 = (A w - b) . dirn, q1 = dirn^T A dirn)
         let mut q0 = s0;
         let mut q1 = 0.0;
-        for r in 0..nu {
-            let adw: f64 = (0..nu).map(|c| a[r * nu + c] * dirn[c]).sum();
-            q1 += dirn[r] * adw;
+        for (arow, &dr) in a.chunks_exact(nu).zip(dirn.iter()) {
+            let adw: f64 = arow.iter().zip(dirn.iter()).map(|(p, q)| p * q).sum();
+            q1 += dr * adw;
         }
-        for k in 0..kk {
-            let gk = &g[k * nu..(k + 1) * nu];
-            d[k] = gk.iter().zip(dirn.iter()).map(|(p, q)| p * q).sum::<f64>() * inv_eps;
-            q0 -= beta[k] * eps * d[k] * th[k];
+        combine_rows(d, g, dirn, inv_eps);
+        for ((&dk, &bk), &tk) in d.iter().zip(beta.iter()).zip(th.iter()) {
+            q0 -= bk * eps * dk * tk;
         }
-        let slope = |t: f64| -> f64 {
+        // the slope at t, the tanh values there into th_trial
+        let mut slope = |t: f64| -> f64 {
             let mut s = q0 - t * q1;
-            for k in 0..kk {
-                s += beta[k] * eps * d[k] * tanh_fast(x[k] - t * d[k]);
+            for (((tt, &xk), &dk), &bk) in th_trial.iter_mut().zip(x.iter()).zip(d.iter()).zip(beta.iter()) {
+                *tt = tanh_fast(xk - t * dk);
+                s += bk * eps * dk * *tt;
             }
             s
         };
         let mut t = 1.0;
         let s1 = slope(1.0);
         if s1 < -LINE_TOL * s0 {
-            // regula falsi (Illinois) on the slope in (0, 1)
+            // regula falsi (Illinois) on the slope in (0, 1); the tanh values of
+            // the last evaluation are those of the accepted point
             let (mut lo, mut slo, mut hi, mut shi) = (0.0, s0, 1.0, s1);
             let mut side = 0i32;
             for _ in 0..40 {
@@ -475,19 +543,78 @@ fn smooth_convex_solve(ws: &mut CompliantStepWorkspace, eps: f64) {
                 illinois(t, st, (&mut lo, &mut slo), (&mut hi, &mut shi), &mut side);
             }
         }
-        let mut moved = 0.0f64;
-        for r in 0..nu {
-            w[r] -= t * dirn[r];
+        let mut small = true;
+        for (wr, &dr) in w.iter_mut().zip(dirn.iter()) {
+            let new = *wr - t * dr;
+            small &= (new - *wr).abs() <= 1e-15 * new.abs() + 1e-300;
+            *wr = new;
         }
-        for k in 0..kk {
-            if beta[k] != 0.0 {
-                moved = moved.max((t * d[k]).abs());
+        let mut step = 0.0f64;
+        for ((xk, &dk), &bk) in x.iter_mut().zip(d.iter()).zip(beta.iter()) {
+            *xk -= t * dk;
+            if bk != 0.0 {
+                step = step.max(dk.abs());
             }
         }
-        if t == 1.0 && moved * moved <= NEWTON_ARG_TOL {
+        std::mem::swap(th, th_trial);
+        if small {
             break;
         }
+        // quadratic convergence, as in smooth_velocity_solve: after full steps of
+        // sizes s_prev, s the next is about s^3 / s_prev^2 once s_prev <= 1, else s^2
+        if t == 1.0 {
+            let next = match prev_step {
+                Some(sp) if sp > 0.0 && sp <= 1.0 => step * (step / sp) * (step / sp),
+                _ => step * step,
+            };
+            if next <= NEWTON_ARG_TOL {
+                break;
+            }
+            prev_step = Some(step);
+        } else {
+            prev_step = None;
+        }
     }
+    // the solution's arguments and tanh values for the next step's prediction
+    last_x.copy_from_slice(x);
+    last_th.copy_from_slice(th);
+    *has_last = w.iter().all(|v| v.is_finite());
+}
+
+/// The lower triangle of `A + sum_k curv_k g_k g_k^T` (`nu x nu`, row-major)
+/// into `h`, with `g` by rows (entry r of the K terms at `r * K ..`) and `gc` a
+/// buffer of its size.
+#[inline(always)]
+fn hessian_lower(h: &mut [f64], a: &[f64], g: &[f64], curv: &[f64], gc: &mut [f64], nu: usize) {
+    let kk = curv.len();
+    for (gcr, gr) in gc.chunks_exact_mut(kk).zip(g.chunks_exact(kk)) {
+        for ((o, &p), &c) in gcr.iter_mut().zip(gr).zip(curv) {
+            *o = p * c;
+        }
+    }
+    for r in 0..nu {
+        let gcr = &gc[r * kk..(r + 1) * kk];
+        for c in 0..=r {
+            h[r * nu + c] = a[r * nu + c] + dot(gcr, &g[c * kk..(c + 1) * kk]);
+        }
+    }
+}
+
+/// `out = scale sum_r w_r g_r` over the rows `g_r` of `g` (each `out.len()` long).
+#[inline(always)]
+fn combine_rows(out: &mut [f64], g: &[f64], w: &[f64], scale: f64) {
+    out.iter_mut().for_each(|v| *v = 0.0);
+    for (gr, &wr) in g.chunks_exact(out.len()).zip(w) {
+        for (o, &p) in out.iter_mut().zip(gr) {
+            *o += wr * p;
+        }
+    }
+    out.iter_mut().for_each(|v| *v *= scale);
+}
+
+#[inline(always)]
+fn dot(p: &[f64], q: &[f64]) -> f64 {
+    p.iter().zip(q).map(|(x, y)| x * y).sum()
 }
 
 /// The mass matrix of `(psi, kappa)` of a compliant model (docs/model.md section
